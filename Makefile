@@ -1,0 +1,31 @@
+# Quick start: `make demo` (set up + run the main job) and `make test` (set up + run the tests).
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup demo test test-fast bench clean
+
+$(BIN)/exo-gym: pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	# the CPU wheel of torch first (a bare `torch` requirement would pull a multi-GB CUDA build)
+	$(BIN)/python -m pip install --quiet torch==2.13.0
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(BIN)/exo-gym
+
+setup: $(BIN)/exo-gym
+
+demo: setup
+	MUJOCO_GL=egl $(BIN)/exo-gym evaluate --out runs/demo
+
+test: setup
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2
+
+test-fast: setup
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 -m "not slow"
+
+bench: setup
+	$(BIN)/exo-gym bench
+
+clean:
+	rm -rf $(VENV) *.egg-info

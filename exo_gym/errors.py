@@ -1,0 +1,58 @@
+"""Validation helpers: every bad input becomes one clear ``ParameterError``.
+
+The message always names the parameter, the offending value and the valid range, so the CLI can print
+it on one line and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+
+class ParameterError(ValueError):
+    """A user-facing parameter is invalid (name, value and valid range are in the message)."""
+
+
+def check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> float:
+    """Return ``float(value)`` if finite and within [lo, hi] (or (lo, hi] when ``lo_open``)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}={value!r} is not a number; valid range is {_fmt_range(lo, hi, lo_open)}") from None
+    if not math.isfinite(v) or v > hi or v < lo or (lo_open and v == lo):
+        raise ParameterError(f"{name}={value!r} is out of range; valid range is {_fmt_range(lo, hi, lo_open)}")
+    return v
+
+
+def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:
+    """Return ``float(value)`` if finite and > 0 (>= 0 with ``allow_zero``)."""
+    return check_range(name, value, 0.0, math.inf, lo_open=not allow_zero)
+
+
+def check_choice(name: str, value: str, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``."""
+    choices = list(choices)
+    if value not in choices:
+        raise ParameterError(f"{name}={value!r} is unknown; valid values are {', '.join(map(repr, choices))}")
+    return value
+
+
+def check_vector(name: str, values: Sequence[float], n: int, lo: float, hi: float) -> tuple[float, ...]:
+    """Return a tuple of ``n`` floats, each finite and within [lo, hi]."""
+    try:
+        vals = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}={values!r} must be {n} numbers in {_fmt_range(lo, hi, False)}") from None
+    if len(vals) != n:
+        raise ParameterError(f"{name}={values!r} must have exactly {n} values (got {len(vals)})")
+    for i, v in enumerate(vals):
+        check_range(f"{name}[{i}]", v, lo, hi)
+    return vals
+
+
+def _fmt_range(lo: float, hi: float, lo_open: bool) -> str:
+    left = "(" if lo_open else "["
+    right = ")" if math.isinf(hi) else "]"
+    hi_s = "inf" if math.isinf(hi) else f"{hi:g}"
+    return f"{left}{lo:g}, {hi_s}{right}"

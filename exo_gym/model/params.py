@@ -1,0 +1,281 @@
+"""Frozen, validated parameter dataclasses for the coupled finger + serial exoskeleton model.
+
+Every number carries its source. SI units inside (m, kg, s, rad, N); degrees only where a name says ``_deg``.
+Change a parameter with :func:`dataclasses.replace`; every dataclass re-validates itself in
+``__post_init__``.
+
+Sources used below
+------------------
+* [C16-T1/T2] Conti, Meli, Ridolfi 2016 (seed 001), Tables 1-2: phalanx length and radius [cm] of
+  subjects TH1 and TH2.
+* [HOLZ05] Holzbaur et al. 2005 / MoBL-ARMS (``shared/data/literature.md``): max isometric force,
+  optimal fibre length, tendon slack length; activation/deactivation 0.01 s / 0.04 s.
+* [KET78] Ketchum et al. 1978 (``literature.md``): index moment arms at MCP/PIP/DIP.
+* [A14] Agarwal et al. (seed 000): spring sets k1..k4, linear passive joint stiffness, sinusoid eq. 1,
+  u_max = 15 % / 85 %.
+* [WIN09] Winter, *Biomechanics and Motor Control of Human Movement*, 4th ed., Table 4.1 (after
+  Dempster 1955): hand segment density 1.16 g/cm^3.
+* [HUME90] Hume et al. 1990, J Hand Surg 15A: active ROM of the index finger in daily tasks; anatomical
+  ranges used here are the commonly quoted MCP -30..90 deg, PIP 0..110 deg, DIP -10..80 deg.
+* [SAVOX] Savox SH-0254 servo, seed 001 sec. 5.2.2: 3.9 kg cm at 6.0 V (0.3825 N m).
+* [OWN] Our own choice, stated and justified where it is made (no published value for this device).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from exo_gym.errors import ParameterError, check_choice, check_positive, check_range, check_vector
+
+G0 = 9.80665  # m/s^2, standard gravity (kg -> N for the servo rating)
+
+#: Seed 001 Tables 1-2 [cm]: (length, radius) of 1st, 2nd, 3rd phalanx.
+SUBJECT_TABLES_CM: dict[str, dict[str, tuple[tuple[float, float], ...]]] = {
+    "TH1": {
+        "little": ((3.3, 0.6), (2.3, 0.6), (2.0, 0.6)),
+        "ring": ((4.8, 0.8), (3.0, 0.7), (2.1, 0.7)),
+        "middle": ((5.3, 0.8), (2.9, 0.75), (2.4, 0.7)),
+        "index": ((4.5, 0.8), (2.6, 0.75), (2.2, 0.7)),
+        "thumb": ((4.8, 1.0), (3.6, 0.9), (2.8, 0.8)),
+    },
+    "TH2": {
+        "little": ((3.4, 0.65), (2.0, 0.6), (2.0, 0.55)),
+        "ring": ((4.0, 0.75), (3.0, 0.7), (2.5, 0.7)),
+        "middle": ((4.5, 0.85), (3.3, 0.8), (2.6, 0.8)),
+        "index": ((4.0, 0.85), (2.5, 0.75), (2.0, 0.7)),
+        "thumb": ((4.8, 1.0), (3.5, 0.95), (2.0, 0.85)),
+    },
+}
+SUBJECTS = tuple(SUBJECT_TABLES_CM)
+FINGERS = ("index", "middle", "ring", "little", "thumb")
+JOINTS = ("mcp", "pip", "dip")
+MUSCLES = ("FDP", "FDS", "EDC", "EIP")
+EXOTENDONS = ("TFD", "TFP", "TE")
+ACTUATORS = MUSCLES + EXOTENDONS
+EXO_JOINTS = ("exo_prox", "exo_mid", "exo_dist")
+
+#: Reference finger length for moment-arm scaling [m]: the TH1 index finger (4.5 + 2.6 + 2.2 cm,
+#: [C16-T1]). Ketchum's moment arms [KET78] are applied at this length and scaled by the finger-length
+#: ratio for other fingers and subjects, as seed 000 sec. III-C1 normalises moment-arm data.
+REFERENCE_FINGER_LENGTH_M = 0.093
+
+#: Seed 000 spring sets k1..k4 [N/m] [A14].
+SPRING_SETS: dict[str, tuple[float, float, float, float]] = {
+    "high": (800.0, 900.0, 1000.0, 1100.0),
+    "low": (250.0, 275.0, 500.0, 600.0),
+}
+
+
+@dataclass(frozen=True)
+class FingerParams:
+    """Geometry, inertia and passive properties of one finger (3 flexion hinges MCP, PIP, DIP)."""
+
+    subject: str = "TH1"
+    finger: str = "index"
+    #: Tissue density [kg/m^3], hand segment value of [WIN09].
+    density: float = 1160.0
+    #: Anatomical range of motion [deg], flexion positive [HUME90].
+    rom_deg: tuple[tuple[float, float], ...] = ((-30.0, 90.0), (0.0, 110.0), (-10.0, 80.0))
+    #: Linear passive joint stiffness [N m/rad] (seed 000 adds a linear rotational stiffness at each joint;
+    #: it gives no value). [OWN]: chosen so that a 60 deg excursion from rest costs 0.1 / 0.05 / 0.03 N m at
+    #: MCP / PIP / DIP, i.e. 5-10 % of the flexor moment capacity, the share of passive moments reported
+    #: for the mid-range of motion.
+    stiffness: tuple[float, float, float] = (0.10, 0.05, 0.03)
+    #: Joint damping [N m s/rad] [OWN]: about critical for the segment inertias (~1e-5 kg m^2) and the
+    #: stiffness above, so passive motion does not ring.
+    damping: tuple[float, float, float] = (0.004, 0.002, 0.001)
+    #: Rest (zero passive torque) posture [deg] [OWN]: the relaxed, slightly flexed hand; DIP = 2/3 PIP.
+    rest_deg: tuple[float, float, float] = (30.0, 40.0, 26.7)
+    #: Joint-limit reaction (seed 001 sec. 3.3: a non-linear reaction torque past each limit). Realised as
+    #: MuJoCo's soft limit constraint whose impedance rises from ``limit_solimp[0]`` to ``[1]`` over the
+    #: first ``limit_solimp[2]`` rad past the limit, so the reaction grows faster than linearly [OWN].
+    limit_timeconst_s: float = 0.02
+    limit_solimp: tuple[float, float, float] = (0.5, 0.99, 0.1)
+
+    def __post_init__(self) -> None:
+        check_choice("subject", self.subject, SUBJECTS)
+        check_choice("finger", self.finger, FINGERS)
+        check_range("density", self.density, 500.0, 3000.0)
+        if len(self.rom_deg) != 3:
+            raise ParameterError(f"rom_deg={self.rom_deg!r} must give (lo, hi) for the 3 joints")
+        for j, (lo, hi) in zip(JOINTS, self.rom_deg):
+            check_range(f"rom_deg[{j}].lo", lo, -90.0, 180.0)
+            check_range(f"rom_deg[{j}].hi", hi, lo, 180.0, lo_open=True)
+        check_vector("stiffness", self.stiffness, 3, 0.0, 100.0)
+        check_vector("damping", self.damping, 3, 0.0, 10.0)
+        check_vector("rest_deg", self.rest_deg, 3, -90.0, 180.0)
+        check_positive("limit_timeconst_s", self.limit_timeconst_s)
+
+    @property
+    def lengths(self) -> tuple[float, float, float]:
+        """Phalanx lengths [m], [C16-T1/T2]."""
+        return tuple(seg[0] / 100.0 for seg in SUBJECT_TABLES_CM[self.subject][self.finger])  # type: ignore[return-value]
+
+    @property
+    def radii(self) -> tuple[float, float, float]:
+        """Phalanx radii [m], [C16-T1/T2]."""
+        return tuple(seg[1] / 100.0 for seg in SUBJECT_TABLES_CM[self.subject][self.finger])  # type: ignore[return-value]
+
+    @property
+    def scale(self) -> float:
+        """Finger length / reference length: scales moment arms and tendon geometry."""
+        return sum(self.lengths) / REFERENCE_FINGER_LENGTH_M
+
+    def masses(self) -> tuple[float, float, float]:
+        """Segment masses [kg]: solid cylinders of the tabulated length and radius at ``density``."""
+        return tuple(self.density * math.pi * r * r * l for l, r in zip(self.lengths, self.radii))  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class MuscleParams:
+    """One Hill-type muscle-tendon unit with its path geometry at the reference finger size.
+
+    ``moment_arm_mm`` gives, per joint, the wrap-cylinder radius (the moment arm at 0 deg) and the offset of
+    the cylinder centre along the child phalanx, which makes the moment arm grow with flexion
+    (about r0 + e sin(q)). Zero radius means the muscle does not cross that joint.
+    """
+
+    name: str
+    max_force_n: float
+    optimal_fiber_length_m: float
+    tendon_slack_length_m: float
+    flexor: bool
+    #: per joint (r0 [mm], e [mm]); values tuned so the model's moment arms match [KET78] (module docstring
+    #: of ``exo_gym.model.build`` lists what the model yields).
+    moment_arm_mm: tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
+    #: Tendon insertion segment: 1 proximal, 2 middle, 3 distal phalanx.
+    insertion: int = 3
+
+    def __post_init__(self) -> None:
+        check_choice("muscle", self.name, MUSCLES)
+        check_positive(f"{self.name}.max_force_n", self.max_force_n)
+        check_range(f"{self.name}.optimal_fiber_length_m", self.optimal_fiber_length_m, 0.005, 0.5)
+        check_range(f"{self.name}.tendon_slack_length_m", self.tendon_slack_length_m, 0.0, 1.0)
+        check_range(f"{self.name}.insertion", self.insertion, 1, 3)
+        for j, (r0, e) in zip(JOINTS, self.moment_arm_mm):
+            check_range(f"{self.name}.moment_arm_mm[{j}].r0", r0, 0.0, 30.0)
+            check_range(f"{self.name}.moment_arm_mm[{j}].e", e, 0.0, 10.0)
+
+
+def default_muscles() -> tuple[MuscleParams, ...]:
+    """FDP, FDS, EDC, EIP: Hill parameters [HOLZ05]; path geometry tuned to [KET78]."""
+    return (
+        # Ketchum: FDP MCP 10.1, PIP 9.8, DIP 6.5 mm; flexor arms grow with flexion.
+        # r0 = Ketchum's value (the model's arm at 45 deg), e = 0.23 r0 gives ~ +/-12 % over 0..90 deg.
+        MuscleParams("FDP", 197.3, 0.0749, 0.3015, True, ((10.1, 2.3), (9.8, 2.25), (6.5, 1.5)), insertion=3),
+        # Ketchum: FDS MCP 12.1, PIP 8.3 mm; FDS does not cross the DIP (inserts on the middle phalanx).
+        MuscleParams("FDS", 162.5, 0.0835, 0.275, True, ((12.1, 2.8), (8.3, 1.9), (0.0, 0.0)), insertion=2),
+        # Extensors: smaller arms at every joint, ~7-10 mm at the MCP, a few mm at PIP/DIP (literature.md).
+        MuscleParams("EDC", 48.8, 0.070, 0.365, False, ((8.0, 0.0), (3.5, 0.0), (2.5, 0.0)), insertion=3),
+        MuscleParams("EIP", 47.3, 0.0589, 0.21, False, ((7.2, 0.0), (3.2, 0.0), (2.3, 0.0)), insertion=3),
+    )
+
+
+@dataclass(frozen=True)
+class MuscleDynamics:
+    """Settings shared by the four finger muscles."""
+
+    #: activation / deactivation time constants [s] [HOLZ05 via literature.md].
+    timeconst_s: tuple[float, float] = (0.01, 0.04)
+    #: Max shortening velocity [optimal fibre lengths / s]: OpenSim's Thelen 2003 default, used by MoBL.
+    vmax: float = 10.0
+    #: Passive force at 1.6 optimal lengths is ``0.75 * fpmax / 0.5``...; fpmax = 0.5 makes MuJoCo's
+    #: quadratic passive curve pass near Thelen 2003's exponential one (0.2 F0 at 1.3 L0, ~0.75 F0 at 1.6).
+    fpmax: float = 0.5
+    #: Normalised fibre length at the reference posture (FingerParams.rest_deg) [OWN]: 1 (optimal), since
+    #: MuJoCo tendons are inextensible and the unmodelled forearm part of the path is unknown.
+    lnorm_at_rest: float = 1.0
+
+    def __post_init__(self) -> None:
+        check_vector("timeconst_s", self.timeconst_s, 2, 1e-4, 1.0)
+        check_range("vmax", self.vmax, 0.1, 50.0)
+        check_range("fpmax", self.fpmax, 0.0, 5.0)
+        check_range("lnorm_at_rest", self.lnorm_at_rest, 0.6, 1.4)
+
+
+def resolve_stiffness(stiffness: str | tuple[float, ...] | list[float]) -> tuple[float, float, float, float]:
+    """Spring set by name ('high', 'low') or 4 values k1..k4 [N/m], each finite and >= 0."""
+    if isinstance(stiffness, str):
+        check_choice("stiffness", stiffness, SPRING_SETS)
+        return SPRING_SETS[stiffness]
+    return check_vector("stiffness", stiffness, 4, 0.0, 1e6)  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class ExoParams:
+    """Serial exoskeleton of seed 000: three links, springs k1..k4 and exotendons TFD, TFP, TE.
+
+    Topology [OWN, drawn in the README]: each exo link rides on a cuff of its phalanx and rotates about a
+    pivot on that cuff (the exo DOF, 0 when parallel to the phalanx). k1 joins the hand's base plate to the
+    proximal link's tail across the MCP; k2, k3, k4 are strap springs from the distal end of the proximal,
+    middle and distal link down to their phalanx. Exotendons start at actuators on the base plate: TE runs
+    over the dorsal side of all three links to the distal link; TFP runs through palmar guides to the
+    proximal link's cuff (MCP flexion); TFD runs through palmar guides of all three cuffs to the distal cuff.
+    """
+
+    stiffness: tuple[float, float, float, float] = SPRING_SETS["high"]
+    #: Spring damping [N s/m] [OWN]: damps strap oscillation (exo link modes ~ 50-70 Hz) without
+    #: affecting the 0.5 Hz task.
+    spring_damping: float = 0.5
+    #: Exo-link pivot damping [N m s/rad] [OWN].
+    pivot_damping: float = 2e-4
+    #: Dorsal stand-off of the exo links above the phalanx surface [m] [OWN]: cuff padding + link thickness.
+    standoff_m: float = 0.008
+    #: Exo link mass per metre of link [kg/m] [OWN]: a 3D-printed 6 x 4 mm ABS bar (1.05 g/cm^3) ~ 0.025 kg/m,
+    #: plus cuff and guides: 0.2 kg/m.
+    link_mass_per_m: float = 0.2
+    #: Servo stall torque [N m] at 6.0 V [SAVOX] and pulley radius [m] [OWN] -> tension limit.
+    servo_torque_nm: float = 3.9 * G0 / 100.0
+    pulley_radius_m: float = 0.010
+    #: Exotendon force rise time constant [s] [OWN]: servo + cable lag, order of the 7.69 rad/s servo
+    #: reaching a 10 mm cable excursion in ~0.02 s.
+    tension_timeconst_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        check_vector("stiffness", self.stiffness, 4, 0.0, 1e6)
+        check_range("spring_damping", self.spring_damping, 0.0, 100.0)
+        check_range("pivot_damping", self.pivot_damping, 0.0, 1.0)
+        check_range("standoff_m", self.standoff_m, 0.001, 0.05)
+        check_range("link_mass_per_m", self.link_mass_per_m, 0.001, 10.0)
+        check_positive("servo_torque_nm", self.servo_torque_nm)
+        check_range("pulley_radius_m", self.pulley_radius_m, 0.001, 0.1)
+        check_range("tension_timeconst_s", self.tension_timeconst_s, 1e-3, 1.0)
+
+    @property
+    def max_tension_n(self) -> float:
+        """Exotendon tension limit [N] = servo torque / pulley radius (38.2 N by default)."""
+        return self.servo_torque_nm / self.pulley_radius_m
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Everything the model builder needs."""
+
+    finger: FingerParams = field(default_factory=FingerParams)
+    muscles: tuple[MuscleParams, ...] = field(default_factory=default_muscles)
+    muscle_dynamics: MuscleDynamics = field(default_factory=MuscleDynamics)
+    exo: ExoParams | None = field(default_factory=ExoParams)
+    #: physics time step [s] [OWN]: 1 kHz keeps the stiffest exo strap mode (~70 Hz) well resolved.
+    timestep: float = 0.001
+    gravity: bool = True
+
+    def __post_init__(self) -> None:
+        names = tuple(m.name for m in self.muscles)
+        if names != MUSCLES:
+            raise ParameterError(f"muscles={names!r} must be exactly {MUSCLES!r} in that order")
+        check_range("timestep", self.timestep, 1e-5, 0.01)
+
+    @classmethod
+    def make(
+        cls,
+        subject: str = "TH1",
+        finger: str = "index",
+        stiffness: str | tuple[float, ...] = "high",
+        device: bool = True,
+        **kw: object,
+    ) -> "ModelParams":
+        """Convenience constructor from the env-level kwargs."""
+        fp = FingerParams(subject=subject, finger=finger)
+        exo = ExoParams(stiffness=resolve_stiffness(stiffness)) if device else None
+        return cls(finger=fp, exo=exo, **kw)  # type: ignore[arg-type]

@@ -1,0 +1,265 @@
+"""Named accessors over ``MjModel``/``MjData``: the only module that knows MuJoCo indices.
+
+Units: rad, rad/s, N, N m, m. Tensions are positive when a tendon pulls.
+
+Joint reaction force (JRF)
+--------------------------
+A MuJoCo ``force`` sensor at a site on each child phalanx at the joint centre gives the interaction
+force between the child's subtree and its parent: the force the joint applies to the child, in the site
+frame; we rotate it to world. MuJoCo 4 includes the Cartesian pull of spatial tendons (muscles,
+exotendons, springs) in this interaction force, which is what makes it a joint *reaction* force as in
+OpenSim's JointReaction analysis (seed 000). ``tendon_forces_on_subtrees`` computes that tendon pull
+independently from the tendon paths; ``tests/test_model.py`` checks the sensor against statics
+(sensor = subtree weight - tendon pull, at rest).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from exo_gym.model.build import BuiltModel
+from exo_gym.model.params import ACTUATORS, EXO_JOINTS, EXOTENDONS, JOINTS, MUSCLES
+
+_WRAP_SITE = int(mujoco.mjtWrap.mjWRAP_SITE)
+
+
+@dataclass(frozen=True)
+class Index:
+    """Integer index arrays resolved once by name."""
+
+    qpos_fin: np.ndarray
+    dof_fin: np.ndarray
+    qpos_exo: np.ndarray
+    dof_exo: np.ndarray
+    act_muscle: np.ndarray
+    act_exo: np.ndarray
+    ten_muscle: np.ndarray
+    ten_exo: np.ndarray
+    jrf_sensor_adr: np.ndarray
+    jc_site: np.ndarray
+
+
+class Sim:
+    """A MuJoCo model + data pair with named accessors used by envs, controllers and metrics."""
+
+    def __init__(self, built: BuiltModel):
+        self.built = built
+        self.model = built.model
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.has_exo = built.params.exo is not None
+        names_act = MUSCLES + (EXOTENDONS if self.has_exo else ())
+
+        def ids(kind, names):
+            return np.array([m.__getattribute__(kind)(n).id for n in names], dtype=int)
+
+        jf = ids("joint", JOINTS)
+        je = ids("joint", EXO_JOINTS) if self.has_exo else np.zeros(0, dtype=int)
+        self.idx = Index(
+            qpos_fin=m.jnt_qposadr[jf].copy(),
+            dof_fin=m.jnt_dofadr[jf].copy(),
+            qpos_exo=m.jnt_qposadr[je].copy(),
+            dof_exo=m.jnt_dofadr[je].copy(),
+            act_muscle=ids("actuator", MUSCLES),
+            act_exo=ids("actuator", EXOTENDONS) if self.has_exo else np.zeros(0, dtype=int),
+            ten_muscle=ids("tendon", MUSCLES),
+            ten_exo=ids("tendon", EXOTENDONS) if self.has_exo else np.zeros(0, dtype=int),
+            jrf_sensor_adr=np.array([m.sensor_adr[m.sensor(f"jrf_{j}").id] for j in JOINTS]),
+            jc_site=ids("site", [f"{j}_jc" for j in JOINTS]),
+        )
+        self.actuator_names = names_act
+        self.max_force_n = np.array(
+            [m.actuator_gainprm[i, 2] for i in self.idx.act_muscle]
+            + [-m.actuator_gainprm[i, 0] for i in self.idx.act_exo]
+        )
+        self._init_jrf_tables()
+        self.nominal = {
+            "jnt_stiffness": m.jnt_stiffness.copy(),
+            "actuator_gainprm": m.actuator_gainprm.copy(),
+            "actuator_biasprm": m.actuator_biasprm.copy(),
+        }
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q_fin: np.ndarray | None = None, qd_fin: np.ndarray | None = None) -> None:
+        """Reset to the rest posture, optionally with given finger angles/velocities (rad, rad/s)."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = self.built.rest_qpos
+        if q_fin is not None:
+            self.data.qpos[self.idx.qpos_fin] = q_fin
+        if qd_fin is not None:
+            self.data.qvel[self.idx.dof_fin] = qd_fin
+        mujoco.mj_forward(self.model, self.data)
+
+    def step(self, n: int) -> None:
+        """Advance ``n`` physics steps with the current controls."""
+        mujoco.mj_step(self.model, self.data, nstep=n)
+
+    @property
+    def time(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    def joint_angles(self) -> np.ndarray:
+        """Finger joint angles MCP, PIP, DIP [rad], flexion positive."""
+        return self.data.qpos[self.idx.qpos_fin].copy()
+
+    def joint_velocities(self) -> np.ndarray:
+        """Finger joint velocities [rad/s]."""
+        return self.data.qvel[self.idx.dof_fin].copy()
+
+    def exo_angles(self) -> np.ndarray:
+        """Exo link angles relative to their phalanges (proximal, middle, distal) [rad]."""
+        return self.data.qpos[self.idx.qpos_exo].copy()
+
+    def exo_velocities(self) -> np.ndarray:
+        """Exo link angular velocities [rad/s]."""
+        return self.data.qvel[self.idx.dof_exo].copy()
+
+    def is_finite(self) -> bool:
+        """True if the state is finite and not exploding."""
+        d = self.data
+        return bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.max(np.abs(d.qvel)) < 1e3)
+
+    # ------------------------------------------------------------------ actuators
+    def set_excitations(self, u: np.ndarray) -> None:
+        """Set all actuator controls (FDP, FDS, EDC, EIP[, TFD, TFP, TE]) in [0, 1]."""
+        self.data.ctrl[:] = u
+
+    def excitations(self) -> np.ndarray:
+        """Current controls (excitations) of all actuators."""
+        return self.data.ctrl.copy()
+
+    def activations(self) -> np.ndarray:
+        """Activation state of all actuators (muscle activation, exotendon tension fraction)."""
+        return self.data.act.copy()
+
+    def actuator_tensions(self) -> np.ndarray:
+        """Tension of every actuator [N] (muscle force incl. passive part; exotendon tension)."""
+        return -self.data.actuator_force.copy()
+
+    def tendon_tensions(self) -> np.ndarray:
+        """Tension of every tendon [N]: actuator force plus passive spring/damper force."""
+        m, d = self.model, self.data
+        T = np.zeros(m.ntendon)
+        np.add.at(T, self._act_tendon, -d.actuator_force[self._act_tendon_act])
+        L = d.ten_length
+        lo, hi = m.tendon_lengthspring[:, 0], m.tendon_lengthspring[:, 1]
+        stretch = np.maximum(L - hi, 0.0) + np.minimum(L - lo, 0.0)
+        T += m.tendon_stiffness * stretch * self._has_spring + m.tendon_damping * d.ten_velocity
+        return T
+
+    def tendon_jacobian(self) -> np.ndarray:
+        """Dense d(length)/dq of every tendon, shape (ntendon, nv) [m/rad]."""
+        m, d = self.model, self.data
+        J = np.zeros((m.ntendon, m.nv))
+        mujoco.mju_sparse2dense(J, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        return J
+
+    def moment_arms(self) -> np.ndarray:
+        """Moment arms of the actuators at the finger joints, shape (n_act, 3) [m], flexion positive."""
+        J = self.tendon_jacobian()
+        ten = np.concatenate([self.idx.ten_muscle, self.idx.ten_exo])
+        return -J[np.ix_(ten, self.idx.dof_fin)]
+
+    def muscle_force_map(self) -> tuple[np.ndarray, np.ndarray]:
+        """Muscle tension = gain * activation + bias at the current state: returns (gain, bias) [N].
+
+        ``gain`` is F0 * FL(l) * FV(v) and ``bias`` the passive force, both as tensions (positive pull).
+        """
+        m, d = self.model, self.data
+        gain = np.empty(4)
+        bias = np.empty(4)
+        for k, a in enumerate(self.idx.act_muscle):
+            prm = m.actuator_gainprm[a, :9]
+            L, V = d.actuator_length[a], d.actuator_velocity[a]
+            lr, acc0 = m.actuator_lengthrange[a], m.actuator_acc0[a]
+            gain[k] = -mujoco.mju_muscleGain(L, V, lr, acc0, prm)
+            bias[k] = -mujoco.mju_muscleBias(L, lr, acc0, m.actuator_biasprm[a, :9])
+        return gain, bias
+
+    def muscle_velocities(self) -> np.ndarray:
+        """Muscle-tendon lengthening velocities [m/s] (positive = being stretched)."""
+        return self.data.actuator_velocity[self.idx.act_muscle].copy()
+
+    def muscle_optimal_lengths(self) -> np.ndarray:
+        """Optimal fibre lengths L0 as MuJoCo uses them [m]."""
+        m = self.model
+        out = []
+        for a in self.idx.act_muscle:
+            r = m.actuator_gainprm[a, :2]
+            lr = m.actuator_lengthrange[a]
+            out.append((lr[1] - lr[0]) / (r[1] - r[0]))
+        return np.array(out)
+
+    # ------------------------------------------------------------------ joint reaction forces
+    def _init_jrf_tables(self) -> None:
+        m = self.model
+        self._act_tendon = np.array([m.actuator_trnid[i, 0] for i in range(m.nu)], dtype=int)
+        self._act_tendon_act = np.arange(m.nu)
+        self._has_spring = (m.tendon_stiffness > 0).astype(float)
+        site_bodies = []
+        for t in range(m.ntendon):
+            for w in range(m.tendon_adr[t], m.tendon_adr[t] + m.tendon_num[t]):
+                if m.wrap_type[w] == _WRAP_SITE:
+                    site_bodies.append(m.site_bodyid[m.wrap_objid[w]])
+        self._site_bodies = np.array(site_bodies, dtype=int)
+        # subtree membership of each body for the child of each finger joint
+        child = [m.jnt_bodyid[m.joint(j).id] for j in JOINTS]
+        member = np.zeros((3, m.nbody), dtype=np.int8)
+        for b in range(m.nbody):
+            a = b
+            while a > 0:
+                for k, c in enumerate(child):
+                    if a == c:
+                        member[k, b] = 1
+                a = m.body_parentid[a]
+        self._member = member
+
+    def tendon_forces_on_subtrees(self) -> np.ndarray:
+        """Cartesian force (world, N) that all tendons exert on the subtree of each finger joint's child."""
+        m, d = self.model, self.data
+        num = d.ten_wrapnum
+        total = int(num.sum())
+        pts = d.wrap_xpos.reshape(-1, 3)[:total]
+        obj = d.wrap_obj.reshape(-1)[:total]
+        body = np.empty(total, dtype=int)
+        is_site = obj < 0
+        body[is_site] = self._site_bodies
+        body[~is_site] = m.geom_bodyid[obj[~is_site]]
+        tid = np.repeat(np.arange(m.ntendon), num)
+        same = (tid[1:] == tid[:-1]).astype(float)
+        seg = pts[1:] - pts[:-1]
+        ln = np.linalg.norm(seg, axis=1)
+        u = seg / np.maximum(ln, 1e-12)[:, None]
+        T = self.tendon_tensions()[tid[:-1]] * same
+        inS = self._member[:, body]
+        enter = (inS[:, 1:] - inS[:, :-1]).astype(float)  # +1: segment goes from outside into the subtree
+        return -(enter * T) @ u
+
+    def joint_reaction_forces(self) -> np.ndarray:
+        """Force each finger joint applies to its child phalanx (MCP, PIP, DIP), world frame, shape (3, 3) [N]."""
+        d = self.data
+        f_local = d.sensordata[self.idx.jrf_sensor_adr[:, None] + np.arange(3)]
+        R = d.site_xmat[self.idx.jc_site].reshape(3, 3, 3)
+        return np.einsum("kij,kj->ki", R, f_local)
+
+    # ------------------------------------------------------------------ impairment (the one place that edits
+    # a compiled model, once per episode)
+    def apply_model_scales(self, muscle_force_scale: float, passive_stiffness_scale: float) -> None:
+        """Scale muscle max force (weakness) and finger passive stiffness (hypertonia) from nominal."""
+        m = self.model
+        m.jnt_stiffness[:] = self.nominal["jnt_stiffness"]
+        for q in self.idx.dof_fin:
+            jid = m.dof_jntid[q]
+            m.jnt_stiffness[jid] = self.nominal["jnt_stiffness"][jid] * passive_stiffness_scale
+        m.actuator_gainprm[:] = self.nominal["actuator_gainprm"]
+        m.actuator_biasprm[:] = self.nominal["actuator_biasprm"]
+        for a in self.idx.act_muscle:
+            m.actuator_gainprm[a, 2] *= muscle_force_scale
+            m.actuator_biasprm[a, 2] *= muscle_force_scale
+
+
+ACTUATOR_NAMES = ACTUATORS
