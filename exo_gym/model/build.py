@@ -112,7 +112,7 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
         lo, hi = fp.rom_deg[i]
         j.range = [math.radians(lo), math.radians(hi)]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-        j.solref_limit = [fp.limit_timeconst_s, 1.0]
+        j.solref_limit = list(fp.limit_solref)
         j.solimp_limit = [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
         j.stiffness = [fp.stiffness[i], 0.0, 0.0]  # MuJoCo 4: polynomial coefficients (linear only)
         j.springref = math.radians(fp.rest_deg[i])
@@ -136,6 +136,13 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
         _site(b, f"{joint}_jc", [0, 0, 0], size=0.0015, rgba=(1, 0, 0, 1))
         bodies.append(b)
         parent = b
+    if fp.dip_pip_coupling > 0:
+        orl = spec.add_tendon(name="orl")  # fixed tendon: q_DIP - ratio * q_PIP
+        orl.wrap_joint("dip", 1.0)
+        orl.wrap_joint("pip", -fp.dip_pip_ratio)
+        orl.stiffness = [fp.dip_pip_coupling, 0.0, 0.0]
+        r0 = math.radians(fp.rest_deg[2]) - fp.dip_pip_ratio * math.radians(fp.rest_deg[1])
+        orl.springlength = [r0, r0]
     return bodies
 
 

@@ -18,6 +18,9 @@ Sources used below
 * [HUME90] Hume et al. 1990, J Hand Surg 15A: active ROM of the index finger in daily tasks; anatomical
   ranges used here are the commonly quoted MCP -30..90 deg, PIP 0..110 deg, DIP -10..80 deg.
 * [SAVOX] Savox SH-0254 servo, seed 001 sec. 5.2.2: 3.9 kg cm at 6.0 V (0.3825 N m).
+* [PMC7775510] "Soft extra-muscular ... stiffness of the MCP joint" (PMC 7775510), Table 2: index MCP
+  stiffness of healthy subjects 0.03-0.05 N m/rad, of stroke survivors 0.08-0.64 N m/rad (MAS 1+ to 3),
+  i.e. hypertonia scales of 2-16.
 * [OWN] Our own choice, stated and justified where it is made (no published value for this device).
 """
 
@@ -77,21 +80,29 @@ class FingerParams:
     density: float = 1160.0
     #: Anatomical range of motion [deg], flexion positive [HUME90].
     rom_deg: tuple[tuple[float, float], ...] = ((-30.0, 90.0), (0.0, 110.0), (-10.0, 80.0))
-    #: Linear passive joint stiffness [N m/rad] (seed 000 adds a linear rotational stiffness at each joint;
-    #: it gives no value). [OWN]: chosen so that a 60 deg excursion from rest costs 0.1 / 0.05 / 0.03 N m at
-    #: MCP / PIP / DIP, i.e. 5-10 % of the flexor moment capacity, the share of passive moments reported
-    #: for the mid-range of motion.
-    stiffness: tuple[float, float, float] = (0.10, 0.05, 0.03)
-    #: Joint damping [N m s/rad] [OWN]: about critical for the segment inertias (~1e-5 kg m^2) and the
-    #: stiffness above, so passive motion does not ring.
-    damping: tuple[float, float, float] = (0.004, 0.002, 0.001)
+    #: Linear passive joint stiffness [N m/rad] (seed 000: a linear rotational stiffness at each joint, no
+    #: value given). MCP: healthy index MCP stiffness 0.03-0.05 N m/rad measured by a standard stiffness
+    #: device in [PMC7775510] (Table 2, subjects H1-H4, mean 0.041); PIP and DIP scaled down with segment
+    #: size [OWN].
+    stiffness: tuple[float, float, float] = (0.04, 0.03, 0.02)
+    #: Effective joint damping [N m s/rad] [OWN]: passive tissue plus the muscle-tendon viscosity that
+    #: co-contraction adds. Chosen so that the finger's passive time constant damping/stiffness is ~1 s and
+    #: feedback at the 100 Hz control rate stays stable (a sampled velocity loop needs Kd < damping and
+    #: Kp < 2 damping / dt); a value to fit against data.
+    damping: tuple[float, float, float] = (0.05, 0.03, 0.02)
     #: Rest (zero passive torque) posture [deg] [OWN]: the relaxed, slightly flexed hand; DIP = 2/3 PIP.
     rest_deg: tuple[float, float, float] = (30.0, 40.0, 26.7)
     #: Joint-limit reaction (seed 001 sec. 3.3: a non-linear reaction torque past each limit). Realised as
-    #: MuJoCo's soft limit constraint whose impedance rises from ``limit_solimp[0]`` to ``[1]`` over the
-    #: first ``limit_solimp[2]`` rad past the limit, so the reaction grows faster than linearly [OWN].
-    limit_timeconst_s: float = 0.02
-    limit_solimp: tuple[float, float, float] = (0.5, 0.99, 0.1)
+    #: MuJoCo's soft limit constraint with direct stiffness/damping ``limit_solref`` (= -K N m/rad,
+    #: -B N m s/rad) and an impedance that rises from ``limit_solimp[0]`` to ``[1]`` over the first
+    #: ``limit_solimp[2]`` rad past the limit, so the reaction grows faster than linearly [OWN]; the
+    #: resulting static torque-angle curve is measured in ``tests/test_model.py``.
+    limit_solref: tuple[float, float] = (-20.0, -0.2)
+    #: PIP-DIP coupling of the oblique retinacular ligament, the anatomy behind seed 000's DIP = 2/3 PIP (its
+    #: ref. [17]): a linear spring on (q_DIP - ratio q_PIP) [N m/rad] [OWN value]; 0 disables it.
+    dip_pip_ratio: float = 2.0 / 3.0
+    dip_pip_coupling: float = 0.05
+    limit_solimp: tuple[float, float, float] = (0.3, 0.99, 0.1)
 
     def __post_init__(self) -> None:
         check_choice("subject", self.subject, SUBJECTS)
@@ -105,7 +116,10 @@ class FingerParams:
         check_vector("stiffness", self.stiffness, 3, 0.0, 100.0)
         check_vector("damping", self.damping, 3, 0.0, 10.0)
         check_vector("rest_deg", self.rest_deg, 3, -90.0, 180.0)
-        check_positive("limit_timeconst_s", self.limit_timeconst_s)
+        check_range("dip_pip_ratio", self.dip_pip_ratio, 0.0, 2.0)
+        check_range("dip_pip_coupling", self.dip_pip_coupling, 0.0, 10.0)
+        if not (self.limit_solref[0] < 0 and self.limit_solref[1] <= 0):
+            raise ParameterError(f"limit_solref={self.limit_solref!r} must be (-stiffness, -damping) with stiffness > 0")
 
     @property
     def lengths(self) -> tuple[float, float, float]:
@@ -180,9 +194,10 @@ class MuscleDynamics:
     timeconst_s: tuple[float, float] = (0.01, 0.04)
     #: Max shortening velocity [optimal fibre lengths / s]: OpenSim's Thelen 2003 default, used by MoBL.
     vmax: float = 10.0
-    #: Passive force at 1.6 optimal lengths is ``0.75 * fpmax / 0.5``...; fpmax = 0.5 makes MuJoCo's
-    #: quadratic passive curve pass near Thelen 2003's exponential one (0.2 F0 at 1.3 L0, ~0.75 F0 at 1.6).
-    fpmax: float = 0.5
+    #: MuJoCo's passive force-length curve is quadratic from 1 to 1.3 L0 (with lmax = 1.6); fpmax = 0.25
+    #: makes it pass through Thelen 2003's exponential curve (used by MoBL-ARMS) over the strains this finger
+    #: reaches: 0.05 F0 at 1.2 L0 (Thelen 0.05) and 0.125 F0 at 1.3 L0 (Thelen 0.14).
+    fpmax: float = 0.25
     #: Normalised fibre length at the reference posture (FingerParams.rest_deg) [OWN]: 1 (optimal), since
     #: MuJoCo tendons are inextensible and the unmodelled forearm part of the path is unknown.
     lnorm_at_rest: float = 1.0

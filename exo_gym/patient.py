@@ -1,0 +1,92 @@
+"""Patient models: who drives the four finger muscles in device-control environments.
+
+``VoluntaryPatient`` tries to follow the same reference as the device: a joint-space PD with
+feed-forward of the reference acceleration and of its own passive and gravity torques,
+
+    tau* = M q''_ref + b q'_ref + k (q_ref - q_rest) + g(q) + Kp (q_ref - q) + Kd (q'_ref - q'),
+
+distributed over FDP, FDS, EDC, EIP by a static optimisation at the current state
+
+    min_u ||R diag(F_gain) u + R F_passive - tau*||^2 + lam ||u||^2,   0 <= u <= u_max = recovery,
+
+(R: muscle moment arms from MuJoCo, F_gain: F0 FL FV at the current fibre length and velocity), plus the
+involuntary stretch reflex of :class:`~exo_gym.impairment.Impairment`. With recovery 0 it produces no
+voluntary drive; with recovery 1 it tracks on its own. The patient knows its own body, not the device.
+
+Gains [OWN]: Kp = 1.5 N m/rad, Kd = 0.03 N m s/rad at every joint, a stiffness ~15x the passive joint
+stiffness (so unassisted tracking error is a few degrees) and damping that keeps the PD loop with the
+10-40 ms activation lag well damped (measured: overshoot < 10 % on the step task at recovery 1).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from exo_gym.impairment import Impairment
+from exo_gym.sim import Sim
+from exo_gym.static_opt import box_lsq
+from exo_gym.tasks import Reference
+
+
+class VoluntaryPatient:
+    """Residual voluntary control capped at u_max, plus the stretch reflex."""
+
+    def __init__(self, sim: Sim, impairment: Impairment, kp: float = 1.5, kd: float = 0.03, lam: float = 1e-4):
+        self.sim = sim
+        self.imp = impairment
+        self.kp = kp
+        self.kd = kd
+        self.lam = lam
+        m = sim.model
+        self._jnt = m.dof_jntid[sim.idx.dof_fin]
+        self._q_rest = sim.built.rest_qpos[sim.idx.qpos_fin]
+        self._L0 = sim.muscle_optimal_lengths()
+        self._M = np.zeros((m.nv, m.nv))
+
+    def excitation(self, ref: Reference) -> np.ndarray:
+        """Muscle excitations (FDP, FDS, EDC, EIP) in [0, 1] for the current state and reference."""
+        sim, m, d = self.sim, self.sim.model, self.sim.data
+        u = np.zeros(4)
+        umax = self.imp.u_max
+        if umax > 0.0:
+            q, qd = sim.joint_angles(), sim.joint_velocities()
+            dof = sim.idx.dof_fin
+            mujoco.mj_fullM(m, d, self._M)
+            inertia = self._M[np.ix_(dof, dof)]
+            k = m.jnt_stiffness[self._jnt]
+            b = m.dof_damping[dof]
+            # feed-forward from the reference (a sampled feedback on the measured velocity with gain b would
+            # destabilise the loop), feedback PD on the error
+            tau = (
+                inertia @ ref.qdd
+                + b * ref.qd
+                + k * (ref.q - self._q_rest)
+                + d.qfrc_bias[dof]
+                + self.kp * (ref.q - q)
+                + self.kd * (ref.qd - qd)
+            )
+            R = sim.moment_arms()[:4].T  # (3 joints, 4 muscles)
+            gain, bias = sim.muscle_force_map()
+            A = R * gain
+            rhs = tau - R @ bias
+            scale = float(np.mean(A * A)) + 1e-12
+            u = box_lsq(A, rhs, np.zeros(4), np.full(4, umax), lam=self.lam * scale)
+        u = u + self.imp.reflex(sim.muscle_velocities(), self._L0)
+        return np.clip(u, 0.0, 1.0)
+
+
+class PassivePatient:
+    """No voluntary drive at all (only the stretch reflex, if any)."""
+
+    def __init__(self, sim: Sim, impairment: Impairment):
+        self.sim = sim
+        self.imp = impairment
+        self._L0 = sim.muscle_optimal_lengths()
+
+    def excitation(self, ref: Reference) -> np.ndarray:
+        del ref
+        return np.clip(self.imp.reflex(self.sim.muscle_velocities(), self._L0), 0.0, 1.0)
+
+
+PATIENTS = {"voluntary": VoluntaryPatient, "passive": PassivePatient}

@@ -1,0 +1,190 @@
+"""Reference trajectories with analytic q, q', q'' for the three finger joints (MCP, PIP, DIP) [rad].
+
+* ``Sinusoid``  - seed 000 eq. 1: theta_j = o_j + k_j sin(omega t) for MCP and PIP, theta_DIP = 2/3
+  theta_PIP. Seed 000 writes no offset; a pure sine would hyperextend the PIP past 0 deg, so we add an
+  offset so the motion stays inside the range of motion (defaults: MCP 30 +/- 25 deg, PIP 40 +/- 35 deg,
+  DIP 26.7 +/- 23.3 deg, 0.5 Hz).
+* ``OpenClose`` - seed 001: the hand opens in 2.5 s (the device's job) then closes (the patient's job).
+  Seed 001's joint trajectories come from MoCap (its Fig. 7-8, not in the seed text), so we use
+  minimum-jerk profiles (Flash & Hogan 1985) between a closed and an open posture [OWN].
+* ``StepHold``  - a step from the start posture to a target at ``t_step``, held: for overshoot, rise and
+  settling time. q' = q'' = 0 except at the jump.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from exo_gym.errors import ParameterError, check_positive, check_range, check_vector
+
+
+@dataclass(frozen=True)
+class Reference:
+    """q, qd, qdd of the 3 finger joints at one or many times; arrays shaped (..., 3)."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+
+
+class Task:
+    """Base class: a named reference with a duration."""
+
+    name: str = "task"
+    duration_s: float = 1.0
+    is_step: bool = False
+
+    def reference(self, t: float | np.ndarray) -> Reference:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def initial_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Start on the reference: (q(0), q'(0))."""
+        r = self.reference(0.0)
+        return r.q, r.qd
+
+
+def _t(t) -> np.ndarray:
+    return np.asarray(t, dtype=float)[..., None]
+
+
+@dataclass(frozen=True)
+class Sinusoid(Task):
+    """Seed 000 eq. 1 with offsets; amplitudes and offsets in degrees, frequency in Hz."""
+
+    amplitude_deg: tuple[float, float] = (25.0, 35.0)
+    offset_deg: tuple[float, float] = (30.0, 40.0)
+    freq_hz: float = 0.5
+    duration_s: float = 4.0
+    dip_ratio: float = 2.0 / 3.0
+    name: str = "sinusoid"
+
+    def __post_init__(self) -> None:
+        check_vector("amplitude_deg", self.amplitude_deg, 2, 0.0, 90.0)
+        check_vector("offset_deg", self.offset_deg, 2, -30.0, 110.0)
+        check_range("freq_hz", self.freq_hz, 0.01, 5.0)
+        check_positive("duration_s", self.duration_s)
+        for j, (o, k, lo, hi) in enumerate(zip(self.offset_deg, self.amplitude_deg, (-30, 0), (90, 110))):
+            if o - k < lo or o + k > hi:
+                raise ParameterError(
+                    f"sinusoid {('MCP', 'PIP')[j]} offset+/-amplitude = {o - k:g}..{o + k:g} deg leaves the range of motion [{lo}, {hi}] deg"
+                )
+
+    def reference(self, t) -> Reference:
+        w = 2 * math.pi * self.freq_hz
+        tt = _t(t)
+        k = np.radians(np.array(self.amplitude_deg))
+        o = np.radians(np.array(self.offset_deg))
+        q2 = o + k * np.sin(w * tt)
+        qd2 = k * w * np.cos(w * tt)
+        qdd2 = -k * w * w * np.sin(w * tt)
+        r = self.dip_ratio
+        return Reference(
+            q=np.concatenate([q2, r * q2[..., 1:2]], axis=-1),
+            qd=np.concatenate([qd2, r * qd2[..., 1:2]], axis=-1),
+            qdd=np.concatenate([qdd2, r * qdd2[..., 1:2]], axis=-1),
+        )
+
+
+def _minjerk(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-jerk blend on s in [0, 1]: value, d/ds, d2/ds2."""
+    s = np.clip(s, 0.0, 1.0)
+    return (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4, 60 * s - 180 * s**2 + 120 * s**3)
+
+
+@dataclass(frozen=True)
+class OpenClose(Task):
+    """Closed -> open in ``open_s`` (seed 001: 2.5 s), hold, open -> closed in ``close_s``.
+
+    ``gesture`` = 'open_close' (both), 'open' or 'close'. Postures in degrees (MCP, PIP, DIP).
+    """
+
+    closed_deg: tuple[float, float, float] = (60.0, 80.0, 50.0)
+    open_deg: tuple[float, float, float] = (0.0, 5.0, 3.0)
+    open_s: float = 2.5
+    hold_s: float = 0.5
+    close_s: float = 2.5
+    gesture: str = "open_close"
+    name: str = "open_close"
+
+    def __post_init__(self) -> None:
+        check_vector("closed_deg", self.closed_deg, 3, -30.0, 110.0)
+        check_vector("open_deg", self.open_deg, 3, -30.0, 110.0)
+        check_positive("open_s", self.open_s)
+        check_positive("close_s", self.close_s)
+        check_range("hold_s", self.hold_s, 0.0, 60.0)
+        if self.gesture not in ("open_close", "open", "close"):
+            raise ParameterError(f"gesture={self.gesture!r} is unknown; valid values are 'open_close', 'open', 'close'")
+
+    @property
+    def duration_s(self) -> float:  # type: ignore[override]
+        if self.gesture == "open":
+            return self.open_s + self.hold_s
+        if self.gesture == "close":
+            return self.close_s + self.hold_s
+        return self.open_s + self.hold_s + self.close_s + self.hold_s
+
+    def reference(self, t) -> Reference:
+        tt = _t(t)
+        qc = np.radians(np.array(self.closed_deg))
+        qo = np.radians(np.array(self.open_deg))
+        if self.gesture == "close":
+            segs = [(0.0, self.close_s, qo, qc)]
+        elif self.gesture == "open":
+            segs = [(0.0, self.open_s, qc, qo)]
+        else:
+            t1 = self.open_s + self.hold_s
+            segs = [(0.0, self.open_s, qc, qo), (t1, self.close_s, qo, qc)]
+        q = np.broadcast_to(segs[0][2], tt.shape[:-1] + (3,)).copy()
+        qd = np.zeros_like(q)
+        qdd = np.zeros_like(q)
+        for t0, T, a, b in segs:
+            s = (tt - t0) / T
+            active = (tt >= t0)
+            v, dv, ddv = _minjerk(s)
+            inside = (s > 0) & (s < 1)
+            q = np.where(active, a + (b - a) * v, q)
+            qd = np.where(inside, (b - a) * dv / T, np.where(active, 0.0, qd))
+            qdd = np.where(inside, (b - a) * ddv / T**2, np.where(active, 0.0, qdd))
+        return Reference(q=q, qd=qd, qdd=qdd)
+
+
+@dataclass(frozen=True)
+class StepHold(Task):
+    """Hold ``start_deg`` until ``t_step``, then a step to ``target_deg`` held to the end."""
+
+    start_deg: tuple[float, float, float] = (20.0, 30.0, 20.0)
+    target_deg: tuple[float, float, float] = (45.0, 60.0, 40.0)
+    t_step: float = 0.5
+    duration_s: float = 3.0
+    name: str = "step_hold"
+    is_step: bool = True
+
+    def __post_init__(self) -> None:
+        check_vector("start_deg", self.start_deg, 3, -30.0, 110.0)
+        check_vector("target_deg", self.target_deg, 3, -30.0, 110.0)
+        check_range("t_step", self.t_step, 0.0, self.duration_s)
+        check_positive("duration_s", self.duration_s)
+
+    def reference(self, t) -> Reference:
+        tt = _t(t)
+        a = np.radians(np.array(self.start_deg))
+        b = np.radians(np.array(self.target_deg))
+        q = np.where(tt >= self.t_step, b, a) * np.ones(3)
+        z = np.zeros_like(q)
+        return Reference(q=q, qd=z, qdd=z.copy())
+
+
+TASKS = {"sinusoid": Sinusoid, "open_close": OpenClose, "step_hold": StepHold}
+
+
+def make_task(name: str, **kw) -> Task:
+    """Task by name with keyword overrides."""
+    if name not in TASKS:
+        raise ParameterError(f"task={name!r} is unknown; valid values are {', '.join(map(repr, TASKS))}")
+    try:
+        return TASKS[name](**kw)
+    except TypeError as e:
+        raise ParameterError(f"task {name!r}: {e}") from None
