@@ -31,6 +31,7 @@ from __future__ import annotations
 import copy
 import functools
 import math
+from time import perf_counter
 
 import gymnasium as gym
 import mujoco
@@ -42,9 +43,12 @@ from exo_gym.model.build import BuiltModel, build_model
 from exo_gym.model.params import EXOTENDONS, FINGERS, SUBJECTS, ExoParams, FingerParams, ModelParams, resolve_stiffness
 from exo_gym.patient import PATIENTS
 from exo_gym.sim import Sim
-from exo_gym.tasks import make_task
+from exo_gym.tasks import Reference, make_task
 
 CONTROL_MODES = ("device", "joint")
+_BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
+_BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 TRACK_SCALE_RAD = math.radians(10.0)
 JRF_SCALE_N = 10.0
 
@@ -128,13 +132,27 @@ class ExoFingerEnv(gym.Env):
         self._renderer = None
         n_act = 3 if control == "device" else 7
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
+        self._act_shape = (n_act,)
         self.obs_size = 3 * 6 + 3 * len(self.preview_s) + 3 + 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_size,), dtype=np.float32)
-        self._obs = np.zeros(self.obs_size, dtype=np.float64)
+        self._obs = np.zeros(self.obs_size, dtype=np.float32)
+        self._neg_tmax = -self.max_tension_n
+        i = self.sim.idx
+        nq = self.sim.model.nq
+        self._state_idx = np.concatenate([i.qpos_fin, i.qpos_exo, nq + i.dof_fin, nq + i.dof_exo])
+        self._act_exo = i.act_exo
+        self._nq = nq
+        self._state_buf = np.zeros(nq + self.sim.model.nv)
         self._u = np.zeros(self.sim.model.nu)
         self._steps = 0
         self._n_steps = int(round(self.task.duration_s / control_dt))
+        for i, p in enumerate(self.preview_s):
+            if abs(round(p / control_dt) * control_dt - p) > 1e-9:
+                raise ParameterError(f"preview_s[{i}]={p!r} must be a multiple of control_dt={control_dt!r}")
+        self._precompute_reference()
+        self._warn0 = 0
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
+        self.physics_time_s = 0.0  # wall time spent in mj_step
 
     # ---------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -149,7 +167,30 @@ class ExoFingerEnv(gym.Env):
         self._steps = 0
         self._u[:] = 0.0
         self.sim.set_excitations(self._u)
+        self._warn0 = self._warnings()
         return self._observation(), {"recovery": imp.recovery, "time": 0.0}
+
+    def _precompute_reference(self) -> None:
+        """Reference q, q', q'' on the control grid, long enough for the preview past the last step, and the
+        observation's reference block (q_ref, qd_ref, previews) per step."""
+        dt = self.control_dt
+        self._preview_k = np.array([int(round(p / dt)) for p in self.preview_s], dtype=int)
+        n = self._n_steps + 1 + (int(self._preview_k.max()) if len(self._preview_k) else 0)
+        ref = self.task.reference(np.arange(n) * dt)
+        self.ref_q, self.ref_qd, self.ref_qdd = ref.q, ref.qd, ref.qdd
+        k = np.arange(self._n_steps + 1)
+        blocks = [ref.q[k], ref.qd[k]] + [ref.q[k + p] for p in self._preview_k]
+        self._ref_block = np.concatenate(blocks, axis=1).astype(np.float32)
+        self._n_ref_end = 12 + self._ref_block.shape[1]
+
+    def current_reference(self) -> Reference:
+        """The reference at the current control step (q, q', q'' in rad, rad/s, rad/s^2)."""
+        k = self._steps
+        return Reference(self.ref_q[k], self.ref_qd[k], self.ref_qdd[k])
+
+    def _warnings(self) -> int:
+        w = self.sim.data.warning
+        return int(w[_BADQPOS].number + w[_BADQVEL].number + w[_BADQACC].number)
 
     def set_recovery(self, recovery: float) -> None:
         """Change the recovery level (takes effect immediately; use between episodes)."""
@@ -160,82 +201,84 @@ class ExoFingerEnv(gym.Env):
         self.patient.imp = self.impairment
 
     def _check_action(self, action) -> np.ndarray:
-        a = np.asarray(action, dtype=np.float64)
-        n = self.action_space.shape[0]
-        if a.shape != (n,):
-            raise ParameterError(f"action has shape {a.shape}; expected ({n},) with values in [-1, 1]")
-        if not np.all(np.isfinite(a)):
-            raise ParameterError(f"action={a.tolist()!r} contains non-finite values; valid range is [-1, 1]")
-        return np.clip(a, -1.0, 1.0)
+        a = np.asarray(action)
+        if a.shape != self._act_shape:
+            raise ParameterError(f"action has shape {a.shape}; expected {self._act_shape} with values in [-1, 1]")
+        vals = a.tolist()
+        lo, hi = min(vals), max(vals)
+        if not (lo >= -1.0 and hi <= 1.0) or lo != lo or hi != hi:  # NaN compares false
+            if not np.all(np.isfinite(a)):
+                raise ParameterError(f"action={a.tolist()!r} contains non-finite values; valid range is [-1, 1]")
+            a = np.clip(a, -1.0, 1.0)  # out-of-range but finite: saturate like the actuator would
+        return a
 
     def step(self, action):
         a = self._check_action(action)
         sim = self.sim
         u = self._u
-        t = sim.data.time
         if self.control == "device":
-            u[4:] = 0.5 * (a + 1.0)
-            import time as _time
-
-            t0 = _time.perf_counter()
-            u[:4] = self.patient.excitation(self.task.reference(t))
-            self.patient_time_s += _time.perf_counter() - t0
+            u[4:] = a
+            u[4:] += 1.0
+            u[4:] *= 0.5
+            t0 = perf_counter()
+            u[:4] = self.patient.excitation(self.current_reference())
+            self.patient_time_s += perf_counter() - t0
         else:
             umax = self.impairment.u_max
             reflex = self.impairment.reflex(sim.muscle_velocities(), self.patient._L0)
             u[:4] = np.clip(umax * 0.5 * (a[:4] + 1.0) + reflex, 0.0, 1.0)
             u[4:] = 0.5 * (a[4:] + 1.0)
-        sim.set_excitations(u)
-        qpos, qvel, act = sim.data.qpos.copy(), sim.data.qvel.copy(), sim.data.act.copy()
+        sim.data.ctrl[:] = u
+        t0 = perf_counter()
         sim.step(self.n_substeps)
+        self.physics_time_s += perf_counter() - t0
         self._steps += 1
-        unstable = not sim.is_finite()
-        if unstable:  # restore the last finite state so the observation stays finite
-            sim.data.qpos[:], sim.data.qvel[:], sim.data.act[:] = qpos, qvel, act
-            mujoco.mj_forward(sim.model, sim.data)
+        # MuJoCo resets the state itself (time back to 0) on NaN/huge values and counts a warning: the
+        # episode ends there
+        unstable = abs(sim.data.time - self._steps * self.control_dt) > 0.5 * self.control_dt
+        if unstable:
+            self._warn0 = self._warnings()
         obs = self._observation()
         reward, info = self._reward(u)
         info["unstable"] = unstable
         truncated = unstable or self._steps >= self._n_steps
-        if self.render_mode == "rgb_array":
-            pass
         return obs, reward, False, truncated, info
 
     def _observation(self) -> np.ndarray:
         sim, o = self.sim, self._obs
         d = sim.data
-        t = d.time
-        i = sim.idx
-        o[0:3] = d.qpos[i.qpos_fin]
-        o[3:6] = d.qvel[i.dof_fin]
-        o[6:9] = d.qpos[i.qpos_exo]
-        o[9:12] = d.qvel[i.dof_exo]
-        times = np.array((t,) + tuple(t + p for p in self.preview_s))
-        ref = self.task.reference(times)
-        o[12:15] = ref.q[0]
-        o[15:18] = ref.qd[0]
-        n = 18 + 3 * len(self.preview_s)
-        o[18:n] = ref.q[1:].ravel()
-        o[n : n + 3] = -d.actuator_force[i.act_exo] / self.max_tension_n
-        o[n + 3] = self.impairment.recovery
-        return o.astype(np.float32)
+        sb = self._state_buf
+        sb[: self._nq] = d.qpos
+        sb[self._nq :] = d.qvel
+        o[0:12] = sb[self._state_idx]
+        o[12 : self._n_ref_end] = self._ref_block[self._steps]
+        o[self._n_ref_end : self._n_ref_end + 3] = d.actuator_force[self._act_exo] / self._neg_tmax
+        o[-1] = self.impairment.recovery
+        return o.copy()
 
     def _reward(self, u: np.ndarray) -> tuple[float, dict]:
+        # scalar arithmetic on Python floats: cheaper than numpy for 3-9 numbers
         o = self._obs
-        err = o[0:3] - o[12:15]
-        jrf = np.linalg.norm(self.sim.joint_reaction_forces(), axis=1)
-        used = u[4:] if self.control == "device" else u
+        q, qr = o[0:3].tolist(), o[12:15].tolist()
+        e2 = ((q[0] - qr[0]) ** 2 + (q[1] - qr[1]) ** 2 + (q[2] - qr[2]) ** 2) / 3.0
+        f = self.sim.data.sensordata[self.sim._jrf_slice].tolist()
+        jrf_mean = (
+            math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+            + math.sqrt(f[3] * f[3] + f[4] * f[4] + f[5] * f[5])
+            + math.sqrt(f[6] * f[6] + f[7] * f[7] + f[8] * f[8])
+        ) / 3.0
+        used = (u[4:] if self.control == "device" else u).tolist()
         w_track, w_eff, w_jrf = self.w
-        r_track = -w_track * float(np.mean(err * err)) / TRACK_SCALE_RAD**2
-        r_eff = -w_eff * float(np.mean(used * used))
-        r_jrf = -w_jrf * float(np.mean(jrf)) / JRF_SCALE_N
+        r_track = -w_track * e2 / TRACK_SCALE_RAD**2
+        r_eff = -w_eff * sum(x * x for x in used) / len(used)
+        r_jrf = -w_jrf * jrf_mean / JRF_SCALE_N
         info = {
-            "time": float(self.sim.data.time),
+            "time": self._steps * self.control_dt,
             "reward_tracking": r_track,
             "reward_effort": r_eff,
             "reward_jrf": r_jrf,
-            "tracking_error_deg": float(np.degrees(np.sqrt(np.mean(err * err)))),
-            "jrf_mean_n": float(np.mean(jrf)),
+            "tracking_error_deg": math.degrees(math.sqrt(e2)),
+            "jrf_mean_n": jrf_mean,
             "recovery": self.impairment.recovery,
         }
         return r_track + r_eff + r_jrf, info

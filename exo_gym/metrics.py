@@ -415,3 +415,21 @@ def effort(excitation: np.ndarray, dt: float) -> float:
     duration = ea.shape[0] * dtv
     integral = float(np.sum(np.sum(ea**2, axis=1)) * dtv)
     return integral / duration
+
+
+def tracking_overshoot_pct(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
+    """Overshoot of a tracking task [%], per joint.
+
+    The largest excursion of ``q`` beyond the range spanned by the reference (above its maximum or below
+    its minimum), as a percentage of that range; 0 when the joint never leaves it. For a step reference
+    this reduces to the usual overshoot of a step from min to max. q, q_ref: (T, J) rad -> (J,) %.
+    Joints whose reference range is zero get nan.
+    """
+    q, q_ref = _check_pair_2d(q, q_ref)
+    lo, hi = q_ref.min(axis=0), q_ref.max(axis=0)
+    span = hi - lo
+    above = np.maximum(q.max(axis=0) - hi, 0.0)
+    below = np.maximum(lo - q.min(axis=0), 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = 100.0 * np.maximum(above, below) / span
+    return np.where(span > 0, out, np.nan)

@@ -25,7 +25,7 @@ import numpy as np
 
 from exo_gym.impairment import Impairment
 from exo_gym.sim import Sim
-from exo_gym.static_opt import box_lsq
+from exo_gym.static_opt import WarmBoxLsq
 from exo_gym.tasks import Reference
 
 
@@ -43,6 +43,8 @@ class VoluntaryPatient:
         self._q_rest = sim.built.rest_qpos[sim.idx.qpos_fin]
         self._L0 = sim.muscle_optimal_lengths()
         self._M = np.zeros((m.nv, m.nv))
+        self._lsq = WarmBoxLsq()
+        self._zeros4 = np.zeros(4)
 
     def excitation(self, ref: Reference) -> np.ndarray:
         """Muscle excitations (FDP, FDS, EDC, EIP) in [0, 1] for the current state and reference."""
@@ -71,7 +73,7 @@ class VoluntaryPatient:
             A = R * gain
             rhs = tau - R @ bias
             scale = float(np.mean(A * A)) + 1e-12
-            u = box_lsq(A, rhs, np.zeros(4), np.full(4, umax), lam=self.lam * scale)
+            u = self._lsq(A, rhs, self._zeros4, np.full(4, umax), lam=self.lam * scale)
         u = u + self.imp.reflex(sim.muscle_velocities(), self._L0)
         return np.clip(u, 0.0, 1.0)
 

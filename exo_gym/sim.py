@@ -76,6 +76,9 @@ class Sim:
             + [-m.actuator_gainprm[i, 0] for i in self.idx.act_exo]
         )
         self._init_jrf_tables()
+        a0 = int(self.idx.jrf_sensor_adr[0])
+        assert np.all(self.idx.jrf_sensor_adr == a0 + 3 * np.arange(3)), "JRF sensors must be contiguous"
+        self._jrf_slice = slice(a0, a0 + 9)
         self.nominal = {
             "jnt_stiffness": m.jnt_stiffness.copy(),
             "actuator_gainprm": m.actuator_gainprm.copy(),
@@ -245,6 +248,11 @@ class Sim:
         f_local = d.sensordata[self.idx.jrf_sensor_adr[:, None] + np.arange(3)]
         R = d.site_xmat[self.idx.jc_site].reshape(3, 3, 3)
         return np.einsum("kij,kj->ki", R, f_local)
+
+    def joint_reaction_magnitudes(self) -> np.ndarray:
+        """|F| of the three joint reaction forces [N] (frame-independent, cheap)."""
+        f = self.data.sensordata[self._jrf_slice].reshape(3, 3)
+        return np.sqrt((f * f).sum(axis=1))
 
     # ------------------------------------------------------------------ impairment (the one place that edits
     # a compiled model, once per episode)

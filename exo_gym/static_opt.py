@@ -23,9 +23,15 @@ def box_lsq(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: f
 
 def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_iter: int = 50) -> np.ndarray:
     """Solve min 1/2 x'Hx - g'x s.t. lo <= x <= hi for a symmetric positive (semi)definite H."""
-    n = g.shape[0]
-    x = np.clip(np.zeros(n), lo, hi)
-    free = np.ones(n, dtype=bool)
+    # start from the clipped unconstrained solution (feasible); its clipped entries form the first active set
+    try:
+        x = np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        x = np.linalg.lstsq(H, g, rcond=None)[0]
+    if np.all(x >= lo) and np.all(x <= hi):
+        return x
+    x = np.minimum(np.maximum(x, lo), hi)
+    free = (x > lo) & (x < hi)
     fixed_val = x.copy()
     for _ in range(max_iter):
         # solve on the free set with the others fixed at their bounds
@@ -64,3 +70,37 @@ def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_ite
         k = int(np.argmax(score))
         free[k] = True
     return np.clip(x, lo, hi)
+
+
+class WarmBoxLsq:
+    """``box_lsq`` that first tries the previous call's active set (one linear solve when it still holds,
+    as it does between consecutive control steps), falling back to the full active-set method."""
+
+    def __init__(self) -> None:
+        self._state: np.ndarray | None = None  # -1 at lower bound, +1 at upper, 0 free
+
+    def __call__(self, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, lam: float = 0.0) -> np.ndarray:
+        H = A.T @ A
+        n = H.shape[0]
+        H.flat[:: n + 1] += lam
+        g = A.T @ b
+        st = self._state
+        if st is not None and st.shape[0] == n:
+            free = st == 0
+            x = np.where(st < 0, lo, hi)
+            if free.any():
+                Hf = H[free][:, free]
+                x[free] = np.linalg.solve(Hf, g[free] - H[free][:, ~free] @ x[~free])
+            grad = H @ x - g
+            if (
+                np.all(x[free] >= lo[free]) and np.all(x[free] <= hi[free])
+                and np.all(grad[st < 0] >= -1e-12) and np.all(grad[st > 0] <= 1e-12)
+            ):
+                return x
+        x = box_qp(H, g, lo, hi)
+        st = np.zeros(n, dtype=np.int8)
+        st[x <= lo + 1e-12] = -1
+        st[x >= hi - 1e-12] = 1
+        st[(st != 0) & (lo == hi)] = -1
+        self._state = st
+        return x

@@ -112,12 +112,11 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
         lo, hi = fp.rom_deg[i]
         j.range = [math.radians(lo), math.radians(hi)]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-        j.solref_limit = list(fp.limit_solref)
         j.solimp_limit = [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
         j.stiffness = [fp.stiffness[i], 0.0, 0.0]  # MuJoCo 4: polynomial coefficients (linear only)
         j.springref = math.radians(fp.rest_deg[i])
         j.damping = [fp.damping[i], 0.0, 0.0]
-        j.armature = 1e-7
+        j.armature = fp.armature
         g = b.add_geom(name=f"{seg}_bone", type=mujoco.mjtGeom.mjGEOM_CAPSULE)
         g.fromto = [0.0, 0, 0, lengths[i], 0, 0]
         g.size = [radii[i], 0, 0]
@@ -209,7 +208,7 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         j.range = [-math.radians(30), math.radians(30)]  # mechanical stops of the pivot [OWN]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
         j.damping = [exo.pivot_damping, 0.0, 0.0]
-        j.armature = 1e-7
+        j.armature = fp.armature
         top = R[i] + exo.standoff_m
         lk = 0.9 * L[i]
         bar = b.add_geom(name=f"exo_{seg}_link", type=mujoco.mjtGeom.mjGEOM_CAPSULE)
@@ -353,6 +352,13 @@ def build_model(p: ModelParams | None = None) -> BuiltModel:
     spec, _ = _base_spec(p)
     m1 = spec.compile()
     ext = _tendon_length_extremes(m1, p, MUSCLES)
+    # joint-limit stiffness/damping in torque units: MuJoCo's direct solref is an acceleration gain, so
+    # scale by the joint's inverse inertia (dof_invweight0)
+    fp = p.finger
+    for jn in JOINTS + (EXO_JOINTS if p.exo is not None else ()):
+        iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(jn).id]])
+        spec.joint(jn).solref_limit = [-fp.limit_stiffness * iw, -fp.limit_damping * iw]
+        spec.joint(jn).solimp_limit = [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
     # spring rest lengths at the rest posture
     if p.exo is not None:
         d1 = mujoco.MjData(m1)

@@ -93,11 +93,18 @@ class FingerParams:
     #: Rest (zero passive torque) posture [deg] [OWN]: the relaxed, slightly flexed hand; DIP = 2/3 PIP.
     rest_deg: tuple[float, float, float] = (30.0, 40.0, 26.7)
     #: Joint-limit reaction (seed 001 sec. 3.3: a non-linear reaction torque past each limit). Realised as
-    #: MuJoCo's soft limit constraint with direct stiffness/damping ``limit_solref`` (= -K N m/rad,
-    #: -B N m s/rad) and an impedance that rises from ``limit_solimp[0]`` to ``[1]`` over the first
-    #: ``limit_solimp[2]`` rad past the limit, so the reaction grows faster than linearly [OWN]; the
-    #: resulting static torque-angle curve is measured in ``tests/test_model.py``.
-    limit_solref: tuple[float, float] = (-20.0, -0.2)
+    #: MuJoCo's soft limit constraint: ``limit_stiffness`` K [N m/rad] and ``limit_damping`` B [N m s/rad]
+    #: (converted to MuJoCo's acceleration units with the joint's inverse inertia at build time) and an
+    #: impedance rising from ``limit_solimp[0]`` to ``[1]`` over the first ``limit_solimp[2]`` rad past the
+    #: limit, so the reaction grows faster than linearly [OWN]; the static torque-angle curve is measured in
+    #: ``tests/test_model.py`` (a few degrees of penetration for 0.1-1 N m).
+    limit_stiffness: float = 5.0
+    limit_damping: float = 0.05
+    #: Joint armature [kg m^2] [OWN]: a numerical regulariser. The segments' own inertias (1e-6..1e-5 kg m^2)
+    #: make stiff limits unstable at a 1 ms step (MuJoCo limits act through the joint's inverse inertia);
+    #: 2e-5 kg m^2 keeps them stable while the inertial time constant armature / damping (< 1 ms) stays far
+    #: below the 10 ms control period, so the controlled motion is unchanged.
+    armature: float = 2e-5
     #: PIP-DIP coupling of the oblique retinacular ligament, the anatomy behind seed 000's DIP = 2/3 PIP (its
     #: ref. [17]): a linear spring on (q_DIP - ratio q_PIP) [N m/rad] [OWN value]; 0 disables it.
     dip_pip_ratio: float = 2.0 / 3.0
@@ -118,8 +125,9 @@ class FingerParams:
         check_vector("rest_deg", self.rest_deg, 3, -90.0, 180.0)
         check_range("dip_pip_ratio", self.dip_pip_ratio, 0.0, 2.0)
         check_range("dip_pip_coupling", self.dip_pip_coupling, 0.0, 10.0)
-        if not (self.limit_solref[0] < 0 and self.limit_solref[1] <= 0):
-            raise ParameterError(f"limit_solref={self.limit_solref!r} must be (-stiffness, -damping) with stiffness > 0")
+        check_positive("limit_stiffness", self.limit_stiffness)
+        check_positive("limit_damping", self.limit_damping, allow_zero=True)
+        check_range("armature", self.armature, 0.0, 1e-2)
 
     @property
     def lengths(self) -> tuple[float, float, float]:

@@ -1,0 +1,3 @@
+from exo_gym.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""``exo-gym bench``: environment speed against raw ``mj_step`` of the same model, side by side.
+
+Three timings over the same number of control steps, in one process:
+
+* ``raw``: ``mj_step(model, data, nstep=substeps)`` in a bare loop on an identical model copy;
+* ``env``: ``env.step(action)`` of ``exo_gym/Sinusoid-v0`` with a fixed action; inside it we time the
+  physics call and the patient model separately, so that
+  ``overhead = (env - physics - patient) / physics`` is everything else in ``step`` (observation,
+  reward, joint reaction forces, validation) relative to physics.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import time
+
+import mujoco
+import numpy as np
+
+
+def bench_env(steps: int = 2000, repeats: int = 3) -> dict:
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5).unwrapped
+    env.reset(seed=0)
+    nsub = env.n_substeps
+    action = np.zeros(3, dtype=np.float32)
+    # raw physics on a copy of the same model, same controls, same substeps
+    m = env.sim.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = env.sim.data.qpos
+    d.ctrl[:] = 0.3
+    best = {"raw": np.inf, "env": np.inf, "physics": np.inf, "patient": np.inf}
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            mujoco.mj_step(m, d, nstep=nsub)
+        raw = time.perf_counter() - t0
+        env.reset(seed=0)
+        env.physics_time_s = 0.0
+        env.patient_time_s = 0.0
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            _, _, _, trunc, _ = env.step(action)
+            if trunc:
+                env._steps = 0  # keep stepping past the task end for timing (no reset cost in the loop)
+        tot = time.perf_counter() - t0
+        best["raw"] = min(best["raw"], raw)
+        if tot < best["env"]:
+            best.update(env=tot, physics=env.physics_time_s, patient=env.patient_time_s)
+    us = {k: v / steps * 1e6 for k, v in best.items()}
+    other = us["env"] - us["physics"] - us["patient"]
+    return {
+        "control_steps": steps,
+        "substeps": nsub,
+        "raw_mj_step_us_per_control_step": us["raw"],
+        "env_step_us": us["env"],
+        "env_physics_us": us["physics"],
+        "patient_model_us": us["patient"],
+        "env_overhead_us": other,
+        "env_overhead_ratio_vs_physics": other / us["physics"],
+        "env_overhead_ratio_vs_raw": other / us["raw"],
+        "env_steps_per_s": 1e6 / us["env"],
+        "env_steps_per_s_without_patient": 1e6 / (us["env"] - us["patient"]),
+        "raw_control_steps_per_s": 1e6 / us["raw"],
+        "realtime_factor_env": env.control_dt / (us["env"] * 1e-6),
+    }
+
+
+def run_bench(steps: int = 2000) -> dict:
+    report = {
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "mujoco": mujoco.__version__, "cpus": __import__("os").cpu_count()},
+        "env": bench_env(steps=steps),
+    }
+    return report
+
+
+def format_report(rep: dict) -> str:
+    e = rep["env"]
+    lines = [
+        f"machine: {rep['machine']}",
+        f"exo_gym/Sinusoid-v0, {e['control_steps']} control steps x {e['substeps']} physics substeps (best of 3)",
+        f"  raw mj_step loop         {e['raw_mj_step_us_per_control_step']:8.1f} us / control step  ({e['raw_control_steps_per_s']:.0f} steps/s)",
+        f"  env.step total           {e['env_step_us']:8.1f} us                  ({e['env_steps_per_s']:.0f} steps/s, {e['realtime_factor_env']:.0f}x real time)",
+        f"    physics inside step    {e['env_physics_us']:8.1f} us",
+        f"    patient model          {e['patient_model_us']:8.1f} us  (reported on its own)",
+        f"    everything else        {e['env_overhead_us']:8.1f} us  -> overhead {100 * e['env_overhead_ratio_vs_physics']:.1f} % of physics"
+        f" ({100 * e['env_overhead_ratio_vs_raw']:.1f} % of the raw loop)",
+    ]
+    return "\n".join(lines)
+
+
+def main_json(steps: int = 2000) -> str:
+    return json.dumps(run_bench(steps), indent=2)

@@ -1,0 +1,126 @@
+"""The ``exo-gym`` command (also ``python -m exo_gym``).
+
+Bad input prints one line ``exo-gym: error: ...`` and exits with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        sys.stderr.write(f"exo-gym: error: {message}\n")
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="exo-gym", description="Virtual-control testbed for rehabilitation exoskeletons (MuJoCo + Gymnasium).")
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+
+    sub.add_parser("envs", help="list the registered environments and their keyword arguments")
+
+    e = sub.add_parser("evaluate", help="controllers x recovery levels -> table, metrics.csv, actuators.csv")
+    e.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
+    e.add_argument("--controller", action="append", help="controller (repeatable): pid, none (default: pid and none)")
+    e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
+    e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
+    e.add_argument("--subject", default=None, help="TH1 or TH2")
+    e.add_argument("--finger", default=None, help="index, middle, ring, little")
+    e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
+    e.add_argument("--no-progress", action="store_true")
+
+    b = sub.add_parser("bench", help="environment speed against raw mj_step")
+    b.add_argument("--steps", type=int, default=2000)
+    b.add_argument("--json", action="store_true", help="print the report as JSON")
+    return p
+
+
+def _env_kwargs(args) -> dict:
+    kw: dict = {}
+    if args.stiffness is not None:
+        s = args.stiffness
+        if "," in s:
+            try:
+                kw["stiffness"] = tuple(float(x) for x in s.split(","))
+            except ValueError:
+                from exo_gym.errors import ParameterError
+
+                raise ParameterError(f"stiffness={s!r} must be 'high', 'low' or four numbers k1,k2,k3,k4 in N/m") from None
+        else:
+            kw["stiffness"] = s
+    if args.subject is not None:
+        kw["subject"] = args.subject
+    if args.finger is not None:
+        kw["finger"] = args.finger
+    return kw
+
+
+def cmd_envs() -> int:
+    from exo_gym.registry import DESCRIPTIONS, ENV_SPECS, env_kwargs
+
+    print("Registered environments (gymnasium.make(id, **kwargs) after `import exo_gym`):")
+    for env_id, spec in ENV_SPECS.items():
+        print(f"  {env_id:<28} {DESCRIPTIONS[env_id]}  [{', '.join(f'{k}={v!r}' for k, v in spec.items())}]")
+    print("\nKeyword arguments (defaults):")
+    for k, v in env_kwargs().items():
+        print(f"  {k} = {v!r}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
+
+    controllers = tuple(args.controller or ("pid", "none"))
+    recoveries = tuple(args.recovery or (0.0, 0.15, 0.5, 0.85))
+    res = evaluate(
+        env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
+        out=args.out, env_kwargs=_env_kwargs(args), progress=not args.no_progress,
+    )
+    print(format_table(res.metrics))
+    print()
+    print(format_actuators(res.actuators))
+    out = Path(args.out)
+    print(f"\nwrote {out / 'metrics.csv'} and {out / 'actuators.csv'}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from exo_gym.bench import format_report, run_bench
+
+    rep = run_bench(steps=args.steps)
+    if args.json:
+        import json
+
+        print(json.dumps(rep, indent=2))
+    else:
+        print(format_report(rep))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    from exo_gym.errors import ParameterError
+
+    try:
+        if args.cmd == "envs":
+            return cmd_envs()
+        if args.cmd == "evaluate":
+            return cmd_evaluate(args)
+        if args.cmd == "bench":
+            return cmd_bench(args)
+    except ParameterError as e:
+        sys.stderr.write(f"exo-gym: error: {e}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write("exo-gym: interrupted (finished cells are already written)\n")
+        return 130
+    return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,51 @@
+"""The Controller protocol and the controller registry.
+
+A controller is reset with the (unwrapped) environment it will drive and is then asked, once per
+control step, for an action in the env's action space. Model-based controllers read the state through
+``env.sim`` (named accessors) and the reference through ``env.task``; learned controllers use ``obs``.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from exo_gym.errors import ParameterError
+
+
+@runtime_checkable
+class Controller(Protocol):
+    name: str
+
+    def reset(self, env) -> None: ...
+
+    def act(self, obs: np.ndarray, env) -> np.ndarray: ...
+
+
+class ZeroController:
+    """Commands zero tension on every device actuator (action -1): the passive device."""
+
+    name = "none"
+
+    def reset(self, env) -> None:
+        self._n = env.action_space.shape[0]
+
+    def act(self, obs, env) -> np.ndarray:
+        return -np.ones(self._n, dtype=np.float32)
+
+
+def _pid(**kw):
+    from exo_gym.controllers.pid import PIDController
+
+    return PIDController(**kw)
+
+
+CONTROLLERS = {"pid": _pid, "none": lambda **kw: ZeroController(**kw)}
+
+
+def make_controller(spec: str, **kw) -> Controller:
+    """A controller by name (``pid``, ``none``) or a path to a trained agent (later issues)."""
+    if spec in CONTROLLERS:
+        return CONTROLLERS[spec](**kw)
+    raise ParameterError(f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}")

@@ -1,0 +1,67 @@
+"""PID on the finger joints, with the joint-torque demand allocated to the antagonistic exotendons.
+
+    tau = Kp e + Ki int(e) + Kd (q'_ref - q'),        e = q_ref - q        (per joint, N m)
+    T   = argmin ||R_exo T - tau||^2 + lam ||T||^2,  0 <= T <= T_max        (TFD, TFP, TE, N)
+
+R_exo are the exotendons' moment arms about the finger joints from MuJoCo at the current state (TFD and
+TFP flex, TE extends), so tensions stay non-negative: flexion demand goes to TFD/TFP, extension to TE.
+The command is the excitation T / T_max. In joint-control environments the same allocation runs over all
+seven actuators (muscles capped at u_max).
+
+Gains [measured, ``exo-gym evaluate`` on the sinusoid at recovery 0]: Kp = 2.0 N m/rad, Ki = 4.0 N m/(rad s),
+Kd = 0.01 N m s/rad at every joint. With the finger's damping b = 0.05 / 0.03 / 0.02 N m s/rad and a
+10 ms control period a sampled loop stays stable only for Kd < b and Kp < 2 b / dt (2 N m/rad at the DIP),
+which caps Kp; Ki removes the steady error against the springs and passive stiffness within ~0.5 s
+(Ki/Kp = 2 1/s); anti-windup clamps the integral to +/-0.1 N m.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from exo_gym.static_opt import WarmBoxLsq
+
+
+class PIDController:
+    name = "pid"
+
+    def __init__(self, kp: float = 2.0, ki: float = 4.0, kd: float = 0.01, i_limit: float = 0.1, lam: float = 1e-6):
+        self.kp, self.ki, self.kd = kp, ki, kd
+        self.i_limit = i_limit
+        self.lam = lam
+        self._integral = np.zeros(3)
+        self._lsq = WarmBoxLsq()
+
+    def reset(self, env) -> None:
+        self.env = env
+        self._integral[:] = 0.0
+        self._dt = env.control_dt
+        self._tmax = env.sim.max_force_n
+
+    def torque_demand(self, env) -> np.ndarray:
+        sim = env.sim
+        ref = env.current_reference()
+        e = ref.q - sim.joint_angles()
+        self._integral = np.clip(self._integral + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12))
+        return self.kp * e + self.ki * self._integral + self.kd * (ref.qd - sim.joint_velocities())
+
+    def act(self, obs, env) -> np.ndarray:
+        del obs
+        tau = self.torque_demand(env)
+        R = env.sim.moment_arms().T  # (3 joints, n_act) [m]
+        tmax = self._tmax
+        if env.control == "device":
+            A = R[:, 4:] * tmax[4:]
+            u = self._lsq(A, tau, np.zeros(3), np.ones(3), lam=self.lam)
+            return (2.0 * u - 1.0).astype(np.float32)
+        umax = env.u_max
+        # muscles: tension per unit excitation ~ F0 (isometric, optimal length)
+        A = R * tmax
+        hi = np.concatenate([np.full(4, umax), np.ones(3)])
+        u = self._lsq(A, tau, np.zeros(7), hi, lam=self.lam)
+        a = 2.0 * u - 1.0
+        if umax > 0:
+            a[:4] = 2.0 * u[:4] / umax - 1.0
+        else:
+            a[:4] = -1.0
+        return np.clip(a, -1, 1).astype(np.float32)

@@ -1,0 +1,180 @@
+"""``exo-gym evaluate``: controllers x recovery levels under one protocol -> metrics.csv, actuators.csv.
+
+Each (controller, recovery) cell runs ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``); the
+rows are the means over episodes. Rows are appended and flushed as each cell finishes, so an interrupted
+run keeps every finished cell.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from exo_gym import metrics as M
+from exo_gym.controllers import make_controller
+from exo_gym.errors import ParameterError, check_range
+from exo_gym.model.params import ACTUATORS, JOINTS
+from exo_gym.rollout import Rollout, rollout
+
+METRIC_COLUMNS = (
+    "controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "steady_state_error_deg",
+    "rise_time_s", "settling_time_s", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg", "episodes", "unstable",
+)
+ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
+
+
+def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
+    """Per-joint metrics of one rollout (arrays of length 3)."""
+    out = {
+        "rmse_deg": M.rmse_deg(ro.q, ro.q_ref),
+        "max_error_deg": M.max_error_deg(ro.q, ro.q_ref),
+        "steady_state_error_deg": M.steady_state_error_deg(ro.t, ro.q, ro.q_ref, window_s=0.5),
+        "jrf_peak_n": M.force_peak_n(ro.jrf),
+        "jrf_rms_n": M.force_rms_n(ro.jrf),
+        "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))),
+    }
+    if ro.is_step:
+        # metrics of the (last) jump of the reference; settling time counted from the jump
+        q_start, q_final = ro.q_ref[0], ro.q_ref[-1]
+        jump = int(np.argmax(np.any(np.abs(ro.q_ref - q_start) > 1e-12, axis=1)))
+        t_jump = ro.t[jump] - ro.dt
+        sm = M.step_metrics(ro.t[jump:], ro.q[jump:], q_final, ro.q[max(jump - 1, 0)])
+        out["overshoot_pct"] = sm["overshoot_pct"]
+        out["rise_time_s"] = sm["rise_time_s"]
+        out["settling_time_s"] = sm["settling_time_s"] - t_jump
+    else:
+        out["overshoot_pct"] = M.tracking_overshoot_pct(ro.q, ro.q_ref)
+        out["rise_time_s"] = np.full(3, np.nan)
+        out["settling_time_s"] = np.full(3, np.nan)
+    return out
+
+
+def actuator_metrics(ro: Rollout) -> dict[str, np.ndarray]:
+    """Per-actuator mean/peak tension and mean excitation of one rollout."""
+    return M.actuator_stats(np.maximum(ro.tension, 0.0), np.clip(ro.excitation, 0.0, 1.0))
+
+
+@dataclass
+class EvalResult:
+    metrics: list[dict]
+    actuators: list[dict]
+    rollouts: dict[tuple[str, float], Rollout]
+
+
+class _CsvAppender:
+    def __init__(self, path: Path, columns: tuple[str, ...]):
+        self.f = open(path, "w", newline="")
+        self.w = csv.DictWriter(self.f, fieldnames=columns, extrasaction="ignore")
+        self.w.writeheader()
+        self.f.flush()
+
+    def write(self, rows: list[dict]) -> None:
+        for r in rows:
+            self.w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+        self.f.flush()
+
+    def close(self) -> None:
+        self.f.close()
+
+
+def evaluate(
+    env_id: str = "exo_gym/Sinusoid-v0",
+    controllers: tuple[str, ...] = ("pid", "none"),
+    recoveries: tuple[float, ...] = (0.0, 0.15, 0.5, 0.85),
+    episodes: int = 1,
+    seed: int = 0,
+    out: str | Path | None = None,
+    env_kwargs: dict | None = None,
+    progress: bool = True,
+) -> EvalResult:
+    """Run every controller at every recovery level; write CSVs to ``out`` if given."""
+    if int(episodes) != episodes or episodes < 1:
+        raise ParameterError(f"episodes={episodes!r} must be an integer >= 1")
+    recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in recoveries)
+    import exo_gym  # noqa: F401  (registers the envs)
+
+    if env_id not in gym.registry or not env_id.startswith("exo_gym/"):
+        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
+        raise ParameterError(f"env={env_id!r} is unknown; valid values are {', '.join(map(repr, valid))}")
+    ctrls = [make_controller(c) for c in controllers]  # validate all names before running anything
+    writers = None
+    if out is not None:
+        outp = Path(out)
+        outp.mkdir(parents=True, exist_ok=True)
+        writers = (_CsvAppender(outp / "metrics.csv", METRIC_COLUMNS), _CsvAppender(outp / "actuators.csv", ACTUATOR_COLUMNS))
+    cells = [(c, r) for c in ctrls for r in recoveries]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(cells) * episodes, desc="evaluate", unit="ep", file=sys.stderr, leave=False)
+    res = EvalResult([], [], {})
+    try:
+        for ctrl, r in cells:
+            env = gym.make(env_id, recovery=r, **(env_kwargs or {}))
+            jm, am, unstable = [], [], 0
+            for ep in range(episodes):
+                ro = rollout(env, ctrl, seed=seed + ep)
+                jm.append(joint_metrics(ro))
+                am.append(actuator_metrics(ro))
+                unstable += int(ro.unstable)
+                if ep == 0:
+                    res.rollouts[(ctrl.name, r)] = ro
+                if bar is not None:
+                    bar.update(1)
+            env.close()
+            rows = []
+            for j, joint in enumerate(JOINTS):
+                row = {"controller": ctrl.name, "recovery": r, "joint": joint, "episodes": episodes, "unstable": unstable}
+                for key in jm[0]:
+                    row[key] = float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
+                rows.append(row)
+            arows = []
+            for a, name in enumerate(ACTUATORS):
+                row = {"controller": ctrl.name, "recovery": r, "actuator": name, "episodes": episodes}
+                for key in am[0]:
+                    row[key] = float(np.mean([m[key][a] for m in am]))
+                arows.append(row)
+            res.metrics.extend(rows)
+            res.actuators.extend(arows)
+            if writers:
+                writers[0].write(rows)
+                writers[1].write(arows)
+    finally:
+        if bar is not None:
+            bar.close()
+        if writers:
+            for w in writers:
+                w.close()
+    return res
+
+
+def format_table(rows: list[dict]) -> str:
+    """A fixed-width text table of the per-joint metrics."""
+    cols = [("controller", "{:<10}"), ("recovery", "{:>8.2f}"), ("joint", "{:>5}"), ("rmse_deg", "{:>8.2f}"),
+            ("max_error_deg", "{:>9.2f}"), ("overshoot_pct", "{:>9.1f}"), ("jrf_peak_n", "{:>10.2f}"),
+            ("jrf_rms_n", "{:>9.2f}"), ("exo_rms_deg", "{:>8.2f}")]
+    heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg"]
+    widths = [10, 8, 5, 8, 9, 9, 10, 9, 8]
+    lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
+    for r in rows:
+        lines.append("  ".join(fmt.format(r[c]) for c, fmt in cols))
+    return "\n".join(lines)
+
+
+def format_actuators(rows: list[dict]) -> str:
+    """Mean tension per actuator, one line per (controller, recovery)."""
+    by: dict[tuple, dict] = {}
+    for r in rows:
+        by.setdefault((r["controller"], r["recovery"]), {})[r["actuator"]] = r["force_mean_n"]
+    head = "controller  recovery  " + "  ".join(f"{a:>6}" for a in ACTUATORS) + "   (mean tension, N)"
+    lines = [head]
+    for (c, rec), d in by.items():
+        lines.append(f"{c:<10}  {rec:8.2f}  " + "  ".join(f"{d[a]:6.2f}" for a in ACTUATORS))
+    return "\n".join(lines)

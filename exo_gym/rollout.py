@@ -1,0 +1,88 @@
+"""Run any controller in any environment and collect a ``Rollout`` of time series (numpy arrays)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import numpy as np
+
+from exo_gym.controllers.base import Controller
+from exo_gym.model.params import ACTUATORS, JOINTS
+
+
+@dataclass
+class Rollout:
+    """Time series of one episode. Angles rad, forces N, time s; row i is the state after step i."""
+
+    t: np.ndarray  # (T,)
+    q: np.ndarray  # (T, 3) finger angles
+    qd: np.ndarray  # (T, 3)
+    q_ref: np.ndarray  # (T, 3)
+    q_exo: np.ndarray  # (T, 3) exo link angles
+    jrf: np.ndarray  # (T, 3, 3) joint reaction forces, world frame
+    tension: np.ndarray  # (T, 7) actuator tensions (FDP, FDS, EDC, EIP, TFD, TFP, TE)
+    excitation: np.ndarray  # (T, 7) actuator controls in [0, 1]
+    reward: np.ndarray  # (T,)
+    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
+    unstable: bool = False
+    q0: np.ndarray | None = None  # (3,) initial angles
+    controller: str = ""
+    recovery: float = float("nan")
+    task: str = ""
+    is_step: bool = False
+    dt: float = 0.01
+
+    joints: tuple[str, ...] = JOINTS
+    actuators: tuple[str, ...] = ACTUATORS
+
+    @property
+    def n(self) -> int:
+        return len(self.t)
+
+
+def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_steps: int | None = None) -> Rollout:
+    """Reset ``env`` with ``seed``, run ``controller`` until the episode ends; return the time series."""
+    base = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    controller.reset(base)
+    sim = base.sim
+    n_max = max_steps or base._n_steps
+    T = np.zeros(n_max)
+    Q = np.zeros((n_max, 3))
+    QD = np.zeros((n_max, 3))
+    QR = np.zeros((n_max, 3))
+    QE = np.zeros((n_max, 3))
+    F = np.zeros((n_max, 3, 3))
+    TEN = np.zeros((n_max, sim.model.nu))
+    U = np.zeros((n_max, sim.model.nu))
+    R = np.zeros(n_max)
+    terms: dict[str, list] = {"reward_tracking": [], "reward_effort": [], "reward_jrf": []}
+    q0 = sim.joint_angles()
+    unstable = False
+    k = 0
+    for k in range(n_max):
+        action = controller.act(obs, base)
+        obs, r, terminated, truncated, info = env.step(action)
+        T[k] = sim.time
+        Q[k] = sim.joint_angles()
+        QD[k] = sim.joint_velocities()
+        QR[k] = base.task.reference(sim.time).q
+        QE[k] = sim.exo_angles()
+        F[k] = sim.joint_reaction_forces()
+        TEN[k] = sim.actuator_tensions()
+        U[k] = sim.excitations()
+        R[k] = r
+        for key in terms:
+            terms[key].append(info[key])
+        if info.get("unstable"):
+            unstable = True
+        if terminated or truncated:
+            break
+    n = k + 1
+    return Rollout(
+        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n],
+        reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()}, unstable=unstable, q0=q0,
+        controller=getattr(controller, "name", type(controller).__name__), recovery=base.impairment.recovery,
+        task=base.task.name, is_step=base.task.is_step, dt=base.control_dt,
+    )
