@@ -201,12 +201,12 @@ class ExoFingerEnv(gym.Env):
         self.patient.imp = self.impairment
 
     def _check_action(self, action) -> np.ndarray:
-        a = np.asarray(action)
+        a = np.asarray(action, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ParameterError(f"action has shape {a.shape}; expected {self._act_shape} with values in [-1, 1]")
         vals = a.tolist()
-        lo, hi = min(vals), max(vals)
-        if not (lo >= -1.0 and hi <= 1.0) or lo != lo or hi != hi:  # NaN compares false
+        lo, hi, tot = min(vals), max(vals), sum(vals)
+        if not (lo >= -1.0 and hi <= 1.0) or tot != tot:  # a NaN makes the sum NaN (NaN != NaN)
             if not np.all(np.isfinite(a)):
                 raise ParameterError(f"action={a.tolist()!r} contains non-finite values; valid range is [-1, 1]")
             a = np.clip(a, -1.0, 1.0)  # out-of-range but finite: saturate like the actuator would
@@ -226,7 +226,8 @@ class ExoFingerEnv(gym.Env):
         else:
             umax = self.impairment.u_max
             reflex = self.impairment.reflex(sim.muscle_velocities(), self.patient._L0)
-            u[:4] = np.clip(umax * 0.5 * (a[:4] + 1.0) + reflex, 0.0, 1.0)
+            voluntary = np.minimum(umax * 0.5 * (a[:4] + 1.0), umax)  # exact cap despite float32 actions
+            u[:4] = np.clip(voluntary + reflex, 0.0, 1.0)
             u[4:] = 0.5 * (a[4:] + 1.0)
         sim.data.ctrl[:] = u
         t0 = perf_counter()

@@ -103,6 +103,7 @@ def evaluate(
         valid = [k for k in gym.registry if k.startswith("exo_gym/")]
         raise ParameterError(f"env={env_id!r} is unknown; valid values are {', '.join(map(repr, valid))}")
     ctrls = [make_controller(c) for c in controllers]  # validate all names before running anything
+    gym.make(env_id, recovery=recoveries[0], **(env_kwargs or {})).close()  # ... and the env kwargs
     writers = None
     if out is not None:
         outp = Path(out)

@@ -11,16 +11,16 @@ then at each crossed joint a wrap cylinder on the child phalanx. For flexors the
 1978); extensor cylinders are centred on the axis (constant arm). Moment arm = -d(length)/dq, flexion
 positive, measured by finite differences of tendon length (``tests/test_model.py``).
 
-Moment arms the TH1 index model yields [mm] (flexion positive; others joints at 0 deg;
+Moment arms the TH1 index model yields [mm] (flexion positive; the other joints at 0 deg;
 ``python -m exo_gym.model.build`` prints this table):
 
 ==========  ======================  ======================  ======================
 muscle      MCP 0 / 45 / 90 deg     PIP 0 / 45 / 90 deg     DIP 0 / 45 / 80 deg
 ==========  ======================  ======================  ======================
-FDP          8.6 / 10.7 / 11.5       8.4 / 10.2 / 10.9       5.6 /  6.8 /  7.3
-FDS         10.4 / 12.6 / 13.5       7.0 /  8.8 /  9.3       0 (does not cross)
-EDC         -8.0 / -8.0 / -8.0      -3.5 / -3.5 / -3.5      -2.5 / -2.5 / -2.5
-EIP         -7.2 / -7.2 / -7.2      -3.2 / -3.2 / -3.2      -2.3 / -2.3 / -2.3
+FDP          8.8 / 10.1 / 11.2       8.5 /  9.8 / 10.9       5.7 /  6.5 /  7.1
+FDS         10.5 / 12.1 / 13.4       7.2 /  8.3 /  9.2       0 (does not cross)
+EDC         -7.0 / -7.0 / -7.0      -3.5 / -3.5 / -3.5      -2.5 / -2.5 / -2.5
+EIP         -6.5 / -6.5 / -6.5      -3.2 / -3.2 / -3.2      -2.3 / -2.3 / -2.3
 ==========  ======================  ======================  ======================
 
 (Ketchum 1978: FDP 10.1 / 9.8 / 6.5, FDS 12.1 / 8.3 mm at MCP / PIP / DIP.) The test suite checks these

@@ -1,0 +1,66 @@
+"""The exo-gym command: evaluate writes the contract CSVs; bad input is one line and exit 2."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from exo_gym.cli import main
+
+METRIC_COLS = {"controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "jrf_peak_n", "jrf_rms_n"}
+ACT_COLS = {"controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean"}
+
+
+def test_evaluate_writes_contract_csvs(tmp_path, capsys):
+    rc = main(["evaluate", "--controller", "pid", "--controller", "none", "--recovery", "0.15", "--recovery", "0.85",
+               "--out", str(tmp_path), "--no-progress"])
+    assert rc == 0
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
+    assert METRIC_COLS <= set(rows[0])
+    assert len(rows) == 2 * 2 * 3
+    assert {r["joint"] for r in rows} == {"mcp", "pip", "dip"}
+    arows = list(csv.DictReader(open(tmp_path / "actuators.csv")))
+    assert ACT_COLS <= set(arows[0])
+    assert {r["actuator"] for r in arows} == {"FDP", "FDS", "EDC", "EIP", "TFD", "TFP", "TE"}
+    assert len(arows) == 2 * 2 * 7
+    # the printed table carries the same numbers as the CSV
+    out = capsys.readouterr().out
+    first = rows[0]
+    assert f"{float(first['rmse_deg']):.2f}" in out
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["evaluate", "--recovery", "1.5"], "recovery=1.5"),
+        (["evaluate", "--controller", "mpc"], "controller='mpc'"),
+        (["evaluate", "--env", "exo_gym/Nope-v0"], "env='exo_gym/Nope-v0'"),
+        (["evaluate", "--stiffness", "1,2,-3,4"], "stiffness[2]"),
+        (["evaluate", "--subject", "TH7"], "subject='TH7'"),
+        (["evaluate", "--recovery", "abc"], "invalid float value"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, "--out", str(tmp_path)], capture_output=True, text=True)
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("exo-gym: error:") and needle in lines[0]
+    assert "Traceback" not in p.stderr
+
+
+def test_envs_lists_every_registered_env(capsys):
+    assert main(["envs"]) == 0
+    out = capsys.readouterr().out
+    for name in ("Sinusoid-v0", "OpenClose-v0", "StepHold-v0", "SinusoidJoint-v0"):
+        assert f"exo_gym/{name}" in out
+    assert "recovery" in out and "stiffness" in out
+
+
+def test_help_is_fast_and_lazy():
+    p = subprocess.run([sys.executable, "-c", "import sys, exo_gym.cli; exo_gym.cli._parser(); print('torch' in sys.modules, 'rerun' in sys.modules)"],
+                       capture_output=True, text=True)
+    assert p.stdout.strip() == "False False"

@@ -1,0 +1,63 @@
+"""PID baseline and the rollout/metrics pipeline on the real model."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import exo_gym  # noqa: F401
+from exo_gym.controllers import Controller, make_controller
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.evaluate import joint_metrics
+from exo_gym.rollout import rollout
+
+
+def _rmse(env_id, controller, recovery, **kw):
+    env = gym.make(env_id, recovery=recovery, **kw)
+    ro = rollout(env, make_controller(controller), seed=0)
+    assert not ro.unstable
+    return joint_metrics(ro), ro
+
+
+def test_pid_tracks_sinusoid_at_recovery_zero():
+    """Bound measured on this model (RMSE 10.5 / 6.0 / 8.2 deg at MCP / PIP / DIP): the device alone,
+    three cables for three joints with TFD and TE spanning all of them, tracks within 12 deg RMS at every
+    joint and beats the passive device (no command) by at least a factor 1.7 on every joint."""
+    pid, ro = _rmse("exo_gym/Sinusoid-v0", "pid", 0.0)
+    none, _ = _rmse("exo_gym/Sinusoid-v0", "none", 0.0)
+    assert np.all(pid["rmse_deg"] < 12.0), pid["rmse_deg"]
+    assert np.all(none["rmse_deg"] > 1.7 * pid["rmse_deg"]), (none["rmse_deg"], pid["rmse_deg"])
+    # at recovery 0 every finger-muscle force is passive: the exotendons carry the motion
+    assert np.all(ro.excitation[:, :4] == 0.0)
+    assert ro.tension[:, 4:].mean() > ro.tension[:, :4].mean()
+
+
+def test_tracking_improves_and_muscle_force_grows_with_recovery():
+    rm, mf = [], []
+    for r in (0.0, 0.15, 0.5):
+        m, ro = _rmse("exo_gym/Sinusoid-v0", "pid", r)
+        rm.append(m["rmse_deg"].mean())
+        mf.append(ro.tension[:, :4].sum(axis=1).mean())
+    assert rm[0] > rm[1] > rm[2]
+    assert mf[0] < mf[1] < mf[2]
+    assert rm[2] < 1.0  # patient + device: sub-degree tracking
+
+
+def test_pid_step_response_metrics():
+    m, ro = _rmse("exo_gym/StepHold-v0", "pid", 0.5)
+    assert np.all(np.isfinite(m["overshoot_pct"])) and np.all(m["overshoot_pct"] >= 0)
+    assert np.all(m["rise_time_s"] > 0) and np.all(m["rise_time_s"] < 1.0)
+    assert np.all(m["steady_state_error_deg"] < 3.0)
+
+
+def test_pid_in_joint_control_mode():
+    m, ro = _rmse("exo_gym/SinusoidJoint-v0", "pid", 0.85)
+    assert np.all(m["rmse_deg"] < 5.0)
+    assert np.all(ro.excitation[:, :4] <= 0.85 + 1e-9)
+
+
+def test_controller_protocol_and_unknown_name():
+    assert isinstance(make_controller("pid"), Controller)
+    with pytest.raises(ParameterError, match="controller='mpc'.*valid values"):
+        make_controller("mpc")

@@ -1,0 +1,221 @@
+"""Rules every registered environment obeys, impairment effects, and bad input."""
+
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import exo_gym
+from exo_gym.errors import ParameterError
+from exo_gym.registry import ENV_SPECS
+
+ENV_IDS = list(ENV_SPECS)
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_env_checker(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, recovery=0.3)
+    check_env(env.unwrapped, skip_render_check=True)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_env_checker(env_id):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make(env_id, recovery=0.3)
+    check_env(env.unwrapped, warn=True)
+    env.close()
+
+
+def _run(env, seed, n=60):
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    out = [obs]
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, env.action_space.shape).astype(np.float32))
+        out.append(obs)
+        if term or trunc:
+            break
+    return np.array(out)
+
+
+@pytest.mark.parametrize("env_id", ["exo_gym/Sinusoid-v0", "exo_gym/StepHoldJoint-v0"])
+def test_same_seed_same_trajectory(env_id):
+    a = _run(gym.make(env_id, recovery_range=(0.0, 1.0)), seed=7)
+    b = _run(gym.make(env_id, recovery_range=(0.0, 1.0)), seed=7)
+    c = _run(gym.make(env_id, recovery_range=(0.0, 1.0)), seed=8)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    assert np.all(np.isfinite(a))
+
+
+def test_episode_length_and_info_terms():
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5)
+    env.reset(seed=0)
+    n = 0
+    while True:
+        _, r, term, trunc, info = env.step(np.zeros(3, dtype=np.float32))
+        n += 1
+        assert r == pytest.approx(info["reward_tracking"] + info["reward_effort"] + info["reward_jrf"])
+        assert info["reward_tracking"] <= 0 and info["reward_effort"] <= 0 and info["reward_jrf"] <= 0
+        if term or trunc:
+            break
+    assert n == 400  # 4 s at 100 Hz
+    assert not info["unstable"]
+
+
+def test_observation_layout():
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.25).unwrapped
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (3 * 6 + 3 * 2 + 3 + 1,)
+    assert obs[0:3] == pytest.approx(env.sim.joint_angles(), abs=1e-6)
+    assert obs[12:15] == pytest.approx(env.task.reference(0.0).q, abs=1e-6)
+    assert obs[18:21] == pytest.approx(env.task.reference(0.05).q, abs=1e-6)
+    assert obs[-1] == pytest.approx(0.25)
+    obs, *_ = env.step(np.ones(3, dtype=np.float32))
+    assert np.all(obs[24:27] > 0)  # exotendon tensions build up (normalised)
+
+
+def test_make_vec_and_sb3_vec_env():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = gym.make_vec("exo_gym/Sinusoid-v0", num_envs=2, vectorization_mode="sync", recovery=0.15)
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (2, 28)
+    obs, r, term, trunc, _ = venv.step(np.zeros((2, 3), dtype=np.float32))
+    assert r.shape == (2,)
+    venv.close()
+    sb = make_vec_env("exo_gym/SinusoidJoint-v0", n_envs=2, env_kwargs={"recovery": 0.85})
+    o = sb.reset()
+    o, r, done, info = sb.step(np.zeros((2, 7), dtype=np.float32))
+    assert o.shape == (2, 28) and r.shape == (2,)
+    sb.close()
+
+
+def test_rgb_array_render():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    env = gym.make("exo_gym/Sinusoid-v0", render_mode="rgb_array", width=160, height=120)
+    env.reset(seed=0)
+    try:
+        frame = env.render()
+    except Exception as e:  # pragma: no cover - machines without an EGL/OSMesa GL stack
+        pytest.skip(f"no headless OpenGL here: {e}")
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+    assert frame.std() > 1.0  # not a blank image
+    env.close()
+
+
+def test_recovery_caps_muscle_excitation_in_joint_mode():
+    env = gym.make("exo_gym/SinusoidJoint-v0", recovery=0.15).unwrapped
+    env.reset(seed=0)
+    env.step(np.ones(7, dtype=np.float32))
+    u = env.sim.excitations()
+    assert u[:4] == pytest.approx([0.15] * 4)
+    assert u[4:] == pytest.approx([1.0] * 3)
+
+
+def test_patient_drive_scales_with_recovery():
+    drive = {}
+    for r in (0.0, 0.15, 1.0):
+        env = gym.make("exo_gym/Sinusoid-v0", recovery=r).unwrapped
+        env.reset(seed=0)
+        us = []
+        for _ in range(100):
+            env.step(-np.ones(3, dtype=np.float32))
+            us.append(env.sim.excitations()[:4])
+        us = np.array(us)
+        assert us.max() <= r + 1e-9  # never above u_max
+        drive[r] = us.mean()
+    assert drive[0.0] == 0.0
+    assert drive[0.15] > 0.0
+
+
+def test_weakness_and_hypertonia_edit_the_model_per_episode():
+    env = gym.make("exo_gym/Sinusoid-v0", weakness=0.4, hypertonia=4.0).unwrapped
+    env.reset(seed=0)
+    m, s = env.sim.model, env.sim
+    assert m.actuator_gainprm[s.idx.act_muscle[0], 2] == pytest.approx(0.6 * 197.3)
+    jid = m.joint("mcp").id
+    assert m.jnt_stiffness[jid] == pytest.approx(4.0 * s.nominal["jnt_stiffness"][jid])
+    env2 = gym.make("exo_gym/Sinusoid-v0").unwrapped  # a fresh env is unaffected (model copies)
+    env2.reset(seed=0)
+    assert env2.sim.model.actuator_gainprm[0, 2] == pytest.approx(197.3)
+
+
+def test_spasticity_adds_a_velocity_dependent_reflex():
+    def flexor_drive(spasticity):
+        env = gym.make("exo_gym/OpenClose-v0", recovery=0.0, spasticity=spasticity, task_kwargs={"gesture": "open"}).unwrapped
+        env.reset(seed=0)
+        tot = 0.0
+        for _ in range(150):  # the device opens the hand fast: flexors are stretched
+            env.step(np.array([-1, -1, 1], dtype=np.float32))
+            tot += env.sim.excitations()[:2].sum()
+        return tot
+
+    assert flexor_drive(0.0) == 0.0
+    assert flexor_drive(5.0) > 0.0
+
+
+def test_unstable_simulation_truncates_with_flag():
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.0).unwrapped
+    env.reset(seed=0)
+    env.sim.model.opt.timestep = 0.5  # force a blow-up
+    env.sim.model.jnt_stiffness[:] = 1e6
+    for _ in range(20):
+        obs, r, term, trunc, info = env.step(np.ones(3, dtype=np.float32))
+        assert np.all(np.isfinite(obs)) and np.isfinite(r)
+        if trunc:
+            break
+    assert trunc and info["unstable"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"recovery": 1.5}, "recovery=1.5"),
+        ({"recovery": -0.1}, "recovery=-0.1"),
+        ({"recovery": float("nan")}, "recovery=nan"),
+        ({"stiffness": (800, 900, -1, 1100)}, "stiffness[2]"),
+        ({"stiffness": (800, 900, float("nan"), 1100)}, "stiffness[2]"),
+        ({"stiffness": "medium"}, "stiffness='medium'"),
+        ({"subject": "TH9"}, "subject='TH9'"),
+        ({"finger": "toe"}, "finger='toe'"),
+        ({"task": "wave"}, "task='wave'"),
+        ({"control": "brain"}, "control='brain'"),
+        ({"hypertonia": 0.5}, "hypertonia=0.5"),
+        ({"recovery_range": (0.8, 0.2)}, "recovery_range[1]"),
+    ],
+)
+def test_bad_env_kwargs(kwargs, needle):
+    with pytest.raises(ParameterError) as e:
+        gym.make("exo_gym/Sinusoid-v0", **kwargs)
+    msg = str(e.value)
+    assert needle in msg and ("valid" in msg or "must" in msg)
+
+
+@pytest.mark.parametrize("action, needle", [(np.zeros(2), "shape (2,)"), (np.array([0.0, np.nan, 0.0]), "non-finite")])
+def test_bad_actions(action, needle):
+    env = gym.make("exo_gym/Sinusoid-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ParameterError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        env.step(action)
+
+
+def test_envs_yaml_mirror_the_registry():
+    import pathlib
+
+    import yaml
+
+    folder = pathlib.Path(__file__).resolve().parents[1] / "envs"
+    files = {p.stem: yaml.safe_load(p.read_text()) for p in folder.glob("*.yaml")}
+    assert set(files) == {i.split("/")[1] for i in ENV_IDS}
+    for env_id, kw in ENV_SPECS.items():
+        spec = files[env_id.split("/")[1]]
+        assert spec["id"] == env_id and spec["kwargs"] == kw
+    assert exo_gym.ENV_SPECS is ENV_SPECS
