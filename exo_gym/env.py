@@ -139,7 +139,7 @@ class ExoFingerEnv(gym.Env):
         self._neg_tmax = -self.max_tension_n
         i = self.sim.idx
         nq = self.sim.model.nq
-        self._state_idx = np.concatenate([i.qpos_fin, i.qpos_exo, nq + i.dof_fin, nq + i.dof_exo])
+        self._state_idx = np.concatenate([i.qpos_fin, nq + i.dof_fin, i.qpos_exo, nq + i.dof_exo])
         self._act_exo = i.act_exo
         self._nq = nq
         self._state_buf = np.zeros(nq + self.sim.model.nv)

@@ -13,9 +13,13 @@ distributed over FDP, FDS, EDC, EIP by a static optimisation at the current stat
 involuntary stretch reflex of :class:`~exo_gym.impairment.Impairment`. With recovery 0 it produces no
 voluntary drive; with recovery 1 it tracks on its own. The patient knows its own body, not the device.
 
-Gains [OWN]: Kp = 1.5 N m/rad, Kd = 0.03 N m s/rad at every joint, a stiffness ~15x the passive joint
-stiffness (so unassisted tracking error is a few degrees) and damping that keeps the PD loop with the
-10-40 ms activation lag well damped (measured: overshoot < 10 % on the step task at recovery 1).
+Gains [OWN]: Kp = 1.5 N m/rad, Kd = 0.03 N m s/rad at every joint, ~15-40x the passive joint stiffness.
+Measured (``exo-gym evaluate --controller none --recovery 1``): alone, with the device worn but not
+commanded, the patient tracks the sinusoid with RMSE 3.3 / 5.4 / 2.3 deg at MCP / PIP / DIP. The residual
+is anatomical: with only the four extrinsic muscles (no interossei/lumbricals) the finger cannot flex the
+MCP without flexing the PIP (every muscle's MCP:PIP moment-arm ratio is fixed), and the device's springs
+add stiffness the patient does not compensate. On the step task PIP overshoots by ~60 % for the same
+reason.
 """
 
 from __future__ import annotations

@@ -74,7 +74,15 @@ def test_observation_layout():
     env = gym.make("exo_gym/Sinusoid-v0", recovery=0.25).unwrapped
     obs, _ = env.reset(seed=0)
     assert obs.shape == (3 * 6 + 3 * 2 + 3 + 1,)
-    assert obs[0:3] == pytest.approx(env.sim.joint_angles(), abs=1e-6)
+    for _ in range(5):
+        obs, *_ = env.step(np.array([0.5, -0.5, 0.0], dtype=np.float32))
+    s = env.sim
+    assert obs[0:3] == pytest.approx(s.joint_angles(), abs=1e-6)
+    assert obs[3:6] == pytest.approx(s.joint_velocities(), rel=1e-5, abs=1e-5)
+    assert obs[6:9] == pytest.approx(s.exo_angles(), abs=1e-6)
+    assert obs[9:12] == pytest.approx(s.exo_velocities(), rel=1e-5, abs=1e-5)
+    assert np.any(np.abs(obs[3:6] - obs[9:12]) > 1e-3)  # the blocks are not interchangeable here
+    obs, _ = env.reset(seed=0)
     assert obs[12:15] == pytest.approx(env.task.reference(0.0).q, abs=1e-6)
     assert obs[18:21] == pytest.approx(env.task.reference(0.05).q, abs=1e-6)
     assert obs[-1] == pytest.approx(0.25)

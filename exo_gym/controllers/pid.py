@@ -8,11 +8,14 @@ TFP flex, TE extends), so tensions stay non-negative: flexion demand goes to TFD
 The command is the excitation T / T_max. In joint-control environments the same allocation runs over all
 seven actuators (muscles capped at u_max).
 
-Gains [measured, ``exo-gym evaluate`` on the sinusoid at recovery 0]: Kp = 2.0 N m/rad, Ki = 4.0 N m/(rad s),
-Kd = 0.01 N m s/rad at every joint. With the finger's damping b = 0.05 / 0.03 / 0.02 N m s/rad and a
-10 ms control period a sampled loop stays stable only for Kd < b and Kp < 2 b / dt (2 N m/rad at the DIP),
-which caps Kp; Ki removes the steady error against the springs and passive stiffness within ~0.5 s
-(Ki/Kp = 2 1/s); anti-windup clamps the integral to +/-0.1 N m.
+Gains [OWN, checked by ``exo-gym evaluate``]: Kp = 2.0 N m/rad, Ki = 4.0 N m/(rad s), Kd = 0.01 N m s/rad at
+every joint. With the finger's damping b = 0.05 / 0.03 / 0.02 N m s/rad and a 10 ms control period, a
+sampled loop stays stable only for Kd < b and Kp < 2 b / dt (4 N m/rad at the DIP), which caps the gains;
+Ki removes the steady error against the springs and passive stiffness within ~0.5 s (Ki/Kp = 2 1/s), and
+anti-windup clamps the integral term to +/-0.1 N m. Raising Kp to 4 or Ki to 15 changes the recovery-0
+RMSE by < 0.3 deg: the residual error is the device's authority (TE extends all three joints at once, TFP
+flexes only the MCP), not the gains. Measured on the sinusoid, RMSE MCP / PIP / DIP: 12.3 / 5.5 / 5.3 deg
+at recovery 0, 1.1 / 0.9 / 1.6 deg at recovery 0.5.
 """
 
 from __future__ import annotations

@@ -224,7 +224,9 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         _site(b, f"exo{i + 1}_tip", [lk, 0, top])
         _site(b, f"exo{i + 1}_top_d", [lk, 0, top + 0.003])
         _site(b, f"exo{i + 1}_palm_d", [lk, 0, -(R[i] + 0.003)])  # palmar guide ring, 3 mm below
-        _site(ph, f"{seg}_strap", [lk, 0, R[i]])
+        # strap spring from the link tip around the finger to the palmar side of the phalanx: 2r + stand-off
+        # long, so the +/-30 deg the pivot allows never collapses it (a short dorsal spring would snap through)
+        _site(ph, f"{seg}_strap", [lk, 0, -R[i]])
         if i == 0:
             _site(b, "exo1_tail", [0.0, 0, top])
         links.append(b)

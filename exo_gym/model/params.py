@@ -108,7 +108,7 @@ class FingerParams:
     #: PIP-DIP coupling of the oblique retinacular ligament, the anatomy behind seed 000's DIP = 2/3 PIP (its
     #: ref. [17]): a linear spring on (q_DIP - ratio q_PIP) [N m/rad] [OWN value]; 0 disables it.
     dip_pip_ratio: float = 2.0 / 3.0
-    dip_pip_coupling: float = 0.05
+    dip_pip_coupling: float = 0.3
     limit_solimp: tuple[float, float, float] = (0.3, 0.99, 0.1)
 
     def __post_init__(self) -> None:
