@@ -24,7 +24,9 @@ def bench_env(steps: int = 2000, repeats: int = 3) -> dict:
 
     import exo_gym  # noqa: F401
 
-    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5).unwrapped
+    # a long sinusoid so the timed loop never hits the end of an episode
+    dur = steps * 0.01 + 1.0
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, task_kwargs={"duration_s": dur}).unwrapped
     env.reset(seed=0)
     nsub = env.n_substeps
     action = np.zeros(3, dtype=np.float32)
@@ -44,9 +46,7 @@ def bench_env(steps: int = 2000, repeats: int = 3) -> dict:
         env.patient_time_s = 0.0
         t0 = time.perf_counter()
         for _ in range(steps):
-            _, _, _, trunc, _ = env.step(action)
-            if trunc:
-                env._steps = 0  # keep stepping past the task end for timing (no reset cost in the loop)
+            env.step(action)
         tot = time.perf_counter() - t0
         best["raw"] = min(best["raw"], raw)
         if tot < best["env"]:

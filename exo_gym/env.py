@@ -133,16 +133,16 @@ class ExoFingerEnv(gym.Env):
         n_act = 3 if control == "device" else 7
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self._act_shape = (n_act,)
+        self._is_device = control == "device"
         self.obs_size = 3 * 6 + 3 * len(self.preview_s) + 3 + 1
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_size,), dtype=np.float32)
-        self._obs = np.zeros(self.obs_size, dtype=np.float32)
-        self._neg_tmax = -self.max_tension_n
         i = self.sim.idx
         nq = self.sim.model.nq
         self._state_idx = np.concatenate([i.qpos_fin, nq + i.dof_fin, i.qpos_exo, nq + i.dof_exo])
         self._act_exo = i.act_exo
-        self._nq = nq
-        self._state_buf = np.zeros(nq + self.sim.model.nv)
+        self._state_idx_list = self._state_idx.tolist()
+        self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, self.max_tension_n)]
+        self._jrf_adr = int(i.jrf_sensor_adr[0])
         self._u = np.zeros(self.sim.model.nu)
         self._steps = 0
         self._n_steps = int(round(self.task.duration_s / control_dt))
@@ -180,8 +180,7 @@ class ExoFingerEnv(gym.Env):
         self.ref_q, self.ref_qd, self.ref_qdd = ref.q, ref.qd, ref.qdd
         k = np.arange(self._n_steps + 1)
         blocks = [ref.q[k], ref.qd[k]] + [ref.q[k + p] for p in self._preview_k]
-        self._ref_block = np.concatenate(blocks, axis=1).astype(np.float32)
-        self._n_ref_end = 12 + self._ref_block.shape[1]
+        self._ref_rows = np.concatenate(blocks, axis=1).tolist()
 
     def current_reference(self) -> Reference:
         """The reference at the current control step (q, q', q'' in rad, rad/s, rad/s^2)."""
@@ -200,7 +199,8 @@ class ExoFingerEnv(gym.Env):
         )
         self.patient.imp = self.impairment
 
-    def _check_action(self, action) -> np.ndarray:
+    def _check_action(self, action) -> list[float]:
+        """The action as a list of floats in [-1, 1] (clipped); clear errors for a wrong shape or NaN/inf."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != self._act_shape:
             raise ParameterError(f"action has shape {a.shape}; expected {self._act_shape} with values in [-1, 1]")
@@ -208,67 +208,66 @@ class ExoFingerEnv(gym.Env):
         lo, hi, tot = min(vals), max(vals), sum(vals)
         if not (lo >= -1.0 and hi <= 1.0) or tot != tot:  # a NaN makes the sum NaN (NaN != NaN)
             if not np.all(np.isfinite(a)):
-                raise ParameterError(f"action={a.tolist()!r} contains non-finite values; valid range is [-1, 1]")
-            a = np.clip(a, -1.0, 1.0)  # out-of-range but finite: saturate like the actuator would
-        return a
+                raise ParameterError(f"action={vals!r} contains non-finite values; valid range is [-1, 1]")
+            vals = [min(max(x, -1.0), 1.0) for x in vals]  # out-of-range but finite: saturate
+        return vals
 
     def step(self, action):
-        a = self._check_action(action)
+        vals = self._check_action(action)
         sim = self.sim
+        d = sim.data
         u = self._u
-        if self.control == "device":
-            u[4:] = a
-            u[4:] += 1.0
-            u[4:] *= 0.5
+        if self._is_device:
+            used = [0.5 * x + 0.5 for x in vals]
             t0 = perf_counter()
-            u[:4] = self.patient.excitation(self.current_reference())
+            mus = self.patient.excitation(self.current_reference())
             self.patient_time_s += perf_counter() - t0
+            d.ctrl[:4] = mus
+            d.ctrl[4:] = used
         else:
+            a = np.array(vals)
             umax = self.impairment.u_max
             reflex = self.impairment.reflex(sim.muscle_velocities(), self.patient._L0)
-            voluntary = np.minimum(umax * 0.5 * (a[:4] + 1.0), umax)  # exact cap despite float32 actions
+            voluntary = np.minimum(umax * 0.5 * (a[:4] + 1.0), umax)
             u[:4] = np.clip(voluntary + reflex, 0.0, 1.0)
             u[4:] = 0.5 * (a[4:] + 1.0)
-        sim.data.ctrl[:] = u
+            used = u.tolist()
+            d.ctrl[:] = u
         t0 = perf_counter()
-        sim.step(self.n_substeps)
+        mujoco.mj_step(sim.model, d, nstep=self.n_substeps)
         self.physics_time_s += perf_counter() - t0
         self._steps += 1
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values and counts a warning: the
         # episode ends there
-        unstable = abs(sim.data.time - self._steps * self.control_dt) > 0.5 * self.control_dt
+        unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt
         if unstable:
             self._warn0 = self._warnings()
-        obs = self._observation()
-        reward, info = self._reward(u)
+        obs, reward, info = self._observe_and_reward(used)
         info["unstable"] = unstable
         truncated = unstable or self._steps >= self._n_steps
         return obs, reward, False, truncated, info
 
     def _observation(self) -> np.ndarray:
-        sim, o = self.sim, self._obs
-        d = sim.data
-        sb = self._state_buf
-        sb[: self._nq] = d.qpos
-        sb[self._nq :] = d.qvel
-        o[0:12] = sb[self._state_idx]
-        o[12 : self._n_ref_end] = self._ref_block[self._steps]
-        o[self._n_ref_end : self._n_ref_end + 3] = d.actuator_force[self._act_exo] / self._neg_tmax
-        o[-1] = self.impairment.recovery
-        return o.copy()
+        return self._observe_and_reward([0.0])[0]
 
-    def _reward(self, u: np.ndarray) -> tuple[float, dict]:
-        # scalar arithmetic on Python floats: cheaper than numpy for 3-9 numbers
-        o = self._obs
-        q, qr = o[0:3].tolist(), o[12:15].tolist()
-        e2 = ((q[0] - qr[0]) ** 2 + (q[1] - qr[1]) ** 2 + (q[2] - qr[2]) ** 2) / 3.0
-        f = self.sim.data.sensordata[self.sim._jrf_slice].tolist()
+    def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
+        """Observation, reward and its terms in one pass over Python floats (cheaper than numpy for the
+        handful of numbers involved; this is most of the env's overhead over physics)."""
+        d = self.sim.data
+        s = d.qpos.tolist() + d.qvel.tolist()
+        st = [s[i] for i in self._state_idx_list]
+        ref = self._ref_rows[self._steps]
+        fa = d.actuator_force.tolist()
+        ten = [fa[i] * k for i, k in self._tension_scale]
+        obs = np.array(st + ref + ten + [self.impairment.recovery], dtype=np.float32)
+        e2 = ((st[0] - ref[0]) ** 2 + (st[1] - ref[1]) ** 2 + (st[2] - ref[2]) ** 2) / 3.0
+        f = d.sensordata.tolist()
+        a = self._jrf_adr
         jrf_mean = (
-            math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-            + math.sqrt(f[3] * f[3] + f[4] * f[4] + f[5] * f[5])
-            + math.sqrt(f[6] * f[6] + f[7] * f[7] + f[8] * f[8])
+            math.sqrt(f[a] ** 2 + f[a + 1] ** 2 + f[a + 2] ** 2)
+            + math.sqrt(f[a + 3] ** 2 + f[a + 4] ** 2 + f[a + 5] ** 2)
+            + math.sqrt(f[a + 6] ** 2 + f[a + 7] ** 2 + f[a + 8] ** 2)
         ) / 3.0
-        used = (u[4:] if self.control == "device" else u).tolist()
         w_track, w_eff, w_jrf = self.w
         r_track = -w_track * e2 / TRACK_SCALE_RAD**2
         r_eff = -w_eff * sum(x * x for x in used) / len(used)
@@ -282,7 +281,7 @@ class ExoFingerEnv(gym.Env):
             "jrf_mean_n": jrf_mean,
             "recovery": self.impairment.recovery,
         }
-        return r_track + r_eff + r_jrf, info
+        return obs, r_track + r_eff + r_jrf, info
 
     # ---------------------------------------------------------------- rendering
     def render(self):
