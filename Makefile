@@ -1,5 +1,5 @@
 # Quick start: `make demo` (set up + run the main job) and `make test` (set up + run the tests).
-PY ?= python3.11
+PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 
