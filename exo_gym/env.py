@@ -50,6 +50,9 @@ _BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
 _BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
 _BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 TRACK_SCALE_RAD = math.radians(10.0)
+#: Joint speed above which the simulation is declared unstable [rad/s]: ~30x the fastest finger motions
+#: (~ 2000 deg/s in flicks).
+MAX_SPEED_RAD_S = 1000.0
 JRF_SCALE_N = 10.0
 
 
@@ -239,10 +242,15 @@ class ExoFingerEnv(gym.Env):
         self._steps += 1
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values and counts a warning: the
         # episode ends there
-        unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt
+        obs, reward, info = self._observe_and_reward(used)
+        # MuJoCo resets the state itself (time back to 0) on NaN/huge values; a finger faster than
+        # MAX_SPEED_RAD_S is unphysical too. Either ends the episode, from a sane (rest) state.
+        unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
         if unstable:
             self._warn0 = self._warnings()
-        obs, reward, info = self._observe_and_reward(used)
+            sim.reset()
+            d.time = self._steps * self.control_dt
+            obs, reward, info = self._observe_and_reward(used)
         info["unstable"] = unstable
         truncated = unstable or self._steps >= self._n_steps
         return obs, reward, False, truncated, info
@@ -256,6 +264,7 @@ class ExoFingerEnv(gym.Env):
         d = self.sim.data
         s = d.qpos.tolist() + d.qvel.tolist()
         st = [s[i] for i in self._state_idx_list]
+        self._vmax = max(max(st[3:6]), -min(st[3:6]), max(st[9:12]), -min(st[9:12]))
         ref = self._ref_rows[self._steps]
         fa = d.actuator_force.tolist()
         ten = [fa[i] * k for i, k in self._tension_scale]

@@ -13,7 +13,9 @@ from exo_gym.model.params import ACTUATORS, JOINTS
 
 @dataclass
 class Rollout:
-    """Time series of one episode. Angles rad, forces N, time s; row i is the state after step i."""
+    """Time series of one episode. Angles rad, forces N, time s; row i is the state after control step
+    i + 1, at t = (i + 1) dt, next to the reference at that time. An episode that went unstable stops
+    before the step that blew up (``unstable`` is then True)."""
 
     t: np.ndarray  # (T,)
     q: np.ndarray  # (T, 3) finger angles
@@ -60,14 +62,19 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     terms: dict[str, list] = {"reward_tracking": [], "reward_effort": [], "reward_jrf": []}
     q0 = sim.joint_angles()
     unstable = False
-    k = 0
+    n = 0
     for k in range(n_max):
         action = controller.act(obs, base)
         obs, r, terminated, truncated, info = env.step(action)
-        T[k] = sim.time
+        if info.get("unstable"):
+            # MuJoCo has reset the state: nothing physical to record from this step on
+            unstable = True
+            break
+        n = k + 1
+        T[k] = (k + 1) * base.control_dt
         Q[k] = sim.joint_angles()
         QD[k] = sim.joint_velocities()
-        QR[k] = base.task.reference(sim.time).q
+        QR[k] = base.ref_q[k + 1]
         QE[k] = sim.exo_angles()
         F[k] = sim.joint_reaction_forces()
         TEN[k] = sim.actuator_tensions()
@@ -75,11 +82,8 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         R[k] = r
         for key in terms:
             terms[key].append(info[key])
-        if info.get("unstable"):
-            unstable = True
         if terminated or truncated:
             break
-    n = k + 1
     return Rollout(
         t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n],
         reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()}, unstable=unstable, q0=q0,

@@ -62,3 +62,15 @@ def test_controller_protocol_and_unknown_name():
     assert isinstance(make_controller("pid"), Controller)
     with pytest.raises(ParameterError, match="controller='mpc'.*valid values"):
         make_controller("mpc")
+
+
+def test_rollout_stops_before_a_blow_up_and_metrics_stay_sane():
+    # a 2 ms step is too coarse for the step task's stiff transients: the episode must end flagged, with
+    # only physical samples recorded
+    env = gym.make("exo_gym/StepHold-v0", recovery=0.5, timestep=0.002)
+    ro = rollout(env, make_controller("pid"), seed=0)
+    assert ro.unstable and 1 < ro.n < 300
+    assert np.all(np.abs(np.degrees(ro.q)) < 360)
+    assert np.all(np.diff(ro.t) > 0)
+    m = joint_metrics(ro)
+    assert np.all(np.isfinite(m["rmse_deg"])) and np.all(m["rmse_deg"] < 90)

@@ -29,8 +29,14 @@ METRIC_COLUMNS = (
 ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
 
 
+_JOINT_KEYS = ("rmse_deg", "max_error_deg", "steady_state_error_deg", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg",
+               "overshoot_pct", "rise_time_s", "settling_time_s")
+
+
 def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
-    """Per-joint metrics of one rollout (arrays of length 3)."""
+    """Per-joint metrics of one rollout (arrays of length 3); nan when it is too short (blew up at once)."""
+    if ro.n < 2:
+        return {k: np.full(3, np.nan) for k in _JOINT_KEYS}
     out = {
         "rmse_deg": M.rmse_deg(ro.q, ro.q_ref),
         "max_error_deg": M.max_error_deg(ro.q, ro.q_ref),
@@ -57,6 +63,8 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
 
 def actuator_metrics(ro: Rollout) -> dict[str, np.ndarray]:
     """Per-actuator mean/peak tension and mean excitation of one rollout."""
+    if ro.n < 1:
+        return {k: np.full(len(ro.actuators), np.nan) for k in ("force_mean_n", "force_peak_n", "excitation_mean")}
     return M.actuator_stats(np.maximum(ro.tension, 0.0), np.clip(ro.excitation, 0.0, 1.0))
 
 
@@ -140,7 +148,8 @@ def evaluate(
             for a, name in enumerate(ACTUATORS):
                 row = {"controller": ctrl.name, "recovery": r, "actuator": name, "episodes": episodes}
                 for key in am[0]:
-                    row[key] = float(np.mean([m[key][a] for m in am]))
+                    vals = [m[key][a] for m in am if np.isfinite(m[key][a])]
+                    row[key] = float(np.mean(vals)) if vals else float("nan")
                 arows.append(row)
             res.metrics.extend(rows)
             res.actuators.extend(arows)
