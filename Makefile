@@ -8,7 +8,9 @@ BIN := $(VENV)/bin
 $(BIN)/exo-gym: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	# the CPU wheel of torch first (a bare `torch` requirement would pull a multi-GB CUDA build)
+	# torch first, pinned: on the project's machines pip finds a local CPU wheel of 2.13.0, and the project's
+	# range then installs nothing more (a bare `torch` requirement would pull a multi-GB CUDA build).
+	# Elsewhere, point pip at PyTorch's CPU wheel index for this step.
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(BIN)/exo-gym

@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
     e.add_argument("--subject", default=None, help="TH1 or TH2")
-    e.add_argument("--finger", default=None, help="index, middle, ring, little")
+    e.add_argument("--finger", default=None, help="index, middle, ring, little (default: index)")
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
     e.add_argument("--no-progress", action="store_true")
 
@@ -82,6 +82,12 @@ def cmd_evaluate(args) -> int:
         out=args.out, env_kwargs=_env_kwargs(args), progress=not args.no_progress,
     )
     print(format_table(res.metrics))
+    bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})
+    if bad:
+        sys.stderr.write(
+            "exo-gym: warning: episodes went unstable (metrics cover the part before the blow-up) in "
+            + ", ".join(f"{c} @ recovery {r:g}" for c, r in bad) + "\n"
+        )
     print()
     print(format_actuators(res.actuators))
     out = Path(args.out)
@@ -91,7 +97,10 @@ def cmd_evaluate(args) -> int:
 
 def cmd_bench(args) -> int:
     from exo_gym.bench import format_report, run_bench
+    from exo_gym.errors import ParameterError
 
+    if not 1 <= args.steps <= 10**6:
+        raise ParameterError(f"steps={args.steps!r} is out of range; valid range is [1, 1000000]")
     rep = run_bench(steps=args.steps)
     if args.json:
         import json

@@ -37,7 +37,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from exo_gym.errors import ParameterError, check_choice, check_range
+from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
 from exo_gym.model.params import EXOTENDONS, FINGERS, SUBJECTS, ExoParams, FingerParams, ModelParams, resolve_stiffness
@@ -103,27 +103,37 @@ class ExoFingerEnv(gym.Env):
         super().__init__()
         check_choice("control", control, CONTROL_MODES)
         check_choice("patient", patient, PATIENTS)
-        check_range("timestep", timestep, 1e-4, 0.005)
-        check_range("control_dt", control_dt, timestep, 0.1)
+        timestep = check_range("timestep", timestep, 1e-4, 0.001)  # 2 ms already blows up the step task
+        control_dt = check_range("control_dt", control_dt, timestep, 0.1)
         n_sub = round(control_dt / timestep)
         if abs(n_sub * timestep - control_dt) > 1e-9:
             raise ParameterError(f"control_dt={control_dt!r} must be a multiple of timestep={timestep!r}")
         if recovery_range is not None:
-            lo, hi = (float(v) for v in recovery_range)
-            check_range("recovery_range[0]", lo, 0.0, 1.0)
-            check_range("recovery_range[1]", hi, lo, 1.0)
-            self.recovery_range: tuple[float, float] | None = (lo, hi)
+            rr = check_vector("recovery_range", recovery_range, 2, 0.0, 1.0)
+            check_range("recovery_range[1]", rr[1], rr[0], 1.0)
+            self.recovery_range: tuple[float, float] | None = (rr[0], rr[1])
         else:
             self.recovery_range = None
-        self.impairment = Impairment(recovery=recovery, weakness=weakness, hypertonia=hypertonia, spasticity=spasticity)
+        self.impairment = Impairment(
+            recovery=check_range("recovery", recovery, 0.0, 1.0), weakness=check_range("weakness", weakness, 0.0, 0.99),
+            hypertonia=check_range("hypertonia", hypertonia, 1.0, 50.0), spasticity=check_range("spasticity", spasticity, 0.0, 20.0),
+        )
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
+        for name, v in (("width", width), ("height", height)):
+            if int(v) != v or not 16 <= v <= 4096:
+                raise ParameterError(f"{name}={v!r} must be an integer pixel count in [16, 4096]")
+        if task_kwargs is not None and not isinstance(task_kwargs, dict):
+            raise ParameterError(f"task_kwargs={task_kwargs!r} must be a dict of task parameters")
         self.task = make_task(task, **(task_kwargs or {}))
+        if self.task.duration_s < control_dt:
+            raise ParameterError(f"task duration_s={self.task.duration_s!r} must be at least control_dt={control_dt!r}")
         self.control = control
-        self.preview_s = tuple(float(p) for p in preview_s)
-        for i, p in enumerate(self.preview_s):
-            check_range(f"preview_s[{i}]", p, 0.0, 2.0)
-        self.w = (float(w_track), float(w_effort), float(w_jrf))
+        if np.ndim(preview_s) != 1:
+            raise ParameterError(f"preview_s={preview_s!r} must be a sequence of look-ahead times in [0, 2] s")
+        self.preview_s = check_vector("preview_s", preview_s, len(preview_s), 0.0, 2.0)
+        self.w = (check_range("w_track", w_track, 0.0, 1e6), check_range("w_effort", w_effort, 0.0, 1e6),
+                  check_range("w_jrf", w_jrf, 0.0, 1e6))
         self.control_dt = control_dt
         self.n_substeps = n_sub
         self.sim = Sim(built_model(subject, finger, stiffness, timestep))

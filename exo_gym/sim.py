@@ -10,7 +10,7 @@ frame; we rotate it to world. MuJoCo 4 includes the Cartesian pull of spatial te
 exotendons, springs) in this interaction force, which is what makes it a joint *reaction* force as in
 OpenSim's JointReaction analysis (seed 000). ``tendon_forces_on_subtrees`` computes that tendon pull
 independently from the tendon paths; ``tests/test_model.py`` checks the sensor against statics
-(sensor = subtree weight - tendon pull, at rest).
+(sensor = -(subtree weight + tendon pull on the subtree), at rest).
 """
 
 from __future__ import annotations

@@ -18,7 +18,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from exo_gym.errors import ParameterError, check_positive, check_range, check_vector
+from exo_gym.errors import ParameterError, check_range, check_vector
+
+#: Anatomical range of motion [deg] used to validate task postures (FingerParams' default, Hume et al. 1990).
+ROM_DEG = ((-30.0, 90.0), (0.0, 110.0), (-10.0, 80.0))
+
+
+def _check_posture(name: str, values) -> tuple[float, float, float]:
+    vals = check_vector(name, values, 3, -90.0, 180.0)
+    for j, (v, (lo, hi)) in enumerate(zip(vals, ROM_DEG)):
+        if not lo <= v <= hi:
+            raise ParameterError(f"{name}[{j}]={v!r} deg is outside the {('MCP', 'PIP', 'DIP')[j]} range of motion; valid range is [{lo:g}, {hi:g}] deg")
+    return vals
 
 
 @dataclass(frozen=True)
@@ -65,8 +76,10 @@ class Sinusoid(Task):
         check_vector("amplitude_deg", self.amplitude_deg, 2, 0.0, 90.0)
         check_vector("offset_deg", self.offset_deg, 2, -30.0, 110.0)
         check_range("freq_hz", self.freq_hz, 0.01, 5.0)
-        check_positive("duration_s", self.duration_s)
-        for j, (o, k, lo, hi) in enumerate(zip(self.offset_deg, self.amplitude_deg, (-30, 0), (90, 110))):
+        check_range("duration_s", self.duration_s, 0.02, 3600.0)
+        check_range("dip_ratio", self.dip_ratio, 0.0, 1.5)
+        for j, (o, k) in enumerate(zip(self.offset_deg, self.amplitude_deg)):
+            lo, hi = ROM_DEG[j]
             if o - k < lo or o + k > hi:
                 raise ParameterError(
                     f"sinusoid {('MCP', 'PIP')[j]} offset+/-amplitude = {o - k:g}..{o + k:g} deg leaves the range of motion [{lo}, {hi}] deg"
@@ -110,10 +123,10 @@ class OpenClose(Task):
     name: str = "open_close"
 
     def __post_init__(self) -> None:
-        check_vector("closed_deg", self.closed_deg, 3, -30.0, 110.0)
-        check_vector("open_deg", self.open_deg, 3, -30.0, 110.0)
-        check_positive("open_s", self.open_s)
-        check_positive("close_s", self.close_s)
+        _check_posture("closed_deg", self.closed_deg)
+        _check_posture("open_deg", self.open_deg)
+        check_range("open_s", self.open_s, 0.02, 600.0)
+        check_range("close_s", self.close_s, 0.02, 600.0)
         check_range("hold_s", self.hold_s, 0.0, 60.0)
         if self.gesture not in ("open_close", "open", "close"):
             raise ParameterError(f"gesture={self.gesture!r} is unknown; valid values are 'open_close', 'open', 'close'")
@@ -163,10 +176,12 @@ class StepHold(Task):
     is_step: bool = True
 
     def __post_init__(self) -> None:
-        check_vector("start_deg", self.start_deg, 3, -30.0, 110.0)
-        check_vector("target_deg", self.target_deg, 3, -30.0, 110.0)
-        check_range("t_step", self.t_step, 0.0, self.duration_s)
-        check_positive("duration_s", self.duration_s)
+        _check_posture("start_deg", self.start_deg)
+        _check_posture("target_deg", self.target_deg)
+        if tuple(self.start_deg) == tuple(self.target_deg):
+            raise ParameterError(f"target_deg={self.target_deg!r} must differ from start_deg={self.start_deg!r} for a step")
+        check_range("duration_s", self.duration_s, 0.05, 3600.0)
+        check_range("t_step", self.t_step, 0.01, self.duration_s - 0.02)
 
     def reference(self, t) -> Reference:
         tt = _t(t)

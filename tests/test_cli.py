@@ -61,6 +61,28 @@ def test_envs_lists_every_registered_env(capsys):
 
 
 def test_help_is_fast_and_lazy():
-    p = subprocess.run([sys.executable, "-c", "import sys, exo_gym.cli; exo_gym.cli._parser(); print('torch' in sys.modules, 'rerun' in sys.modules)"],
+    # the CLI front end must not load the physics engine (or anything heavy) before a command needs it
+    code = "import sys, exo_gym.cli; exo_gym.cli._parser(); print(sorted(m for m in ('mujoco', 'scipy', 'torch') if m in sys.modules))"
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert p.stdout.strip() == "[]", p.stdout + p.stderr
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["evaluate", "--seed", "-1"], "seed=-1"),
+        (["evaluate", "--episodes", "0"], "episodes=0"),
+        (["bench", "--steps", "0"], "steps=0"),
+    ],
+)
+def test_more_bad_input(argv, needle, tmp_path):
+    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv] + (["--out", str(tmp_path / "o")] if argv[0] == "evaluate" else []),
                        capture_output=True, text=True)
-    assert p.stdout.strip() == "False False"
+    assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr
+
+
+def test_unwritable_out_is_a_clear_error(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--out", str(f), "--recovery", "0.5"], capture_output=True, text=True)
+    assert p.returncode == 2 and "cannot be written" in p.stderr and "Traceback" not in p.stderr

@@ -65,12 +65,48 @@ def test_controller_protocol_and_unknown_name():
 
 
 def test_rollout_stops_before_a_blow_up_and_metrics_stay_sane():
-    # a 2 ms step is too coarse for the step task's stiff transients: the episode must end flagged, with
-    # only physical samples recorded
-    env = gym.make("exo_gym/StepHold-v0", recovery=0.5, timestep=0.002)
+    # a 2 ms step is too coarse for the step task's stiff transients (so the env refuses timestep > 1 ms);
+    # forced here behind its back, the episode must end flagged, with only physical samples recorded
+    with pytest.raises(ParameterError, match="timestep"):
+        gym.make("exo_gym/StepHold-v0", timestep=0.002)
+    env = gym.make("exo_gym/StepHold-v0", recovery=0.5)
+    env.unwrapped.sim.model.opt.timestep = 0.002
+    env.unwrapped.n_substeps = 5
     ro = rollout(env, make_controller("pid"), seed=0)
     assert ro.unstable and 1 < ro.n < 300
     assert np.all(np.abs(np.degrees(ro.q)) < 360)
     assert np.all(np.diff(ro.t) > 0)
     m = joint_metrics(ro)
     assert np.all(np.isfinite(m["rmse_deg"])) and np.all(m["rmse_deg"] < 90)
+
+
+def _synthetic_step_rollout(t_step=0.5, tau=0.05, dt=0.01, T=3.0):
+    """A first-order response that starts at t_step, in a Rollout shaped like rollout()'s output."""
+    from exo_gym.rollout import Rollout
+
+    t = np.arange(1, int(round(T / dt)) + 1) * dt
+    a, b = np.radians([20.0, 30.0, 20.0]), np.radians([45.0, 60.0, 40.0])
+    q_ref = np.where(t[:, None] >= t_step - 1e-9, b, a)
+    s = np.clip(t - t_step, 0, None)[:, None]
+    q = a + (b - a) * (1 - np.exp(-s / tau))
+    z3, z7 = np.zeros((len(t), 3)), np.zeros((len(t), 7))
+    return Rollout(t=t, q=q, qd=z3, q_ref=q_ref, q_exo=z3, jrf=np.zeros((len(t), 3, 3)), tension=z7, excitation=z7,
+                   reward=np.zeros(len(t)), is_step=True, dt=dt)
+
+
+def test_step_metrics_on_a_known_first_order_response():
+    from exo_gym.experiments.evaluate import step_response_metrics
+
+    tau = 0.05
+    m = step_response_metrics(_synthetic_step_rollout(tau=tau, dt=0.001))
+    assert m["overshoot_pct"] == pytest.approx([0, 0, 0], abs=1e-9)
+    assert m["rise_time_s"] == pytest.approx([tau * np.log(9)] * 3, rel=0.02)
+    assert m["settling_time_s"] == pytest.approx([tau * np.log(50)] * 3, rel=0.02)  # counted from the step
+
+
+def test_step_metrics_are_nan_without_a_jump():
+    from exo_gym.experiments.evaluate import step_response_metrics
+
+    ro = _synthetic_step_rollout(t_step=5.0)  # the record ends before the step
+    m = step_response_metrics(ro)
+    assert all(np.all(np.isnan(v)) for v in m.values())

@@ -84,10 +84,19 @@ def test_observation_layout():
     assert np.any(np.abs(obs[3:6] - obs[9:12]) > 1e-3)  # the blocks are not interchangeable here
     obs, _ = env.reset(seed=0)
     assert obs[12:15] == pytest.approx(env.task.reference(0.0).q, abs=1e-6)
+    assert obs[15:18] == pytest.approx(env.task.reference(0.0).qd, abs=1e-6)
     assert obs[18:21] == pytest.approx(env.task.reference(0.05).q, abs=1e-6)
+    assert obs[21:24] == pytest.approx(env.task.reference(0.10).q, abs=1e-6)
     assert obs[-1] == pytest.approx(0.25)
-    obs, *_ = env.step(np.ones(3, dtype=np.float32))
-    assert np.all(obs[24:27] > 0)  # exotendon tensions build up (normalised)
+    for k, name in enumerate(("TFD", "TFP", "TE")):  # tension block order follows the actuator names
+        env.reset(seed=0)
+        a = -np.ones(3, dtype=np.float32)
+        a[k] = 1.0
+        for _ in range(5):
+            obs, *_ = env.step(a)
+        expected = env.sim.actuator_tensions()[env.sim.actuator_names.index(name)] / 38.2457
+        assert obs[24 + k] == pytest.approx(expected, rel=1e-3) and obs[24 + k] > 0.5
+        assert np.all(np.delete(obs[24:27], k) == 0.0)
 
 
 def test_make_vec_and_sb3_vec_env():
@@ -134,14 +143,16 @@ def test_patient_drive_scales_with_recovery():
         env = gym.make("exo_gym/Sinusoid-v0", recovery=r).unwrapped
         env.reset(seed=0)
         us = []
-        for _ in range(100):
+        for _ in range(400):
             env.step(-np.ones(3, dtype=np.float32))
             us.append(env.sim.excitations()[:4])
         us = np.array(us)
         assert us.max() <= r + 1e-9  # never above u_max
-        drive[r] = us.mean()
-    assert drive[0.0] == 0.0
-    assert drive[0.15] > 0.0
+        drive[r] = us
+    assert np.all(drive[0.0] == 0.0)
+    assert drive[0.15].max() == pytest.approx(0.15)  # the cap binds at 15 % (the extensors saturate) ...
+    assert drive[1.0].max() > 0.3  # ... and the healthy patient uses more than that
+    assert drive[0.15].mean() < drive[1.0].mean()
 
 
 def test_weakness_and_hypertonia_edit_the_model_per_episode():
@@ -150,6 +161,9 @@ def test_weakness_and_hypertonia_edit_the_model_per_episode():
     m, s = env.sim.model, env.sim
     assert m.actuator_gainprm[s.idx.act_muscle[0], 2] == pytest.approx(0.6 * 197.3)
     jid = m.joint("mcp").id
+    assert m.jnt_stiffness[jid] == pytest.approx(4.0 * s.nominal["jnt_stiffness"][jid])
+    env.reset(seed=1)  # applied from nominal values: a second reset does not compound
+    assert m.actuator_gainprm[s.idx.act_muscle[0], 2] == pytest.approx(0.6 * 197.3)
     assert m.jnt_stiffness[jid] == pytest.approx(4.0 * s.nominal["jnt_stiffness"][jid])
     env2 = gym.make("exo_gym/Sinusoid-v0").unwrapped  # a fresh env is unaffected (model copies)
     env2.reset(seed=0)
@@ -198,6 +212,19 @@ def test_unstable_simulation_truncates_with_flag():
         ({"control": "brain"}, "control='brain'"),
         ({"hypertonia": 0.5}, "hypertonia=0.5"),
         ({"recovery_range": (0.8, 0.2)}, "recovery_range[1]"),
+        ({"recovery_range": (0.2,)}, "recovery_range"),
+        ({"w_track": float("nan")}, "w_track=nan"),
+        ({"w_jrf": -1.0}, "w_jrf=-1.0"),
+        ({"width": 0}, "width=0"),
+        ({"preview_s": 0.05}, "preview_s=0.05"),
+        ({"preview_s": (0.05, 0.013)}, "preview_s[1]"),
+        ({"timestep": 0.002}, "timestep=0.002"),
+        ({"control_dt": 0.0105}, "control_dt=0.0105"),
+        ({"task_kwargs": {"dip_ratio": float("nan")}}, "dip_ratio=nan"),
+        ({"task": "step_hold", "task_kwargs": {"target_deg": (45, 60, 100)}}, "target_deg[2]=100"),
+        ({"task": "step_hold", "task_kwargs": {"t_step": 0.0}}, "t_step=0.0"),
+        ({"task_kwargs": {"duration_s": 0.005}}, "duration_s"),
+        ({"stiffness": (1e5, 1e5, 1e5, 1e5)}, "stiffness[0]"),
     ],
 )
 def test_bad_env_kwargs(kwargs, needle):
@@ -227,3 +254,21 @@ def test_envs_yaml_mirror_the_registry():
         spec = files[env_id.split("/")[1]]
         assert spec["id"] == env_id and spec["kwargs"] == kw
     assert exo_gym.ENV_SPECS is ENV_SPECS
+
+
+def test_numeric_strings_are_converted_not_kept():
+    env = gym.make("exo_gym/Sinusoid-v0", recovery="0.5").unwrapped
+    assert env.impairment.recovery == 0.5 and isinstance(env.impairment.recovery, float)
+
+
+def test_weakness_weakens_the_motion():
+    def flexion(weakness):
+        env = gym.make("exo_gym/SinusoidJoint-v0", recovery=1.0, weakness=weakness).unwrapped
+        env.reset(seed=0)
+        a = -np.ones(7, dtype=np.float32)
+        a[1] = 0.0  # FDS at half excitation
+        for _ in range(30):
+            env.step(a)
+        return env.sim.actuator_tensions()[1]
+
+    assert flexion(0.5) == pytest.approx(0.5 * flexion(0.0), rel=0.15)

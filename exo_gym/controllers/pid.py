@@ -15,7 +15,7 @@ every joint. With the finger's damping b = 0.05 / 0.03 / 0.02 N m s/rad and a 10
 sampled loop stays stable only for Kd < b and Kp < 2 b / dt (4 N m/rad at the DIP), which caps the gains;
 Ki removes the steady error against the springs and passive stiffness within ~0.5 s (Ki/Kp = 2 1/s), and
 anti-windup clamps the integral term to +/-0.1 N m. Raising Kp to 4 or Ki to 15 changes the recovery-0
-RMSE by < 0.3 deg: the residual error is the device's authority (TE extends all three joints at once, TFP
+RMSE by < 0.7 deg (MCP / PIP / DIP 12.1 / 5.6 / 5.9 at Kp 4): the residual error is the device's authority (TE extends all three joints at once, TFP
 flexes only the MCP), not the gains. Measured on the sinusoid, RMSE MCP / PIP / DIP: 12.3 / 5.5 / 5.3 deg
 at recovery 0, 1.1 / 0.9 / 1.6 deg at recovery 0.5.
 """

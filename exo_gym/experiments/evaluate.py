@@ -46,19 +46,32 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
         "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))),
     }
     if ro.is_step:
-        # metrics of the (last) jump of the reference; settling time counted from the jump
-        q_start, q_final = ro.q_ref[0], ro.q_ref[-1]
-        jump = int(np.argmax(np.any(np.abs(ro.q_ref - q_start) > 1e-12, axis=1)))
-        t_jump = ro.t[jump] - ro.dt
-        sm = M.step_metrics(ro.t[jump:], ro.q[jump:], q_final, ro.q[max(jump - 1, 0)])
-        out["overshoot_pct"] = sm["overshoot_pct"]
-        out["rise_time_s"] = sm["rise_time_s"]
-        out["settling_time_s"] = sm["settling_time_s"] - t_jump
+        out.update(step_response_metrics(ro))
     else:
         out["overshoot_pct"] = M.tracking_overshoot_pct(ro.q, ro.q_ref)
         out["rise_time_s"] = np.full(3, np.nan)
         out["settling_time_s"] = np.full(3, np.nan)
     return out
+
+
+def step_response_metrics(ro: Rollout) -> dict[str, np.ndarray]:
+    """Overshoot, 10-90 % rise time and 2 % settling time of the reference's jump, per joint.
+
+    Row ``jump`` is the first sample whose reference is the target; its state was still produced under
+    the old reference (the controller sees the target from that instant on), so the response starts
+    there: t0 = t[jump], y0 = q[jump], settling counted from t0. nan when the record holds no jump or
+    fewer than 3 samples after it (e.g. an episode that blew up before the step).
+    """
+    nan = {k: np.full(3, np.nan) for k in ("overshoot_pct", "rise_time_s", "settling_time_s")}
+    moved = np.any(np.abs(ro.q_ref - ro.q_ref[0]) > 1e-12, axis=1)
+    if not moved.any():
+        return nan
+    jump = int(np.argmax(moved))
+    if ro.n - jump < 3:
+        return nan
+    sm = M.step_metrics(ro.t[jump:], ro.q[jump:], ro.q_ref[-1], ro.q[jump])
+    return {"overshoot_pct": sm["overshoot_pct"], "rise_time_s": sm["rise_time_s"],
+            "settling_time_s": sm["settling_time_s"] - ro.t[jump]}
 
 
 def actuator_metrics(ro: Rollout) -> dict[str, np.ndarray]:
@@ -104,6 +117,10 @@ def evaluate(
     """Run every controller at every recovery level; write CSVs to ``out`` if given."""
     if int(episodes) != episodes or episodes < 1:
         raise ParameterError(f"episodes={episodes!r} must be an integer >= 1")
+    if int(seed) != seed or seed < 0:
+        raise ParameterError(f"seed={seed!r} must be an integer >= 0")
+    if not controllers:
+        raise ParameterError("controllers=() is empty; give at least one controller")
     recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in recoveries)
     import exo_gym  # noqa: F401  (registers the envs)
 
@@ -115,8 +132,11 @@ def evaluate(
     writers = None
     if out is not None:
         outp = Path(out)
-        outp.mkdir(parents=True, exist_ok=True)
-        writers = (_CsvAppender(outp / "metrics.csv", METRIC_COLUMNS), _CsvAppender(outp / "actuators.csv", ACTUATOR_COLUMNS))
+        try:
+            outp.mkdir(parents=True, exist_ok=True)
+            writers = (_CsvAppender(outp / "metrics.csv", METRIC_COLUMNS), _CsvAppender(outp / "actuators.csv", ACTUATOR_COLUMNS))
+        except OSError as e:
+            raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
     cells = [(c, r) for c in ctrls for r in recoveries]
     bar = None
     if progress:
@@ -169,9 +189,9 @@ def format_table(rows: list[dict]) -> str:
     """A fixed-width text table of the per-joint metrics."""
     cols = [("controller", "{:<10}"), ("recovery", "{:>8.2f}"), ("joint", "{:>5}"), ("rmse_deg", "{:>8.2f}"),
             ("max_error_deg", "{:>9.2f}"), ("overshoot_pct", "{:>9.1f}"), ("jrf_peak_n", "{:>10.2f}"),
-            ("jrf_rms_n", "{:>9.2f}"), ("exo_rms_deg", "{:>8.2f}")]
-    heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg"]
-    widths = [10, 8, 5, 8, 9, 9, 10, 9, 8]
+            ("jrf_rms_n", "{:>9.2f}"), ("exo_rms_deg", "{:>8.2f}"), ("unstable", "{:>8d}")]
+    heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg", "unstable"]
+    widths = [10, 8, 5, 8, 9, 9, 10, 9, 8, 8]
     lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
     for r in rows:
         lines.append("  ".join(fmt.format(r[c]) for c, fmt in cols))

@@ -51,7 +51,9 @@ SUBJECT_TABLES_CM: dict[str, dict[str, tuple[tuple[float, float], ...]]] = {
     },
 }
 SUBJECTS = tuple(SUBJECT_TABLES_CM)
-FINGERS = ("index", "middle", "ring", "little", "thumb")
+#: Fingers with a flexion chain MCP-PIP-DIP (seed 001 also tabulates the thumb, which this model does not
+#: build: its joints are CMC-MCP-IP with a different anatomy).
+FINGERS = ("index", "middle", "ring", "little")
 JOINTS = ("mcp", "pip", "dip")
 MUSCLES = ("FDP", "FDS", "EDC", "EIP")
 EXOTENDONS = ("TFD", "TFP", "TE")
@@ -64,6 +66,10 @@ EXO_JOINTS = ("exo_prox", "exo_mid", "exo_dist")
 REFERENCE_FINGER_LENGTH_M = 0.093
 
 #: Seed 000 spring sets k1..k4 [N/m] [A14].
+#: Stiffest spring accepted [N/m]: 20x seed 000's high set. Measured: 3e4 N/m still simulates stably at the
+#: 1 ms step, 1e5 N/m blows up.
+MAX_SPRING_N_M = 2e4
+
 SPRING_SETS: dict[str, tuple[float, float, float, float]] = {
     "high": (800.0, 900.0, 1000.0, 1100.0),
     "low": (250.0, 275.0, 500.0, 600.0),
@@ -219,11 +225,11 @@ class MuscleDynamics:
 
 
 def resolve_stiffness(stiffness: str | tuple[float, ...] | list[float]) -> tuple[float, float, float, float]:
-    """Spring set by name ('high', 'low') or 4 values k1..k4 [N/m], each finite and >= 0."""
+    """Spring set by name ('high', 'low') or 4 values k1..k4 [N/m], each finite in [0, MAX_SPRING_N_M]."""
     if isinstance(stiffness, str):
         check_choice("stiffness", stiffness, SPRING_SETS)
         return SPRING_SETS[stiffness]
-    return check_vector("stiffness", stiffness, 4, 0.0, 1e6)  # type: ignore[return-value]
+    return check_vector("stiffness", stiffness, 4, 0.0, MAX_SPRING_N_M)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -257,7 +263,7 @@ class ExoParams:
     tension_timeconst_s: float = 0.02
 
     def __post_init__(self) -> None:
-        check_vector("stiffness", self.stiffness, 4, 0.0, 1e6)
+        check_vector("stiffness", self.stiffness, 4, 0.0, MAX_SPRING_N_M)
         check_range("spring_damping", self.spring_damping, 0.0, 100.0)
         check_range("pivot_damping", self.pivot_damping, 0.0, 1.0)
         check_range("standoff_m", self.standoff_m, 0.001, 0.05)
@@ -280,7 +286,8 @@ class ModelParams:
     muscles: tuple[MuscleParams, ...] = field(default_factory=default_muscles)
     muscle_dynamics: MuscleDynamics = field(default_factory=MuscleDynamics)
     exo: ExoParams | None = field(default_factory=ExoParams)
-    #: physics time step [s] [OWN]: 1 kHz keeps the stiffest exo strap mode (~70 Hz) well resolved.
+    #: physics time step [s] [OWN]: 1 kHz keeps the stiff joint limits and strap modes resolved (measured:
+    #: the step task blows up at 2 ms), so 1 ms is also the largest step accepted.
     timestep: float = 0.001
     gravity: bool = True
 
@@ -288,7 +295,7 @@ class ModelParams:
         names = tuple(m.name for m in self.muscles)
         if names != MUSCLES:
             raise ParameterError(f"muscles={names!r} must be exactly {MUSCLES!r} in that order")
-        check_range("timestep", self.timestep, 1e-5, 0.01)
+        check_range("timestep", self.timestep, 1e-5, 0.001)
 
     @classmethod
     def make(
