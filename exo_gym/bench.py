@@ -19,14 +19,14 @@ import mujoco
 import numpy as np
 
 
-def bench_env(steps: int = 2000, repeats: int = 3) -> dict:
+def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary") -> dict:
     import gymnasium as gym
 
     import exo_gym  # noqa: F401
 
     # a long sinusoid so the timed loop never hits the end of an episode
     dur = steps * 0.01 + 1.0
-    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, task_kwargs={"duration_s": dur}).unwrapped
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, patient=patient, task_kwargs={"duration_s": dur}).unwrapped
     env.reset(seed=0)
     nsub = env.n_substeps
     action = np.zeros(3, dtype=np.float32)
@@ -54,6 +54,7 @@ def bench_env(steps: int = 2000, repeats: int = 3) -> dict:
     us = {k: v / steps * 1e6 for k, v in best.items()}
     other = us["env"] - us["physics"] - us["patient"]
     return {
+        "patient": patient,
         "control_steps": steps,
         "substeps": nsub,
         "raw_mj_step_us_per_control_step": us["raw"],
@@ -75,6 +76,7 @@ def run_bench(steps: int = 2000) -> dict:
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "mujoco": mujoco.__version__, "cpus": __import__("os").cpu_count()},
         "env": bench_env(steps=steps),
+        "env_passive_patient": bench_env(steps=steps, patient="passive"),
     }
     return report
 
@@ -91,6 +93,11 @@ def format_report(rep: dict) -> str:
         f"    everything else        {e['env_overhead_us']:8.1f} us  -> overhead {100 * e['env_overhead_ratio_vs_physics']:.1f} % of physics"
         f" ({100 * e['env_overhead_ratio_vs_raw']:.1f} % of the raw loop)",
     ]
+    p = rep["env_passive_patient"]
+    lines.append(
+        f"  same env, patient='passive' (reflex only): step {p['env_step_us']:.1f} us, physics {p['env_physics_us']:.1f} us,"
+        f" everything else {p['env_overhead_us']:.1f} us -> overhead {100 * p['env_overhead_ratio_vs_physics']:.1f} % of physics"
+    )
     return "\n".join(lines)
 
 

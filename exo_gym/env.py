@@ -235,8 +235,7 @@ class ExoFingerEnv(gym.Env):
             t0 = perf_counter()
             mus = self.patient.excitation(self.current_reference())
             self.patient_time_s += perf_counter() - t0
-            d.ctrl[:4] = mus
-            d.ctrl[4:] = used
+            d.ctrl[:] = np.concatenate((mus, used))
         else:
             a = np.array(vals)
             umax = self.impairment.u_max
@@ -272,9 +271,10 @@ class ExoFingerEnv(gym.Env):
         """Observation, reward and its terms in one pass over Python floats (cheaper than numpy for the
         handful of numbers involved; this is most of the env's overhead over physics)."""
         d = self.sim.data
-        s = d.qpos.tolist() + d.qvel.tolist()
+        qv = d.qvel.tolist()
+        s = d.qpos.tolist() + qv
         st = [s[i] for i in self._state_idx_list]
-        self._vmax = max(max(st[3:6]), -min(st[3:6]), max(st[9:12]), -min(st[9:12]))
+        self._vmax = max(max(qv), -min(qv))
         ref = self._ref_rows[self._steps]
         fa = d.actuator_force.tolist()
         ten = [fa[i] * k for i, k in self._tension_scale]
