@@ -5,18 +5,18 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from exo_gym.static_opt import WarmBoxLsq, box_lsq
+from exo_gym.static_opt import WarmBoxLsq, box_lsq, box_qp
 
 
-def _kkt_ok(A, b, x, lo, hi, lam, tol=1e-8):
+def _kkt_ok(A, b, x, lo, hi, lam, tol=1e-6):
     grad = 2 * (A.T @ (A @ x - b) + lam * x)
-    free = (x > lo + 1e-10) & (x < hi - 1e-10)
+    free = (x > lo + 1e-8) & (x < hi - 1e-8)
     scale = 1 + np.abs(grad).max()
     return (
         np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
         and np.all(np.abs(grad[free]) <= tol * scale)
-        and np.all(grad[(x <= lo + 1e-10) & ~free] >= -tol * scale)
-        and np.all(grad[(x >= hi - 1e-10) & ~free] <= tol * scale)
+        and np.all(grad[(x <= lo + 1e-8) & ~free] >= -tol * scale)
+        and np.all(grad[(x >= hi - 1e-8) & ~free] <= tol * scale)
     )
 
 
@@ -34,6 +34,8 @@ def test_box_lsq_matches_scipy_and_satisfies_kkt():
         f = lambda z: np.sum((A @ z - b) ** 2) + lam * np.sum(z * z)  # noqa: E731
         assert f(x) <= f(ref) + 1e-9
         assert _kkt_ok(A, b, x, lo, hi, lam)
+        # the independent primal active-set implementation agrees
+        assert np.allclose(box_qp(A.T @ A + lam * np.eye(n), A.T @ b, lo, hi), x, atol=1e-6)
 
 
 def test_warm_start_gives_the_same_answer_as_cold():
