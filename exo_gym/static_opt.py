@@ -37,6 +37,7 @@ def solve_box_qp(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, s
     x, _, flag, _ = daqp.solve(H, f, _empty_rows(n), hi, lo, sense)
     if flag < 1:  # pragma: no cover - fallback, not expected for positive definite H
         x = box_qp(H, -f, lo, hi)
+    x = np.minimum(np.maximum(x, lo), hi)  # DAQP meets bounds to its tolerance (~1e-10): make them exact
     new_sense = np.zeros(n, dtype=np.int32)
     new_sense[(x <= lo + 1e-10) | (x >= hi - 1e-10)] = 1
     return x, new_sense
