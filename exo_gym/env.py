@@ -154,6 +154,10 @@ class ExoFingerEnv(gym.Env):
         self._state_idx = np.concatenate([i.qpos_fin, nq + i.dof_fin, i.qpos_exo, nq + i.dof_exo])
         self._act_exo = i.act_exo
         self._state_idx_list = self._state_idx.tolist()
+        # reserve actuators (ideal joint torques, N m), in the order MCP, PIP, DIP, exo prox, mid, dist
+        self._reserve_dofs = np.concatenate([i.dof_fin, i.dof_exo])
+        self.last_reserve = np.zeros(len(self._reserve_dofs))
+        self._reserve_pending = self._reserve_used = False
         self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, self.max_tension_n)]
         self._jrf_adr = int(i.jrf_sensor_adr[0])
         self._u = np.zeros(self.sim.model.nu)
@@ -180,6 +184,8 @@ class ExoFingerEnv(gym.Env):
         self._steps = 0
         self._u[:] = 0.0
         self.sim.set_excitations(self._u)
+        self.last_reserve[:] = 0.0
+        self._reserve_pending = self._reserve_used = False
         self._warn0 = self._warnings()
         return self._observation(), {"recovery": imp.recovery, "time": 0.0}
 
@@ -245,9 +251,17 @@ class ExoFingerEnv(gym.Env):
             u[4:] = 0.5 * (a[4:] + 1.0)
             used = u.tolist()
             d.ctrl[:] = u
+        if self._reserve_pending:  # reserve torques requested by the controller for this step only
+            d.qfrc_applied[self._reserve_dofs] = self.last_reserve
         t0 = perf_counter()
         mujoco.mj_step(sim.model, d, nstep=self.n_substeps)
         self.physics_time_s += perf_counter() - t0
+        if self._reserve_pending:
+            d.qfrc_applied[self._reserve_dofs] = 0.0
+            self._reserve_pending = False
+        elif self._reserve_used:
+            self.last_reserve[:] = 0.0
+            self._reserve_used = False
         self._steps += 1
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values and counts a warning: the
         # episode ends there
@@ -318,6 +332,16 @@ class ExoFingerEnv(gym.Env):
             self._renderer = None
 
     # ---------------------------------------------------------------- helpers for controllers
+    def set_reserves(self, torques_nm) -> None:
+        """Ideal reserve torques [N m] at MCP, PIP, DIP and the three exo pivots, applied during the next
+        ``step`` only (CMC-style controllers use them, penalised, where the actuators fall short; they are
+        recorded by ``rollout`` and reported by ``evaluate``)."""
+        t = np.asarray(torques_nm, dtype=np.float64)
+        if t.shape != self.last_reserve.shape or not np.all(np.isfinite(t)):
+            raise ParameterError(f"reserve torques={t.tolist()!r} must be {self.last_reserve.shape[0]} finite values in N m")
+        self.last_reserve[:] = t
+        self._reserve_pending = self._reserve_used = True
+
     @property
     def exotendon_names(self) -> tuple[str, ...]:
         return EXOTENDONS

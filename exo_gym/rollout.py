@@ -26,6 +26,7 @@ class Rollout:
     tension: np.ndarray  # (T, 7) actuator tensions (FDP, FDS, EDC, EIP, TFD, TFP, TE)
     excitation: np.ndarray  # (T, 7) actuator controls in [0, 1]
     reward: np.ndarray  # (T,)
+    reserve: np.ndarray | None = None  # (T, 6) reserve torques N m (MCP, PIP, DIP, exo prox, mid, dist)
     reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
     unstable: bool = False
     q0: np.ndarray | None = None  # (3,) initial angles
@@ -58,6 +59,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     F = np.zeros((n_max, 3, 3))
     TEN = np.zeros((n_max, sim.model.nu))
     U = np.zeros((n_max, sim.model.nu))
+    RES = np.zeros((n_max, len(base.last_reserve)))
     R = np.zeros(n_max)
     terms: dict[str, list] = {"reward_tracking": [], "reward_effort": [], "reward_jrf": []}
     q0 = sim.joint_angles()
@@ -79,13 +81,14 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         F[k] = sim.joint_reaction_forces()
         TEN[k] = sim.actuator_tensions()
         U[k] = sim.excitations()
+        RES[k] = base.last_reserve
         R[k] = r
         for key in terms:
             terms[key].append(info[key])
         if terminated or truncated:
             break
     return Rollout(
-        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n],
+        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n], reserve=RES[:n],
         reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()}, unstable=unstable, q0=q0,
         controller=getattr(controller, "name", type(controller).__name__), recovery=base.impairment.recovery,
         task=base.task.name, is_step=base.task.is_step, dt=base.control_dt,

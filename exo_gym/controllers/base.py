@@ -41,11 +41,17 @@ def _pid(**kw):
     return PIDController(**kw)
 
 
-CONTROLLERS = {"pid": _pid, "none": lambda **kw: ZeroController(**kw)}
+def _cmc(**kw):
+    from exo_gym.controllers.cmc_qp import CMCController
+
+    return CMCController(**kw)
+
+
+CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
 def make_controller(spec: str, **kw) -> Controller:
-    """A controller by name (``pid``, ``none``) or a path to a trained agent (later issues)."""
+    """A controller by name (``pid``, ``cmc``, ``none``)."""
     if spec in CONTROLLERS:
         return CONTROLLERS[spec](**kw)
     raise ParameterError(f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}")

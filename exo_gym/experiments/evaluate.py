@@ -24,13 +24,14 @@ from exo_gym.rollout import Rollout, rollout
 
 METRIC_COLUMNS = (
     "controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "steady_state_error_deg",
-    "rise_time_s", "settling_time_s", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg", "episodes", "unstable",
+    "rise_time_s", "settling_time_s", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg", "reserve_rms_nm", "reserve_peak_nm",
+    "exo_reserve_rms_nm", "episodes", "unstable",
 )
 ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
 
 
 _JOINT_KEYS = ("rmse_deg", "max_error_deg", "steady_state_error_deg", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg",
-               "overshoot_pct", "rise_time_s", "settling_time_s")
+               "overshoot_pct", "rise_time_s", "settling_time_s", "reserve_rms_nm", "reserve_peak_nm", "exo_reserve_rms_nm")
 
 
 def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
@@ -45,6 +46,10 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
         "jrf_rms_n": M.force_rms_n(ro.jrf),
         "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))),
     }
+    res = ro.reserve if ro.reserve is not None else np.zeros((ro.n, 6))
+    out["reserve_rms_nm"] = np.sqrt(np.mean(res[:, :3] ** 2, axis=0))
+    out["reserve_peak_nm"] = np.abs(res[:, :3]).max(axis=0)
+    out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, 3:] ** 2, axis=0))
     if ro.is_step:
         out.update(step_response_metrics(ro))
     else:

@@ -1,0 +1,186 @@
+"""CMC-style controller: desired accelerations + a static-optimisation QP over activations (seed 000 eq. 3).
+
+At every control step, at the current state:
+
+1. desired accelerations (OpenSim CMC's PD law, literature.md)
+       q''*_fin = q''_ref + kv (q'_ref - q') + kp (q_ref - q)      (MCP, PIP, DIP)
+       q''*_exo =           kv (0 - q'_exo) + kp (0 - q_exo)         (exo links, nominally aligned)
+   with kp = wn^2, kv = 2 wn: critical damping of a natural frequency wn = 50 rad/s (8 Hz; wn dt = 0.5
+   at the 100 Hz control rate, settling time 4 / wn = 0.08 s). Measured on SinusoidJoint-v0 at recovery 1:
+   wn = 30 / 50 / 70 rad/s gives finger RMSE 0.9-2.7 / 0.3-0.9 / 0.2-0.5 deg; 50 is the lowest that tracks
+   every joint within 1 deg, while keeping the step task's overshoot lower than 70 does;
+
+2. the exact affine map from the decision variables to the accelerations at this state,
+       q''(a, r) = q''_0 + B_a (a - a_now) + M^-1 r,     B_a[:, i] = M^-1 (moment_i * gain_i),
+   from MuJoCo: q''_0 from ``mj_forward`` (passive torques, springs, coupling, gravity, joint-limit forces,
+   the actuators at their current activation), moment arms from ``actuator_moment`` and the force gain
+   dF/da = F0 FL(l) FV(v) of each muscle (``mju_muscleGain``; the exotendons' gain is their tension limit),
+   M^-1 through ``mj_solveM``. The decision variables are the activations a of the controlled actuators
+   and ideal reserve torques r at all six joints;
+
+3. the QP (seed 000 eq. 3 plus reserves)
+       min  sum_i a_i^2 + w_res sum_j r_j^2 + w_fin ||q''*_fin - q''_fin||^2 + w_exo ||q''*_exo - q''_exo||^2
+       s.t. a_lo <= a <= a_hi,   |r_j| <= r_max,
+   with a_hi <= u_max (recovery level on the four finger muscles, 1 on the exotendons) and the bounds
+   narrowed to what the activation dynamics can reach within the look-ahead T (OpenSim CMC: T = 0.01 s).
+   Weights: w_fin = 1e-2 (rad/s^2)^-2 (an error of 10 rad/s^2 costs as much as one full activation),
+   w_exo = 1e-5 (w_exo << w_fin, as in seed 000), w_res = 1e6 (N m)^-2: 1 mN m of reserve costs as much
+   as a full activation, ~2e5x more than the same torque from an exotendon, so reserves are used only
+   where the actuators cannot deliver (measured at recovery 1, joint mode: w_res = 1e4 leaves 7-11 mN m
+   RMS of reserve at PIP/DIP in the extension phase, which the four extrinsic muscles cannot produce
+   without intrinsics; 1e6 brings it to 1.5 mN m with finger RMSE still < 1 deg, by using the exotendons
+   more). r_max = 2 N m at the finger joints, 1 N m at the exo pivots. Solved by DAQP
+   (``exo_gym.static_opt``), warm-started from the previous step's active set;
+
+4. excitations that drive each activation from a_now to its optimum a* in T through the first-order
+   activation dynamics (MuJoCo's muscle model: time constant 10 ms (0.5 + 1.5 a) rising, 40 ms / (0.5 +
+   1.5 a) falling; exotendons 20 ms):  u = (a* - a_now e^{-T/tau}) / (1 - e^{-T/tau}).
+
+Modes: device control (``control="device"``): the QP runs over the three exotendons while the patient
+model drives the muscles (their current activation is part of q''_0); joint control: over all seven
+actuators. The reserve torques go to the environment through ``env.set_reserves`` and are reported by
+``exo-gym evaluate`` (``reserve_rms_nm``, ``reserve_peak_nm``, ``exo_reserve_rms_nm``).
+"""
+
+from __future__ import annotations
+
+from time import perf_counter
+
+import mujoco
+import numpy as np
+
+from exo_gym.static_opt import solve_box_qp
+
+
+class CMCController:
+    name = "cmc"
+
+    def __init__(
+        self,
+        wn: float = 50.0,
+        w_fin: float = 1e-2,
+        w_exo: float = 1e-5,
+        w_res: float = 1e6,
+        r_max_fin: float = 2.0,
+        r_max_exo: float = 1.0,
+        lookahead_s: float = 0.01,
+    ):
+        self.kp, self.kv = wn * wn, 2.0 * wn
+        self.w_fin, self.w_exo, self.w_res = w_fin, w_exo, w_res
+        self.r_max = (r_max_fin, r_max_exo)
+        self.T = lookahead_s
+        self.solve_times_s: list[float] = []
+        self.last: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------------ set-up per episode
+    def reset(self, env) -> None:
+        self.env = env
+        sim = env.sim
+        m = sim.model
+        self.m, self.d = m, sim.data
+        i = sim.idx
+        self.dof_fin, self.dof_exo = i.dof_fin, i.dof_exo
+        self.qpos_fin, self.qpos_exo = i.qpos_fin, i.qpos_exo
+        self.device = env.control == "device"
+        self.act_ids = i.act_exo if self.device else np.concatenate([i.act_muscle, i.act_exo])
+        self.is_muscle = np.isin(self.act_ids, i.act_muscle)
+        self.actadr = m.actuator_actadr[self.act_ids]
+        na = len(self.act_ids)
+        self.na = na
+        self.res_dofs = np.concatenate([self.dof_fin, self.dof_exo])
+        nr = len(self.res_dofs)
+        self.nr = nr
+        nv = m.nv
+        # tracking weights per dof, in dof order
+        self.W = np.zeros(nv)
+        self.W[self.dof_fin] = self.w_fin
+        self.W[self.dof_exo] = self.w_exo
+        self.D = np.concatenate([np.ones(na), np.full(nr, self.w_res)])
+        self.r_lo = np.concatenate([np.full(3, -self.r_max[0]), np.full(nr - 3, -self.r_max[1])])
+        self.r_hi = -self.r_lo
+        self._mom = np.zeros((m.nu, nv))
+        self._rhs = np.zeros((na + nr, nv))
+        self._rhs[na + np.arange(nr), self.res_dofs] = 1.0
+        self._cols = np.zeros((na + nr, nv))
+        self._sense = None
+        self.umax = np.array([env.u_max if mus else 1.0 for mus in self.is_muscle])
+        tc = m.actuator_dynprm[self.act_ids, :2]
+        self.tau_act = np.where(self.is_muscle, tc[:, 0], m.actuator_dynprm[self.act_ids, 0])
+        self.tau_deact = np.where(self.is_muscle, tc[:, 1], m.actuator_dynprm[self.act_ids, 0])
+        self.solve_times_s = []
+
+    # ------------------------------------------------------------------ one control step
+    def affine_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(qacc0, B, a_now): q''(x) = qacc0 + B (x - [a_now, 0]) for x = [activations, reserves]."""
+        m, d = self.m, self.d
+        mujoco.mj_forward(m, d)
+        mujoco.mju_sparse2dense(self._mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+        gain = np.empty(self.na)
+        for k, a in enumerate(self.act_ids):
+            if self.is_muscle[k]:
+                gain[k] = mujoco.mju_muscleGain(d.actuator_length[a], d.actuator_velocity[a], m.actuator_lengthrange[a],
+                                                m.actuator_acc0[a], m.actuator_gainprm[a, :9])
+            else:
+                gain[k] = m.actuator_gainprm[a, 0]
+        self._rhs[: self.na] = self._mom[self.act_ids] * gain[:, None]
+        mujoco.mj_solveM(m, d, self._cols, self._rhs)
+        return d.qacc.copy(), self._cols.T.copy(), d.act[self.actadr].copy()
+
+    def desired_accelerations(self) -> np.ndarray:
+        d = self.d
+        ref = self.env.current_reference()
+        target = np.zeros(self.m.nv)
+        target[self.dof_fin] = ref.qdd + self.kv * (ref.qd - d.qvel[self.dof_fin]) + self.kp * (ref.q - d.qpos[self.qpos_fin])
+        target[self.dof_exo] = -self.kv * d.qvel[self.dof_exo] - self.kp * d.qpos[self.qpos_exo]
+        return target
+
+    def _tau(self, a_now: np.ndarray, rising: np.ndarray) -> np.ndarray:
+        scale = 0.5 + 1.5 * np.clip(a_now, 0.0, 1.0)
+        ta = np.where(self.is_muscle, self.tau_act * scale, self.tau_act)
+        td = np.where(self.is_muscle, self.tau_deact / scale, self.tau_deact)
+        return np.where(rising, ta, td)
+
+    def act(self, obs, env) -> np.ndarray:
+        del obs
+        qacc0, B, a_now = self.affine_map()
+        target = self.desired_accelerations()
+        na = self.na
+        # reachable activations within the look-ahead, capped at u_max
+        e_up = np.exp(-self.T / self._tau(a_now, np.ones(na, bool)))
+        e_dn = np.exp(-self.T / self._tau(a_now, np.zeros(na, bool)))
+        a_hi = np.maximum(self.umax - (self.umax - a_now) * e_up, 0.0)
+        a_hi = np.where(a_now > self.umax, np.maximum(a_now * e_dn, self.umax), a_hi)
+        a_lo = np.minimum(a_now * e_dn, a_hi)
+        lo = np.concatenate([a_lo, self.r_lo])
+        hi = np.concatenate([a_hi, self.r_hi])
+        c = qacc0 - B[:, :na] @ a_now - target  # residual at x = 0
+        BW = B.T * self.W
+        H = 2.0 * (BW @ B)
+        H.flat[:: na + self.nr + 1] += 2.0 * self.D
+        f = 2.0 * (BW @ c)
+        t0 = perf_counter()
+        x, self._sense = solve_box_qp(H, f, lo, hi, self._sense if self._sense is not None else None)
+        self.solve_times_s.append(perf_counter() - t0)
+        a_star, r = x[:na], x[na:]
+        rising = a_star > a_now
+        e = np.exp(-self.T / self._tau(a_now, rising))
+        u = np.clip((a_star - a_now * e) / (1.0 - e), 0.0, self.umax)
+        qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
+        self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred}
+        env.set_reserves(r)
+        if self.device:
+            return (2.0 * u - 1.0).astype(np.float32)
+        a = 2.0 * u - 1.0
+        if env.u_max > 0:
+            a[:4] = 2.0 * u[:4] / env.u_max - 1.0
+        else:
+            a[:4] = -1.0
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+
+def critical_gains(wn: float) -> tuple[float, float]:
+    """(kp, kv) of a critically damped second-order error dynamics with natural frequency wn [rad/s]."""
+    return wn * wn, 2.0 * wn
+
+
+__all__ = ["CMCController", "critical_gains"]
