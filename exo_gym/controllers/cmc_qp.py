@@ -15,7 +15,9 @@ At every control step, at the current state:
    from MuJoCo: q''_0 from ``mj_forward`` (passive torques, springs, coupling, gravity, joint-limit forces,
    the actuators at their current activation), moment arms from ``actuator_moment`` and the force gain
    dF/da = F0 FL(l) FV(v) of each muscle (``mju_muscleGain``; the exotendons' gain is their tension limit),
-   M^-1 through ``mj_solveM``. The decision variables are the activations a of the controlled actuators
+   M^-1 through ``mj_solveM``, or (M + J' D J)^-1 over the joint limits that are engaged (MuJoCo's soft
+   constraints respond linearly in their quadratic regime), so the map equals finite differences of
+   ``mj_forward`` (``tests/test_cmc.py``). The decision variables are the activations a of the controlled actuators
    and ideal reserve torques r at all six joints;
 
 3. the QP (seed 000 eq. 3 plus reserves)
@@ -50,6 +52,8 @@ import mujoco
 import numpy as np
 
 from exo_gym.static_opt import solve_box_qp
+
+_QUADRATIC = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
 
 
 class CMCController:
@@ -102,6 +106,9 @@ class CMCController:
         self._rhs = np.zeros((na + nr, nv))
         self._rhs[na + np.arange(nr), self.res_dofs] = 1.0
         self._cols = np.zeros((na + nr, nv))
+        self._M = np.zeros((nv, nv))
+        if mujoco.mj_isSparse(m):  # pragma: no cover - this model is small: MuJoCo uses dense Jacobians
+            raise RuntimeError("CMCController expects a dense constraint Jacobian")
         self._sense = None
         self.umax = np.array([env.u_max if mus else 1.0 for mus in self.is_muscle])
         tc = m.actuator_dynprm[self.act_ids, :2]
@@ -123,8 +130,18 @@ class CMCController:
             else:
                 gain[k] = m.actuator_gainprm[a, 0]
         self._rhs[: self.na] = self._mom[self.act_ids] * gain[:, None]
-        mujoco.mj_solveM(m, d, self._cols, self._rhs)
-        return d.qacc.copy(), self._cols.T.copy(), d.act[self.actadr].copy()
+        # joint limits in contact respond to the actuators too: MuJoCo's soft constraint force in its
+        # quadratic regime is -D (J q'' - a_ref), so q'' = (M + J_a' D_a J_a)^-1 (...) on the active set
+        active = np.flatnonzero(d.efc_state[: d.nefc] == _QUADRATIC)
+        if active.size == 0:
+            mujoco.mj_solveM(m, d, self._cols, self._rhs)
+            B = self._cols.T.copy()
+        else:
+            mujoco.mj_fullM(m, d, self._M)
+            J = d.efc_J[: d.nefc * m.nv].reshape(d.nefc, m.nv)[active]
+            A = self._M + J.T @ (d.efc_D[active][:, None] * J)
+            B = np.linalg.solve(A, self._rhs.T)
+        return d.qacc.copy(), B, d.act[self.actadr].copy()
 
     def desired_accelerations(self) -> np.ndarray:
         d = self.d
