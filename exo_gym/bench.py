@@ -71,12 +71,52 @@ def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary") -
     }
 
 
+def bench_cmc(repeats: int = 3) -> dict:
+    """CMC in joint control on the sinusoid (4 s, 100 Hz control, 1 ms physics: the settings of the
+    published metrics) against the same env driven by a zero-cost controller, in one run."""
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.rollout import rollout
+
+    out = {}
+    for env_id in ("exo_gym/SinusoidJoint-v0", "exo_gym/Sinusoid-v0"):
+        env = gym.make(env_id, recovery=0.5)
+        dur = env.unwrapped.task.duration_s
+        best = {"cmc": np.inf, "none": np.inf}
+        solve = []
+        for _ in range(repeats):
+            for name in ("cmc", "none"):
+                c = make_controller(name)
+                t0 = time.perf_counter()
+                rollout(env, c, seed=0)
+                wall = time.perf_counter() - t0
+                best[name] = min(best[name], wall)
+                if name == "cmc":
+                    solve.extend(c.solve_times_s)
+        s = np.array(solve) * 1e6
+        key = "joint" if "Joint" in env_id else "device"
+        out[key] = {
+            "env": env_id,
+            "qp_solve_us_median": float(np.median(s)),
+            "qp_solve_us_p95": float(np.percentile(s, 95)),
+            "cmc_rollout_s": best["cmc"],
+            "plain_rollout_s": best["none"],
+            "cmc_realtime_factor": dur / best["cmc"],
+            "plain_realtime_factor": dur / best["none"],
+            "cmc_controller_us_per_step": (best["cmc"] - best["none"]) / (dur / env.unwrapped.control_dt) * 1e6,
+        }
+    return out
+
+
 def run_bench(steps: int = 2000) -> dict:
     report = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
                     "mujoco": mujoco.__version__, "cpus": __import__("os").cpu_count()},
         "env": bench_env(steps=steps),
         "env_passive_patient": bench_env(steps=steps, patient="passive"),
+        "cmc": bench_cmc(),
     }
     return report
 
@@ -93,6 +133,12 @@ def format_report(rep: dict) -> str:
         f"    everything else        {e['env_overhead_us']:8.1f} us  -> overhead {100 * e['env_overhead_ratio_vs_physics']:.1f} % of physics"
         f" ({100 * e['env_overhead_ratio_vs_raw']:.1f} % of the raw loop)",
     ]
+    for key, c in rep["cmc"].items():
+        lines.append(
+            f"CMC ({key} control, {c['env']}): QP solve median {c['qp_solve_us_median']:.1f} us, p95 {c['qp_solve_us_p95']:.1f} us;"
+            f" rollout {c['cmc_realtime_factor']:.1f}x real time vs {c['plain_realtime_factor']:.1f}x for a plain rollout"
+            f" ({c['cmc_controller_us_per_step']:.0f} us of controller per 10 ms step)"
+        )
     p = rep["env_passive_patient"]
     lines.append(
         f"  same env, patient='passive' (reflex only): step {p['env_step_us']:.1f} us, physics {p['env_physics_us']:.1f} us,"

@@ -24,7 +24,7 @@ def _parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="controllers x recovery levels -> table, metrics.csv, actuators.csv")
     e.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
-    e.add_argument("--controller", action="append", help="controller (repeatable): pid, none (default: pid and none)")
+    e.add_argument("--controller", action="append", help="controller (repeatable): pid, cmc, none (default: pid and none)")
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
     e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0)
@@ -33,6 +33,11 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--finger", default=None, help="index, middle, ring, little (default: index)")
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
     e.add_argument("--no-progress", action="store_true")
+
+    x = sub.add_parser("experiment", help="run a paper reproduction from a YAML config (see configs/)")
+    x.add_argument("config", help="path to the YAML config, e.g. configs/stiffness_study.yaml")
+    x.add_argument("--out", default=None, help="output folder (default: runs/<config name>)")
+    x.add_argument("--no-progress", action="store_true")
 
     b = sub.add_parser("bench", help="environment speed against raw mj_step")
     b.add_argument("--steps", type=int, default=2000)
@@ -95,6 +100,16 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_experiment(args) -> int:
+    from exo_gym.experiments.experiment import run_experiment
+
+    res = run_experiment(args.config, out=args.out, progress=not args.no_progress)
+    print(res["summary"])
+    out = res["out"]
+    print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'} and {out / 'summary.md'}")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from exo_gym.bench import format_report, run_bench
     from exo_gym.errors import ParameterError
@@ -120,11 +135,15 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_envs()
         if args.cmd == "evaluate":
             return cmd_evaluate(args)
+        if args.cmd == "experiment":
+            return cmd_experiment(args)
         if args.cmd == "bench":
             return cmd_bench(args)
     except ParameterError as e:
         sys.stderr.write(f"exo-gym: error: {e}\n")
         return 2
+    except BrokenPipeError:  # e.g. `exo-gym evaluate | head`
+        return 0
     except KeyboardInterrupt:
         sys.stderr.write("exo-gym: interrupted (finished cells are already written)\n")
         return 130

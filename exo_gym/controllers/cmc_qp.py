@@ -151,11 +151,11 @@ class CMCController:
         target[self.dof_exo] = -self.kv * d.qvel[self.dof_exo] - self.kp * d.qpos[self.qpos_exo]
         return target
 
-    def _tau(self, a_now: np.ndarray, rising: np.ndarray) -> np.ndarray:
-        scale = 0.5 + 1.5 * np.clip(a_now, 0.0, 1.0)
-        ta = np.where(self.is_muscle, self.tau_act * scale, self.tau_act)
-        td = np.where(self.is_muscle, self.tau_deact / scale, self.tau_deact)
-        return np.where(rising, ta, td)
+    def _decay(self, a_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """exp(-T / tau) for rising and for falling activation (MuJoCo's activation-dependent muscle time
+        constants; fixed for the exotendons)."""
+        scale = np.where(self.is_muscle, 0.5 + 1.5 * np.minimum(np.maximum(a_now, 0.0), 1.0), 1.0)
+        return np.exp(-self.T / (self.tau_act * scale)), np.exp(-self.T * scale / self.tau_deact)
 
     def act(self, obs, env) -> np.ndarray:
         del obs
@@ -163,8 +163,7 @@ class CMCController:
         target = self.desired_accelerations()
         na = self.na
         # reachable activations within the look-ahead, capped at u_max
-        e_up = np.exp(-self.T / self._tau(a_now, np.ones(na, bool)))
-        e_dn = np.exp(-self.T / self._tau(a_now, np.zeros(na, bool)))
+        e_up, e_dn = self._decay(a_now)
         a_hi = np.maximum(self.umax - (self.umax - a_now) * e_up, 0.0)
         a_hi = np.where(a_now > self.umax, np.maximum(a_now * e_dn, self.umax), a_hi)
         a_lo = np.minimum(a_now * e_dn, a_hi)
@@ -179,8 +178,7 @@ class CMCController:
         x, self._sense = solve_box_qp(H, f, lo, hi, self._sense if self._sense is not None else None)
         self.solve_times_s.append(perf_counter() - t0)
         a_star, r = x[:na], x[na:]
-        rising = a_star > a_now
-        e = np.exp(-self.T / self._tau(a_now, rising))
+        e = np.where(a_star > a_now, e_up, e_dn)
         u = np.clip((a_star - a_now * e) / (1.0 - e), 0.0, self.umax)
         qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
         self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred}

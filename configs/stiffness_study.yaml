@@ -1,0 +1,14 @@
+name: stiffness_study
+description: >
+  Seed 000 Figs. 8-9: the paper's low (250/275/500/600 N/m) vs high (800/900/1000/1100 N/m) exoskeleton
+  spring sets on the sinusoidal flexion-extension (its eq. 1), CMC in joint control (all seven actuators,
+  finger muscles capped at the recovery level: a pathological finger). Compare finger tracking (RMSE),
+  exo-link angle fluctuation (exo deg) and joint reaction forces (JRF).
+env: exo_gym/SinusoidJoint-v0
+controllers: [cmc, pid]
+recoveries: [0.15]
+episodes: 1
+seed: 0
+variants:
+  low: {stiffness: low}
+  high: {stiffness: high}

@@ -1,0 +1,123 @@
+"""``exo-gym experiment CONFIG``: a paper reproduction from a YAML in ``configs/``.
+
+A config names an environment, controllers, recovery levels and named *variants* (env kwargs on top of
+``env_kwargs``); every variant runs ``evaluate`` and the rows are gathered, with a leading ``variant``
+column, in ``OUT/metrics.csv`` and ``OUT/actuators.csv`` (written as each variant finishes), next to a
+copy of the config and a ``summary.md``. Schema::
+
+    name: stiffness_study
+    description: free text
+    env: exo_gym/SinusoidJoint-v0
+    controllers: [cmc]
+    recoveries: [0.15]
+    episodes: 1          # optional
+    seed: 0              # optional
+    env_kwargs: {}       # optional, shared by all variants
+    variants:            # optional; default a single variant "base"
+      low: {stiffness: low}
+      high: {stiffness: high}
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, evaluate
+
+KEYS = {"name", "description", "env", "controllers", "recoveries", "episodes", "seed", "env_kwargs", "variants"}
+
+
+def load_config(path: str | Path) -> dict:
+    """Read and validate an experiment config (clear errors naming the file and the key)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"config={str(path)!r} does not exist (see configs/ for examples)")
+    try:
+        cfg = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ParameterError(f"config={str(path)!r} is not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(cfg, dict):
+        raise ParameterError(f"config={str(path)!r} must be a mapping with keys {sorted(KEYS)}")
+    unknown = set(cfg) - KEYS
+    if unknown:
+        raise ParameterError(f"config={str(path)!r} has unknown keys {sorted(unknown)}; valid keys are {sorted(KEYS)}")
+    for key in ("env", "controllers", "recoveries"):
+        if key not in cfg:
+            raise ParameterError(f"config={str(path)!r} misses the key {key!r}")
+    variants = cfg.get("variants") or {"base": {}}
+    if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
+        raise ParameterError(f"config={str(path)!r}: 'variants' must map names to env kwargs")
+    cfg["variants"] = variants
+    cfg.setdefault("name", p.stem)
+    return cfg
+
+
+def run_experiment(path: str | Path, out: str | Path | None = None, progress: bool = True) -> dict:
+    """Run every variant; returns {"metrics": rows, "actuators": rows, "out": Path}."""
+    cfg = load_config(path)
+    outp = Path(out or Path("runs") / cfg["name"])
+    try:
+        outp.mkdir(parents=True, exist_ok=True)
+        (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        fm = open(outp / "metrics.csv", "w", newline="")
+        fa = open(outp / "actuators.csv", "w", newline="")
+    except OSError as e:
+        raise ParameterError(f"out={str(outp)!r} cannot be written: {e.strerror or e}") from None
+    wm = csv.DictWriter(fm, fieldnames=("variant",) + METRIC_COLUMNS, extrasaction="ignore")
+    wa = csv.DictWriter(fa, fieldnames=("variant",) + ACTUATOR_COLUMNS, extrasaction="ignore")
+    wm.writeheader()
+    wa.writeheader()
+    rows_m, rows_a = [], []
+    try:
+        for vname, vkw in cfg["variants"].items():
+            kw = dict(cfg.get("env_kwargs") or {})
+            kw.update(vkw)
+            res = evaluate(
+                env_id=cfg["env"], controllers=tuple(cfg["controllers"]), recoveries=tuple(cfg["recoveries"]),
+                episodes=int(cfg.get("episodes", 1)), seed=int(cfg.get("seed", 0)), out=None, env_kwargs=kw,
+                progress=progress,
+            )
+            for r in res.metrics:
+                r = {"variant": vname, **r}
+                rows_m.append(r)
+                wm.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            for r in res.actuators:
+                r = {"variant": vname, **r}
+                rows_a.append(r)
+                wa.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            fm.flush()
+            fa.flush()
+    finally:
+        fm.close()
+        fa.close()
+    summary = summarize(rows_m, rows_a)
+    (outp / "summary.md").write_text(f"# {cfg['name']}\n\n{cfg.get('description', '')}\n\n```\n{summary}\n```\n")
+    return {"metrics": rows_m, "actuators": rows_a, "out": outp, "summary": summary, "config": cfg}
+
+
+def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
+    """One line per (variant, controller, recovery): means over joints, force split muscles/exotendons."""
+    keys = []
+    for r in rows_m:
+        k = (r["variant"], r["controller"], r["recovery"])
+        if k not in keys:
+            keys.append(k)
+    head = (f"{'variant':<10} {'ctrl':<5} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
+            f"  {'muscles N':>9} {'exotend N':>9} {'reserve mNm':>11}")
+    lines = [head, "(RMSE, exo-link angle RMS, JRF: means over MCP/PIP/DIP; forces: sums of mean tensions)"]
+    for k in keys:
+        jm = [r for r in rows_m if (r["variant"], r["controller"], r["recovery"]) == k]
+        am = {r["actuator"]: r for r in rows_a if (r["variant"], r["controller"], r["recovery"]) == k}
+        mus = sum(am[a]["force_mean_n"] for a in ("FDP", "FDS", "EDC", "EIP"))
+        exo = sum(am[a]["force_mean_n"] for a in ("TFD", "TFP", "TE"))
+        mean = lambda key: float(np.mean([r[key] for r in jm]))  # noqa: E731
+        lines.append(
+            f"{k[0]:<10} {k[1]:<5} {k[2]:5.2f}  {mean('rmse_deg'):8.2f} {mean('exo_rms_deg'):7.2f} {mean('jrf_rms_n'):9.2f}"
+            f" {mean('jrf_peak_n'):10.2f}  {mus:9.2f} {exo:9.2f} {1e3 * max(r['reserve_rms_nm'] for r in jm):11.2f}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,60 @@
+"""Paper reproductions from configs/: the stiffness study and the recovery what-if."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.experiment import load_config, run_experiment
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
+
+
+def _sums(rows, variant, controller, recovery):
+    sel = {r["actuator"]: float(r["force_mean_n"]) for r in rows
+           if r["variant"] == variant and r["controller"] == controller and abs(float(r["recovery"]) - recovery) < 1e-9}
+    return sum(sel[a] for a in ("FDP", "FDS", "EDC", "EIP")), sum(sel[a] for a in ("TFD", "TFP", "TE"))
+
+
+def test_recovery_whatif_redistributes_force_to_the_muscles(tmp_path):
+    cfg = yaml.safe_load((CONFIGS / "recovery_whatif.yaml").read_text())
+    cfg["recoveries"] = [0.15, 0.85]  # the paper's two levels (the shipped config adds a finer sweep)
+    p = tmp_path / "whatif.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    res = run_experiment(p, out=tmp_path / "out", progress=False)
+    rows = list(csv.DictReader(open(tmp_path / "out" / "actuators.csv")))
+    mus15, exo15 = _sums(rows, "high", "cmc", 0.15)
+    mus85, exo85 = _sums(rows, "high", "cmc", 0.85)
+    assert mus85 > 1.5 * mus15 and exo85 < 0.7 * exo15  # seed 000 Fig. 10: more from the muscles
+    assert (tmp_path / "out" / "summary.md").read_text().count("cmc") == 2
+    assert res["config"]["name"] == "recovery_whatif"
+
+
+def test_stiffness_study_runs_from_the_cli(tmp_path):
+    out = tmp_path / "stiff"
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "experiment", str(CONFIGS / "stiffness_study.yaml"), "--out", str(out),
+                        "--no-progress"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert {r["variant"] for r in rows} == {"low", "high"}
+    assert {r["controller"] for r in rows} == {"cmc", "pid"}
+    exo = {v: sum(float(r["exo_rms_deg"]) for r in rows if r["variant"] == v and r["controller"] == "pid") for v in ("low", "high")}
+    assert exo["high"] < exo["low"]  # stiffer springs: smaller exo-link fluctuation (seed 000 Fig. 8)
+    assert "low" in p.stdout and "high" in p.stdout
+
+
+@pytest.mark.parametrize("text, needle", [("env: x\nfoo: 1\ncontrollers: [pid]\nrecoveries: [0.1]\n", "unknown keys"),
+                                          ("controllers: [pid]\n", "misses the key 'env'"), (": : :", "not valid YAML")])
+def test_bad_configs(tmp_path, text, needle):
+    p = tmp_path / "c.yaml"
+    p.write_text(text)
+    with pytest.raises(ParameterError, match=needle):
+        load_config(p)
+    with pytest.raises(ParameterError, match="does not exist"):
+        load_config(tmp_path / "nope.yaml")
