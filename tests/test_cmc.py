@@ -102,12 +102,12 @@ def test_recovery_0_the_exotendons_carry_the_motion():
 def test_infeasible_demand_saturates_and_reserves_take_over():
     # a 25-40 deg step with no muscles and exotendons limited to 10 % of their tension: infeasible
     env = gym.make("exo_gym/StepHoldJoint-v0", recovery=0.0)
-    env.unwrapped.sim.model.actuator_gainprm[4:, 0] *= 0.1
+    env.unwrapped.sim.nominal["actuator_gainprm"][4:, 0] *= 0.1  # (reset restores the model from nominal)
     ctrl = make_controller("cmc")
     ro = rollout(env, ctrl, seed=0)
     assert not ro.unstable
-    exo = ro.excitation[:, 4:]
-    assert np.any(exo >= 0.999)  # saturated
+    assert ctrl.saturated_steps > 5  # exotendons at the most their dynamics allow, step after step
+    assert np.any(ro.excitation[:, 4:] >= 0.999)  # ... which takes a full excitation
     m = joint_metrics(ro)
     assert np.max(m["reserve_peak_nm"]) > 0.02  # the reserves did the rest, and it is reported
     assert np.all(np.isfinite(m["rmse_deg"]))

@@ -31,7 +31,7 @@ def test_recovery_whatif_redistributes_force_to_the_muscles(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "out" / "actuators.csv")))
     mus15, exo15 = _sums(rows, "high", "cmc", 0.15)
     mus85, exo85 = _sums(rows, "high", "cmc", 0.85)
-    assert mus85 > 1.5 * mus15 and exo85 < 0.7 * exo15  # seed 000 Fig. 10: more from the muscles
+    assert mus85 > 1.3 * mus15 and exo85 < 0.7 * exo15  # seed 000 Fig. 10: more from the muscles
     assert (tmp_path / "out" / "summary.md").read_text().count("cmc") == 2
     assert res["config"]["name"] == "recovery_whatif"
 

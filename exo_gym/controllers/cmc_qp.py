@@ -63,7 +63,7 @@ class CMCController:
         self,
         wn: float = 50.0,
         w_fin: float = 1e-2,
-        w_exo: float = 1e-5,
+        w_exo: float = 1e-3,
         w_res: float = 1e6,
         r_max_fin: float = 2.0,
         r_max_exo: float = 1.0,
@@ -74,7 +74,8 @@ class CMCController:
         self.r_max = (r_max_fin, r_max_exo)
         self.T = lookahead_s
         self.solve_times_s: list[float] = []
-        self.last: dict[str, np.ndarray] = {}
+        self.saturated_steps = 0
+        self.last: dict = {}
 
     # ------------------------------------------------------------------ set-up per episode
     def reset(self, env) -> None:
@@ -115,6 +116,7 @@ class CMCController:
         self.tau_act = np.where(self.is_muscle, tc[:, 0], m.actuator_dynprm[self.act_ids, 0])
         self.tau_deact = np.where(self.is_muscle, tc[:, 1], m.actuator_dynprm[self.act_ids, 0])
         self.solve_times_s = []
+        self.saturated_steps = 0  # steps where an actuator sat at the most it could reach
 
     # ------------------------------------------------------------------ one control step
     def affine_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -181,7 +183,9 @@ class CMCController:
         e = np.where(a_star > a_now, e_up, e_dn)
         u = np.clip((a_star - a_now * e) / (1.0 - e), 0.0, self.umax)
         qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
-        self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred}
+        self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred,
+                     "a_lo": a_lo, "a_hi": a_hi, "saturated": bool(np.any((a_star >= a_hi - 1e-9) & (a_hi > a_lo + 1e-9)))}
+        self.saturated_steps += int(self.last["saturated"])
         env.set_reserves(r)
         if self.device:
             return (2.0 * u - 1.0).astype(np.float32)

@@ -195,9 +195,11 @@ def default_muscles() -> tuple[MuscleParams, ...]:
         # Ketchum: FDS MCP 12.1, PIP 8.3 mm; FDS does not cross the DIP (inserts on the middle phalanx).
         MuscleParams("FDS", 162.5, 0.0835, 0.275, True, ((12.1, 2.8), (8.3, 1.9), (0.0, 0.0)), insertion=2),
         # Extensors: smaller arms at every joint, ~7-10 mm at the MCP, a few mm at PIP/DIP (literature.md);
-        # 7.0 / 6.5 mm at the MCP keep them below FDP's arm even at 30 deg hyperextension.
-        MuscleParams("EDC", 48.8, 0.070, 0.365, False, ((7.0, 0.0), (3.5, 0.0), (2.5, 0.0)), insertion=3),
-        MuscleParams("EIP", 47.3, 0.0589, 0.21, False, ((6.5, 0.0), (3.2, 0.0), (2.3, 0.0)), insertion=3),
+        # 7.0 / 6.5 mm at the MCP keep them below FDP's arm even at 30 deg hyperextension. At the DIP,
+        # 2.0 / 1.8 mm (PIP:DIP ratio 1.75) let extensors + FDP extend the PIP while holding the DIP (FDP's
+        # ratio is 1.5); with 2.5 mm that torque pattern, needed in the extension phase, is infeasible.
+        MuscleParams("EDC", 48.8, 0.070, 0.365, False, ((7.0, 0.0), (3.5, 0.0), (2.0, 0.0)), insertion=3),
+        MuscleParams("EIP", 47.3, 0.0589, 0.21, False, ((6.5, 0.0), (3.2, 0.0), (1.8, 0.0)), insertion=3),
     )
 
 
