@@ -15,7 +15,7 @@ voluntary drive; with recovery 1 it tracks on its own. The patient knows its own
 
 Gains [OWN]: Kp = 1.5 N m/rad, Kd = 0.03 N m s/rad at every joint, ~15-40x the passive joint stiffness.
 Measured (``exo-gym evaluate --controller none --recovery 1``): alone, with the device worn but not
-commanded, the patient tracks the sinusoid with RMSE 3.3 / 5.4 / 2.3 deg at MCP / PIP / DIP. The residual
+commanded, the patient tracks the sinusoid with RMSE 3.5 / 5.9 / 3.1 deg at MCP / PIP / DIP. The residual
 is anatomical: with only the four extrinsic muscles (no interossei/lumbricals) the finger cannot flex the
 MCP without flexing the PIP (every muscle's MCP:PIP moment-arm ratio is fixed), and the device's springs
 add stiffness the patient does not compensate. On the step task PIP overshoots by ~60 % for the same

@@ -7,7 +7,7 @@ At every control step, at the current state:
        q''*_exo =           kv (0 - q'_exo) + kp (0 - q_exo)         (exo links, nominally aligned)
    with kp = wn^2, kv = 2 wn: critical damping of a natural frequency wn = 50 rad/s (8 Hz; wn dt = 0.5
    at the 100 Hz control rate, settling time 4 / wn = 0.08 s). Measured on SinusoidJoint-v0 at recovery 1:
-   wn = 30 / 50 / 70 rad/s gives finger RMSE 0.9-2.7 / 0.3-0.9 / 0.2-0.5 deg; 50 is the lowest that tracks
+   wn = 30 / 50 / 70 rad/s gives finger RMSE 1.0-2.7 / 0.3-1.0 / 0.2-0.5 deg; 50 is the lowest that tracks
    every joint within 1 deg, while keeping the step task's overshoot lower than 70 does;
 
 2. the exact affine map from the decision variables to the accelerations at this state,
@@ -26,12 +26,13 @@ At every control step, at the current state:
    with a_hi <= u_max (recovery level on the four finger muscles, 1 on the exotendons) and the bounds
    narrowed to what the activation dynamics can reach within the look-ahead T (OpenSim CMC: T = 0.01 s).
    Weights: w_fin = 1e-2 (rad/s^2)^-2 (an error of 10 rad/s^2 costs as much as one full activation),
-   w_exo = 1e-5 (w_exo << w_fin, as in seed 000), w_res = 1e6 (N m)^-2: 1 mN m of reserve costs as much
-   as a full activation, ~2e5x more than the same torque from an exotendon, so reserves are used only
-   where the actuators cannot deliver (measured at recovery 1, joint mode: w_res = 1e4 leaves 7-11 mN m
-   RMS of reserve at PIP/DIP in the extension phase, which the four extrinsic muscles cannot produce
-   without intrinsics; 1e6 brings it to 1.5 mN m with finger RMSE still < 1 deg, by using the exotendons
-   more). r_max = 2 N m at the finger joints, 1 N m at the exo pivots. Solved by DAQP
+   w_exo = 1e-3 (w_exo < w_fin, as in seed 000; the exo links are light, so their accelerations are large
+   and even this weight is a soft preference), w_res = 1e6 (N m)^-2: 1 mN m of reserve costs as much as
+   a full activation, ~2e5x more than the same torque from an exotendon, so reserves are used only where
+   the actuators cannot deliver. Measured (joint mode): with w_exo = 1e-5 the QP co-contracts TFD against
+   TE to lever the compliant exo links (exo links at 6-11 deg, JRF ~50 N RMS); 1e-3 removes that (1.5 deg,
+   ~20 N) at the price of a few mN m of reserve at PIP/DIP where the four extrinsic muscles cannot shape
+   the torque. r_max = 2 N m at the finger joints, 1 N m at the exo pivots. Solved by DAQP
    (``exo_gym.static_opt``), warm-started from the previous step's active set;
 
 4. excitations that drive each activation from a_now to its optimum a* in T through the first-order

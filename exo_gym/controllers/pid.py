@@ -17,7 +17,7 @@ Ki removes the steady error against the springs and passive stiffness within ~0.
 anti-windup clamps the integral term to +/-0.1 N m. Raising Kp to 4 or Ki to 15 changes the recovery-0
 RMSE by < 0.7 deg (MCP / PIP / DIP 12.1 / 5.6 / 5.9 at Kp 4): the residual error is the device's authority (TE extends all three joints at once, TFP
 flexes only the MCP), not the gains. Measured on the sinusoid, RMSE MCP / PIP / DIP: 12.3 / 5.5 / 5.3 deg
-at recovery 0, 1.1 / 0.9 / 1.6 deg at recovery 0.5.
+at recovery 0, 0.8 / 0.7 / 0.8 deg at recovery 0.5.
 """
 
 from __future__ import annotations
