@@ -8,7 +8,8 @@ e.g. a bounded least squares ``||A x - b||^2 + lam ||x||^2``. It is solved by DA
 Axehill 2022, a dual active-set solver in C), chosen by measurement on this problem class (13 variables,
 the CMC problem in joint mode): DAQP 5.8 us per solve and exact to 1e-13, OSQP 28 us and 2e-5 from the
 optimum at tight tolerances, our own numpy primal active set 87 us. Warm start: DAQP takes the previous
-solution's active bounds as its starting working set. If DAQP reports a failure (it should not for a
+solution's active bounds (flagged active-upper or active-lower) as its starting working set; measured on
+a 10-variable instance: 11 iterations cold, 1 warm. If DAQP reports a failure (it should not for a
 positive definite H) the primal active-set method below takes over. ``tests/test_static_opt.py`` checks
 both against ``scipy.optimize.lsq_linear`` and the KKT conditions.
 """
@@ -19,6 +20,7 @@ import daqp
 import numpy as np
 
 _EMPTY: dict[int, np.ndarray] = {}
+_ACTIVE, _LOWER = 1, 2  # DAQP constraint-state bits (its include/constants.h)
 
 
 def _empty_rows(n: int) -> np.ndarray:
@@ -38,8 +40,10 @@ def solve_box_qp(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, s
     if flag < 1:  # pragma: no cover - fallback, not expected for positive definite H
         x = box_qp(H, -f, lo, hi)
     x = np.minimum(np.maximum(x, lo), hi)  # DAQP meets bounds to its tolerance (~1e-10): make them exact
+    # DAQP's working-set flags: 1 = active (at the upper bound), 1 | 2 = active at the lower bound
     new_sense = np.zeros(n, dtype=np.int32)
-    new_sense[(x <= lo + 1e-10) | (x >= hi - 1e-10)] = 1
+    new_sense[x >= hi - 1e-10] = _ACTIVE
+    new_sense[(x <= lo + 1e-10) & (hi > lo)] = _ACTIVE | _LOWER
     return x, new_sense
 
 
@@ -62,6 +66,7 @@ def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_ite
         return x
     x = np.minimum(np.maximum(x, lo), hi)
     free = (x > lo) & (x < hi)
+    movable = hi > lo  # variables with lo == hi are constants: never released
     fixed_val = x.copy()
     for _ in range(max_iter):
         # solve on the free set with the others fixed at their bounds
@@ -93,7 +98,7 @@ def box_qp(H: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray, max_ite
         grad = H @ x - g
         at_lo = ~free & (x <= lo + 1e-12)
         at_hi = ~free & (x >= hi - 1e-12)
-        release = (at_lo & (grad < -1e-12)) | (at_hi & (grad > 1e-12))
+        release = movable & ((at_lo & (grad < -1e-12)) | (at_hi & (grad > 1e-12)))
         if not release.any():
             return x
         score = np.where(release, np.abs(grad), -1.0)

@@ -58,3 +58,36 @@ def test_bad_configs(tmp_path, text, needle):
         load_config(p)
     with pytest.raises(ParameterError, match="does not exist"):
         load_config(tmp_path / "nope.yaml")
+
+
+@pytest.mark.parametrize(
+    "extra, needle",
+    [
+        ("recoveries: []\n", "non-empty list"),
+        ("recoveries: 0.1\n", "non-empty list"),
+        ("env_kwargs: [1, 2]\n", "'env_kwargs' must be a mapping"),
+        ("episodes: abc\n", "'episodes' must be an integer"),
+        ("name: ../escape\n", "plain folder name"),
+        ("variants: {a: {recovery: 0.2}}\n", "sets the recovery"),
+        ("controllers: cmc\n", "non-empty list of names"),
+    ],
+)
+def test_config_types_are_checked(tmp_path, extra, needle):
+    base = {"env": "exo_gym/SinusoidJoint-v0", "controllers": ["pid"], "recoveries": [0.1]}
+    text = yaml.safe_dump(base) + extra
+    cfg = yaml.safe_load(text)  # later keys win
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ParameterError, match=needle):
+        load_config(p)
+
+
+def test_bad_variant_fails_before_anything_is_written(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text(yaml.safe_dump({"env": "exo_gym/SinusoidJoint-v0", "controllers": ["pid"], "recoveries": [0.1],
+                                 "variants": {"ok": {}, "bad": {"not_a_kwarg": 1}}}))
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "exo_gym", "experiment", str(p), "--out", str(out), "--no-progress"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "variant 'bad'" in r.stderr and "Traceback" not in r.stderr
+    assert not out.exists()

@@ -47,3 +47,23 @@ def test_warm_start_gives_the_same_answer_as_cold():
         b = rng.normal(size=3)
         lo, hi = np.zeros(4), np.full(4, 0.6)
         assert np.allclose(w(A, b, lo, hi, 1e-4), box_lsq(A, b, lo, hi, 1e-4), atol=1e-9)
+
+
+def test_fixed_variables_lo_equal_hi():
+    # e.g. the muscles at recovery 0 (u_max = 0): bounds coincide; both solvers must keep them fixed
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        n, m = rng.integers(3, 9), rng.integers(2, 8)
+        A = rng.normal(size=(m, n)) * 10 ** rng.uniform(0, 3, size=n)
+        b = 3 * rng.normal(size=m)
+        lo = -rng.random(n)
+        hi = lo + rng.random(n) + 0.01
+        fixed = rng.random(n) < 0.4
+        hi[fixed] = lo[fixed]
+        lam = 1e-3
+        H = A.T @ A + lam * np.eye(n)
+        x = box_lsq(A, b, lo, hi, lam)
+        xo = box_qp(H, A.T @ b, lo, hi)
+        f = lambda z: np.sum((A @ z - b) ** 2) + lam * np.sum(z * z)  # noqa: E731
+        assert np.all(x[fixed] == lo[fixed]) and np.all(xo[fixed] == lo[fixed])
+        assert abs(f(x) - f(xo)) <= 1e-8 * (1 + f(x))

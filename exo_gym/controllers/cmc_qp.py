@@ -37,7 +37,15 @@ At every control step, at the current state:
 
 4. excitations that drive each activation from a_now to its optimum a* in T through the first-order
    activation dynamics (MuJoCo's muscle model: time constant 10 ms (0.5 + 1.5 a) rising, 40 ms / (0.5 +
-   1.5 a) falling; exotendons 20 ms):  u = (a* - a_now e^{-T/tau}) / (1 - e^{-T/tau}).
+   1.5 a) falling; exotendons 20 ms):  u = (a* - a_now e^{-T/tau}) / (1 - e^{-T/tau}). T defaults to
+   the env's control period (the excitation is held that long; OpenSim CMC's T = 0.01 s equals our
+   default 10 ms period), and in joint control the stretch reflex the env will add (spasticity) is
+   subtracted from the muscles' voluntary excitation.
+
+The reference used is the one at the current control step k (the state the controller sees); the env
+scores the state one period later against the reference at k + 1. Targeting k + 1 instead was measured
+to help joint control slightly (0.33/0.95/0.72 -> 0.27/0.82/0.63 deg RMSE at recovery 1) and to hurt
+device control (0.72/0.39/0.26 -> 0.83/0.49/0.55 deg at recovery 0.85), so we keep CMC's "now".
 
 Modes: device control (``control="device"``): the QP runs over the three exotendons while the patient
 model drives the muscles (their current activation is part of q''_0); joint control: over all seven
@@ -68,19 +76,22 @@ class CMCController:
         w_res: float = 1e6,
         r_max_fin: float = 2.0,
         r_max_exo: float = 1.0,
-        lookahead_s: float = 0.01,
+        lookahead_s: float | None = None,
     ):
         self.kp, self.kv = wn * wn, 2.0 * wn
         self.w_fin, self.w_exo, self.w_res = w_fin, w_exo, w_res
         self.r_max = (r_max_fin, r_max_exo)
-        self.T = lookahead_s
+        self._lookahead = lookahead_s
         self.solve_times_s: list[float] = []
         self.saturated_steps = 0
+        self.reflex_aware = True
         self.last: dict = {}
 
     # ------------------------------------------------------------------ set-up per episode
     def reset(self, env) -> None:
         self.env = env
+        # the excitation is held for one control period, so that is the look-ahead unless told otherwise
+        self.T = float(self._lookahead) if self._lookahead is not None else float(env.control_dt)
         sim = env.sim
         m = sim.model
         self.m, self.d = m, sim.data
@@ -182,7 +193,12 @@ class CMCController:
         self.solve_times_s.append(perf_counter() - t0)
         a_star, r = x[:na], x[na:]
         e = np.where(a_star > a_now, e_up, e_dn)
-        u = np.clip((a_star - a_now * e) / (1.0 - e), 0.0, self.umax)
+        u = (a_star - a_now * e) / (1.0 - e)
+        if not self.device and self.reflex_aware:
+            # the env adds the stretch reflex (involuntary) to the muscles' voluntary excitation: ask for
+            # what remains (it cannot be negative: a reflex larger than the need stays a disturbance)
+            u[:4] -= env.impairment.reflex(env.sim.muscle_velocities(), env.patient._L0)
+        u = np.clip(u, 0.0, self.umax)
         qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
         self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred,
                      "a_lo": a_lo, "a_hi": a_hi, "saturated": bool(np.any((a_star >= a_hi - 1e-9) & (a_hi > a_lo + 1e-9)))}

@@ -127,6 +127,10 @@ def evaluate(
     if not controllers:
         raise ParameterError("controllers=() is empty; give at least one controller")
     recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in recoveries)
+    if not recoveries:
+        raise ParameterError("recoveries=() is empty; give at least one recovery level in [0, 1]")
+    if env_kwargs and ("recovery" in env_kwargs or "recovery_range" in env_kwargs):
+        raise ParameterError("env_kwargs must not set the recovery: it is the evaluation's own axis (recoveries)")
     import exo_gym  # noqa: F401  (registers the envs)
 
     if env_id not in gym.registry or not env_id.startswith("exo_gym/"):

@@ -49,17 +49,51 @@ def load_config(path: str | Path) -> dict:
     for key in ("env", "controllers", "recoveries"):
         if key not in cfg:
             raise ParameterError(f"config={str(path)!r} misses the key {key!r}")
+    where = f"config={str(path)!r}"
+    if not isinstance(cfg["env"], str):
+        raise ParameterError(f"{where}: 'env' must be an environment id string, got {cfg['env']!r}")
+    if not isinstance(cfg["controllers"], list) or not cfg["controllers"] or not all(isinstance(c, str) for c in cfg["controllers"]):
+        raise ParameterError(f"{where}: 'controllers' must be a non-empty list of names, got {cfg['controllers']!r}")
+    if (not isinstance(cfg["recoveries"], list) or not cfg["recoveries"]
+            or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in cfg["recoveries"])):
+        raise ParameterError(f"{where}: 'recoveries' must be a non-empty list of numbers in [0, 1], got {cfg['recoveries']!r}")
+    for key in ("episodes", "seed"):
+        if key in cfg and (not isinstance(cfg[key], int) or isinstance(cfg[key], bool)):
+            raise ParameterError(f"{where}: {key!r} must be an integer, got {cfg[key]!r}")
+    env_kwargs = cfg.get("env_kwargs") or {}
     variants = cfg.get("variants") or {"base": {}}
+    if not isinstance(env_kwargs, dict):
+        raise ParameterError(f"{where}: 'env_kwargs' must be a mapping of env kwargs, got {env_kwargs!r}")
     if not isinstance(variants, dict) or not all(isinstance(v, dict) for v in variants.values()):
-        raise ParameterError(f"config={str(path)!r}: 'variants' must map names to env kwargs")
-    cfg["variants"] = variants
-    cfg.setdefault("name", p.stem)
+        raise ParameterError(f"{where}: 'variants' must map names to env kwargs")
+    for vname, kw in [("env_kwargs", env_kwargs)] + list(variants.items()):
+        if "recovery" in kw or "recovery_range" in kw:
+            raise ParameterError(f"{where}: {vname!r} sets the recovery level; use the top-level 'recoveries' list")
+    name = cfg.setdefault("name", p.stem)
+    if not isinstance(name, str) or not name or any(ch in name for ch in "/\\") or name.startswith("."):
+        raise ParameterError(f"{where}: 'name' must be a plain folder name, got {name!r}")
+    cfg["env_kwargs"], cfg["variants"] = env_kwargs, variants
     return cfg
 
 
 def run_experiment(path: str | Path, out: str | Path | None = None, progress: bool = True) -> dict:
     """Run every variant; returns {"metrics": rows, "actuators": rows, "out": Path}."""
     cfg = load_config(path)
+    # build every variant's env once before writing anything: a bad variant fails fast, nothing is overwritten
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+
+    for c in cfg["controllers"]:
+        make_controller(c)
+    for vname, vkw in cfg["variants"].items():
+        try:
+            gym.make(cfg["env"], recovery=float(cfg["recoveries"][0]), **{**cfg["env_kwargs"], **vkw}).close()
+        except TypeError as e:
+            raise ParameterError(f"config={str(path)!r}, variant {vname!r}: {e}") from None
+        except gym.error.Error as e:
+            raise ParameterError(f"config={str(path)!r}: env={cfg['env']!r}: {e}") from None
     outp = Path(out or Path("runs") / cfg["name"])
     try:
         outp.mkdir(parents=True, exist_ok=True)
@@ -109,7 +143,8 @@ def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
             keys.append(k)
     head = (f"{'variant':<10} {'ctrl':<5} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
             f"  {'muscles N':>9} {'exotend N':>9} {'reserve mNm':>11}")
-    lines = [head, "(RMSE, exo-link angle RMS, JRF: means over MCP/PIP/DIP; forces: sums of mean tensions)"]
+    lines = [head, "(RMSE, exo-link angle RMS, JRF: means over MCP/PIP/DIP; forces: sums of mean tensions;"
+                   " reserve: the largest per-joint RMS)"]
     for k in keys:
         jm = [r for r in rows_m if (r["variant"], r["controller"], r["recovery"]) == k]
         am = {r["actuator"]: r for r in rows_a if (r["variant"], r["controller"], r["recovery"]) == k}
