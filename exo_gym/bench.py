@@ -110,6 +110,35 @@ def bench_cmc(repeats: int = 3) -> dict:
     return out
 
 
+def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
+    """SB3 PPO learning throughput against the same vectorised env stepped with random actions, one run."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from exo_gym.experiments.train import _make_vec, load_hyperparams
+
+    torch.set_num_threads(1)
+    hp = load_hyperparams("ppo", "exo_gym/Sinusoid-v0")
+    env_kwargs = hp.pop("env_kwargs", {})
+    for k in ("n_timesteps", "n_envs", "normalize"):
+        hp.pop(k, None)
+    venv = VecNormalize(_make_vec("exo_gym/Sinusoid-v0", n_envs, 0, env_kwargs, None))
+    venv.reset()
+    rng = np.random.default_rng(0)
+    t0 = time.perf_counter()
+    for _ in range(steps // n_envs):
+        venv.step(rng.uniform(-1, 1, (n_envs, 3)).astype(np.float32))
+    random_s = time.perf_counter() - t0
+    model = PPO(hp.pop("policy"), venv, seed=0, device="cpu", verbose=0, **hp)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    learn_s = time.perf_counter() - t0
+    venv.close()
+    return {"n_envs": n_envs, "steps": steps, "random_steps_per_s": steps / random_s,
+            "ppo_train_steps_per_s": steps / learn_s, "ratio": (steps / learn_s) / (steps / random_s)}
+
+
 def run_bench(steps: int = 2000) -> dict:
     report = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
@@ -117,6 +146,7 @@ def run_bench(steps: int = 2000) -> dict:
         "env": bench_env(steps=steps),
         "env_passive_patient": bench_env(steps=steps, patient="passive"),
         "cmc": bench_cmc(),
+        "training": bench_training(),
     }
     return report
 
@@ -139,6 +169,12 @@ def format_report(rep: dict) -> str:
             f" rollout {c['cmc_realtime_factor']:.1f}x real time vs {c['plain_realtime_factor']:.1f}x for a plain rollout"
             f" ({c['cmc_controller_us_per_step']:.0f} us of controller per 10 ms step)"
         )
+    tr = rep["training"]
+    lines.append(
+        f"PPO training ({tr['n_envs']} envs, DummyVecEnv, 1 torch thread): {tr['ppo_train_steps_per_s']:.0f} env steps/s vs"
+        f" {tr['random_steps_per_s']:.0f} with random actions through the same VecNormalize'd envs"
+        f" ({100 * tr['ratio']:.0f} %)"
+    )
     p = rep["env_passive_patient"]
     lines.append(
         f"  same env, patient='passive' (reflex only): step {p['env_step_us']:.1f} us, physics {p['env_physics_us']:.1f} us,"

@@ -24,7 +24,9 @@ def _parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="controllers x recovery levels -> table, metrics.csv, actuators.csv")
     e.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
-    e.add_argument("--controller", action="append", help="controller (repeatable): pid, cmc, none (default: pid and none)")
+    e.add_argument("--controller", action="append",
+                   help="controller (repeatable): pid, cmc, none, or a trained agent (.zip or run folder; loading it runs"
+                        " pickle code: only name files you trust). Default: pid, cmc, the shipped agent, none")
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
     e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0)
@@ -33,6 +35,22 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--finger", default=None, help="index, middle, ring, little (default: index)")
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
     e.add_argument("--no-progress", action="store_true")
+
+    t = sub.add_parser("train", help="train an agent with stable-baselines3 (PPO, SAC, TD3)")
+    t.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default: %(default)s)")
+    t.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
+    t.add_argument("--recovery", type=float, default=None, help="fixed recovery level in [0, 1]")
+    t.add_argument("--recovery-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="sample the recovery level per episode (domain randomisation over patients)")
+    t.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: from the config)")
+    t.add_argument("--n-envs", type=int, default=None, help="parallel envs in a DummyVecEnv (default: from the config)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--config", default=None, help="hyper-parameter YAML (default: configs/train/<algo>.yaml)")
+    t.add_argument("--out", default=None, help="run folder (default: runs/<algo>/<Env>_<n>)")
+    t.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue a run from its newest checkpoint")
+    t.add_argument("--eval-freq", type=int, default=None, help="steps between evaluations")
+    t.add_argument("--checkpoint-freq", type=int, default=None, help="steps between checkpoints")
+    t.add_argument("--no-progress", action="store_true")
 
     x = sub.add_parser("experiment", help="run a paper reproduction from a YAML config (see configs/)")
     x.add_argument("config", help="path to the YAML config, e.g. configs/stiffness_study.yaml")
@@ -77,10 +95,25 @@ def cmd_envs() -> int:
     return 0
 
 
+SHIPPED_AGENT = Path(__file__).resolve().parents[1] / "agents" / "ppo_sinusoid"
+
+
+def default_controllers(env_id: str) -> tuple[str, ...]:
+    """pid, cmc, the shipped agent (when it was trained on ``env_id``) and the passive device."""
+    out = ["pid", "cmc"]
+    cfg = SHIPPED_AGENT / "config.yaml"
+    if cfg.is_file():
+        import yaml
+
+        if (yaml.safe_load(cfg.read_text()) or {}).get("env") == env_id:
+            out.append(str(SHIPPED_AGENT))
+    return tuple(out + ["none"])
+
+
 def cmd_evaluate(args) -> int:
     from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
 
-    controllers = tuple(args.controller or ("pid", "none"))
+    controllers = tuple(args.controller or default_controllers(args.env))
     recoveries = tuple(args.recovery or (0.0, 0.15, 0.5, 0.85))
     res = evaluate(
         env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
@@ -97,6 +130,20 @@ def cmd_evaluate(args) -> int:
     print(format_actuators(res.actuators))
     out = Path(args.out)
     print(f"\nwrote {out / 'metrics.csv'} and {out / 'actuators.csv'}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from exo_gym.experiments.train import train
+
+    run = train(
+        algo=args.algo, env_id=args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
+        recovery=args.recovery, recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
+        config=args.config, out=args.out, resume=args.resume, eval_freq=args.eval_freq,
+        checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress,
+        command="exo-gym " + " ".join(sys.argv[1:]),
+    )
+    print(f"run folder: {run}  (evaluate it with: exo-gym evaluate --controller {run})")
     return 0
 
 
@@ -135,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_envs()
         if args.cmd == "evaluate":
             return cmd_evaluate(args)
+        if args.cmd == "train":
+            return cmd_train(args)
         if args.cmd == "experiment":
             return cmd_experiment(args)
         if args.cmd == "bench":

@@ -51,7 +51,19 @@ CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**k
 
 
 def make_controller(spec: str, **kw) -> Controller:
-    """A controller by name (``pid``, ``cmc``, ``none``)."""
+    """A controller by name (``pid``, ``cmc``, ``none``) or the path of a trained agent (a model ``.zip`` or
+    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded)."""
     if spec in CONTROLLERS:
         return CONTROLLERS[spec](**kw)
-    raise ParameterError(f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}")
+    from pathlib import Path
+
+    p = Path(spec)
+    if p.suffix == ".zip" or p.is_dir():
+        if not p.exists():
+            raise ParameterError(f"controller={spec!r} does not exist")
+        from exo_gym.controllers.policy import PolicyController
+
+        return PolicyController(p)
+    raise ParameterError(
+        f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))} or a trained agent (.zip or run folder)"
+    )

@@ -196,11 +196,12 @@ def evaluate(
 
 def format_table(rows: list[dict]) -> str:
     """A fixed-width text table of the per-joint metrics."""
-    cols = [("controller", "{:<10}"), ("recovery", "{:>8.2f}"), ("joint", "{:>5}"), ("rmse_deg", "{:>8.2f}"),
+    cw = max([10] + [len(str(r["controller"])) for r in rows])
+    cols = [("controller", "{:<%d}" % cw), ("recovery", "{:>8.2f}"), ("joint", "{:>5}"), ("rmse_deg", "{:>8.2f}"),
             ("max_error_deg", "{:>9.2f}"), ("overshoot_pct", "{:>9.1f}"), ("jrf_peak_n", "{:>10.2f}"),
             ("jrf_rms_n", "{:>9.2f}"), ("exo_rms_deg", "{:>8.2f}"), ("unstable", "{:>8d}")]
     heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg", "unstable"]
-    widths = [10, 8, 5, 8, 9, 9, 10, 9, 8, 8]
+    widths = [cw, 8, 5, 8, 9, 9, 10, 9, 8, 8]
     lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
     for r in rows:
         lines.append("  ".join(fmt.format(r[c]) for c, fmt in cols))
@@ -212,8 +213,9 @@ def format_actuators(rows: list[dict]) -> str:
     by: dict[tuple, dict] = {}
     for r in rows:
         by.setdefault((r["controller"], r["recovery"]), {})[r["actuator"]] = r["force_mean_n"]
-    head = "controller  recovery  " + "  ".join(f"{a:>6}" for a in ACTUATORS) + "   (mean tension, N)"
+    cw = max([10] + [len(str(c)) for c, _ in by])
+    head = f"{'controller':<{cw}}  recovery  " + "  ".join(f"{a:>6}" for a in ACTUATORS) + "   (mean tension, N)"
     lines = [head]
     for (c, rec), d in by.items():
-        lines.append(f"{c:<10}  {rec:8.2f}  " + "  ".join(f"{d[a]:6.2f}" for a in ACTUATORS))
+        lines.append(f"{c:<{cw}}  {rec:8.2f}  " + "  ".join(f"{d[a]:6.2f}" for a in ACTUATORS))
     return "\n".join(lines)

@@ -1,0 +1,19 @@
+# PPO hyper-parameters (RL Baselines3 Zoo style): `default`, then per-env-id blocks on top; CLI flags win.
+# Sinusoid: reward weights raised over the env defaults (effort 0.05 -> 0.1, JRF 0.01 -> 0.05) because with
+# the defaults PPO learns to co-contract TFD against TE (JRF ~50 N RMS vs ~16 N for PID, measured at 90k steps).
+default:
+  policy: MlpPolicy
+  n_timesteps: 200000
+  n_envs: 4
+  n_steps: 512          # x 4 envs = 2048 samples per update (about 5 episodes of 400 steps)
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 3.0e-4
+  gamma: 0.98
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  normalize: true
+  policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
+exo_gym/Sinusoid-v0:
+  env_kwargs: {recovery_range: [0.0, 1.0], w_effort: 0.1, w_jrf: 0.05}

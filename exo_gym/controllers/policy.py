@@ -1,0 +1,89 @@
+"""A trained stable-baselines3 agent behind the Controller protocol.
+
+``PolicyController(path)`` takes a model ``.zip`` or a run/agent directory (then ``best_model.zip`` with
+``best_vecnormalize.pkl``, else ``model.zip`` with ``vecnormalize.pkl``). The observation is normalised
+with the saved VecNormalize statistics exactly as during training, and the deterministic action is
+returned. Loading a zip or a pickle executes code from the file: load only files you trust (the CLI only
+loads paths the user names).
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from exo_gym.errors import ParameterError
+
+_ALGOS = ("ppo", "sac", "td3")
+
+
+def _resolve(path: Path) -> tuple[Path, Path | None]:
+    if path.is_dir():
+        for model, stats in (("best_model.zip", "best_vecnormalize.pkl"), ("model.zip", "vecnormalize.pkl")):
+            if (path / model).is_file():
+                vn = path / stats if (path / stats).is_file() else (path / "vecnormalize.pkl")
+                return path / model, vn if vn.is_file() else None
+        raise ParameterError(f"controller={str(path)!r} is a folder without best_model.zip or model.zip")
+    if path.suffix == ".zip" and path.is_file():
+        for name in ("best_vecnormalize.pkl" if path.name == "best_model.zip" else "vecnormalize.pkl", "vecnormalize.pkl"):
+            if (path.parent / name).is_file():
+                return path, path.parent / name
+        return path, None
+    raise ParameterError(f"controller={str(path)!r} is neither a known controller name nor a model .zip / run folder")
+
+
+def _algo_of(zip_path: Path) -> str:
+    """The SB3 class stored in the zip's metadata (``data`` holds the policy class path)."""
+    try:
+        with zipfile.ZipFile(zip_path) as z:
+            data = z.read("data").decode("utf-8", "replace")
+    except (zipfile.BadZipFile, KeyError, OSError) as e:
+        raise ParameterError(f"controller={str(zip_path)!r} is not a stable-baselines3 model zip ({e})") from None
+    for algo in _ALGOS:
+        if f"stable_baselines3.{algo}." in data:
+            return algo
+    return "ppo" if "ActorCriticPolicy" in data else "sac"
+
+
+class PolicyController:
+    """Deterministic actions of a trained agent, with its observation normalisation."""
+
+    def __init__(self, path: str | Path):
+        import stable_baselines3 as sb3
+
+        self.zip, stats = _resolve(Path(path))
+        algo = _algo_of(self.zip)
+        cls = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+        self.model = cls.load(str(self.zip), device="cpu")
+        self.vecnorm = None
+        if stats is not None:
+            with open(stats, "rb") as f:
+                self.vecnorm = pickle.load(f)
+        p = Path(path)
+        self.name = p.name if p.is_dir() else p.parent.name or p.stem
+        self.algo = algo
+
+    def reset(self, env) -> None:
+        obs_shape = self.model.observation_space.shape
+        act_shape = self.model.action_space.shape
+        if tuple(obs_shape) != tuple(env.observation_space.shape):
+            raise ParameterError(
+                f"controller={str(self.zip)!r} expects observations of shape {obs_shape}, but the env gives "
+                f"{env.observation_space.shape}: it was trained on another environment"
+            )
+        if tuple(act_shape) != tuple(env.action_space.shape):
+            raise ParameterError(
+                f"controller={str(self.zip)!r} outputs actions of shape {act_shape}, but the env takes "
+                f"{env.action_space.shape} (device control has 3, joint control 7)"
+            )
+
+    def act(self, obs: np.ndarray, env) -> np.ndarray:
+        del env
+        o = np.asarray(obs, dtype=np.float32)
+        if self.vecnorm is not None:
+            o = self.vecnorm.normalize_obs(o[None])[0]
+        a, _ = self.model.predict(o, deterministic=True)
+        return np.asarray(a, dtype=np.float32)

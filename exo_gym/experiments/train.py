@@ -1,0 +1,220 @@
+"""``exo-gym train``: stable-baselines3 training in the layout RL Baselines3 Zoo users know.
+
+A run directory ``runs/<algo>/<EnvName>_<n>/`` holds
+
+* ``model.zip`` (final), ``best_model.zip`` + ``best_vecnormalize.pkl`` (best evaluation so far),
+  ``vecnormalize.pkl`` (final normalisation statistics), ``evaluations.npz`` (EvalCallback log),
+* ``checkpoints/rl_model_<steps>_steps.zip`` with ``rl_model_vecnormalize_<steps>_steps.pkl``,
+* ``tb/`` TensorBoard logs, ``monitor/`` episode logs (with the tracking error and JRF per episode),
+* ``config.yaml`` (every resolved setting, safe-dumped) and ``command.txt``.
+
+Hyper-parameters come from ``configs/train/<algo>.yaml`` (a ``default`` block and optional per-env-id
+blocks), then CLI flags on top. On this 2-core machine SB3 runs fastest with ``DummyVecEnv`` and one torch
+thread, which is the default. ``--resume RUN_DIR`` continues from the newest checkpoint with its
+normalisation statistics and step count; Ctrl-C saves the model and statistics before exiting, so a run
+loses at most what happened since the last checkpoint if killed harder.
+"""
+
+from __future__ import annotations
+
+import re
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+from exo_gym.errors import ParameterError, check_range
+
+ALGOS = ("ppo", "sac", "td3")
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "train"
+INFO_KEYWORDS = ("tracking_error_deg", "jrf_mean_n", "recovery")
+
+
+def _algo_class(algo: str):
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
+
+
+def load_hyperparams(algo: str, env_id: str, config: str | Path | None = None) -> dict:
+    """Defaults for ``algo`` from configs/train/<algo>.yaml (or ``config``), env-specific block on top."""
+    if algo not in ALGOS:
+        raise ParameterError(f"algo={algo!r} is unknown; valid values are {', '.join(map(repr, ALGOS))}")
+    path = Path(config) if config else CONFIG_DIR / f"{algo}.yaml"
+    if not path.is_file():
+        raise ParameterError(f"config={str(path)!r} does not exist")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ParameterError(f"config={str(path)!r} is not valid YAML: {str(e).splitlines()[0]}") from None
+    if not isinstance(data, dict):
+        raise ParameterError(f"config={str(path)!r} must map 'default' and env ids to hyper-parameters")
+    hp = dict(data.get("default") or {})
+    hp.update(data.get(env_id) or {})
+    return hp
+
+
+def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
+    base = root / algo
+    name = env_id.split("/")[-1]
+    n = 1
+    if base.is_dir():
+        nums = [int(m.group(1)) for p in base.iterdir() if (m := re.fullmatch(re.escape(name) + r"_(\d+)", p.name))]
+        n = max(nums, default=0) + 1
+    return base / f"{name}_{n}"
+
+
+def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path | None):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    import exo_gym  # noqa: F401
+
+    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv,
+                        monitor_dir=str(monitor_dir) if monitor_dir else None,
+                        monitor_kwargs={"info_keywords": INFO_KEYWORDS})
+
+
+def latest_checkpoint(run: Path) -> tuple[Path, Path, int]:
+    """(model zip, vecnormalize pkl, steps) of the newest checkpoint in ``run/checkpoints``."""
+    ck = run / "checkpoints"
+    found = []
+    for p in ck.glob("rl_model_*_steps.zip") if ck.is_dir() else []:
+        m = re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name)
+        vn = ck / f"rl_model_vecnormalize_{m.group(1)}_steps.pkl" if m else None
+        if m and vn.is_file():
+            found.append((int(m.group(1)), p, vn))
+    if not found:
+        raise ParameterError(f"resume={str(run)!r} has no checkpoint (checkpoints/rl_model_<steps>_steps.zip with its vecnormalize)")
+    steps, p, vn = max(found)
+    return p, vn, steps
+
+
+def train(
+    algo: str = "ppo",
+    env_id: str = "exo_gym/Sinusoid-v0",
+    timesteps: int | None = None,
+    n_envs: int | None = None,
+    seed: int = 0,
+    recovery: float | None = None,
+    recovery_range: tuple[float, float] | None = None,
+    config: str | Path | None = None,
+    out: str | Path | None = None,
+    resume: str | Path | None = None,
+    eval_freq: int | None = None,
+    checkpoint_freq: int | None = None,
+    eval_episodes: int = 4,
+    progress: bool = True,
+    torch_threads: int = 1,
+    command: str | None = None,
+) -> Path:
+    """Train (or resume) an agent; returns the run directory."""
+    import torch
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(int(torch_threads))
+    if resume is not None:
+        run = Path(resume)
+        cfg_path = run / "config.yaml"
+        if not cfg_path.is_file():
+            raise ParameterError(f"resume={str(resume)!r} is not a run directory (no config.yaml)")
+        cfg = yaml.safe_load(cfg_path.read_text())
+        if timesteps is not None:
+            cfg["timesteps"] = int(timesteps)
+    else:
+        hp = load_hyperparams(algo, env_id, config)
+        env_kwargs = dict(hp.pop("env_kwargs", {}) or {})
+        if recovery is not None and recovery_range is not None:
+            raise ParameterError("give either --recovery or --recovery-range, not both")
+        if recovery is not None:
+            env_kwargs["recovery"] = check_range("recovery", recovery, 0.0, 1.0)
+            env_kwargs.pop("recovery_range", None)
+        if recovery_range is not None:
+            lo, hi = (check_range(f"recovery_range[{i}]", v, 0.0, 1.0) for i, v in enumerate(recovery_range))
+            if hi < lo:
+                raise ParameterError(f"recovery_range=({lo}, {hi}) must be increasing")
+            env_kwargs["recovery_range"] = [lo, hi]
+            env_kwargs.pop("recovery", None)
+        ts = int(timesteps if timesteps is not None else hp.pop("n_timesteps", 100_000))
+        hp.pop("n_timesteps", None)
+        ne = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
+        hp.pop("n_envs", None)
+        if ts < 1:
+            raise ParameterError(f"timesteps={ts} must be >= 1")
+        if not 1 <= ne <= 64:
+            raise ParameterError(f"n_envs={ne} is out of range; valid range is [1, 64]")
+        if int(seed) != seed or seed < 0:
+            raise ParameterError(f"seed={seed!r} must be an integer >= 0")
+        normalize = hp.pop("normalize", True)
+        cfg = {
+            "algo": algo, "env": env_id, "timesteps": ts, "n_envs": ne, "seed": int(seed), "env_kwargs": env_kwargs,
+            "normalize": bool(normalize), "hyperparams": hp,
+            "eval_freq": int(eval_freq or max(2000, ts // 20)), "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
+            "eval_episodes": int(eval_episodes),
+        }
+        run = Path(out) if out else next_run_dir(Path("runs"), algo, env_id)
+        if (run / "config.yaml").exists():
+            raise ParameterError(f"out={str(run)!r} already holds a run; use --resume {run} or another --out")
+    import exo_gym  # noqa: F401
+    import gymnasium as gym
+
+    if cfg["env"] not in gym.registry:
+        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
+        raise ParameterError(f"env={cfg['env']!r} is unknown; valid values are {', '.join(map(repr, valid))}")
+    gym.make(cfg["env"], **cfg["env_kwargs"]).close()  # validate env kwargs before anything is written
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    with open(run / "command.txt", "a") as f:
+        f.write((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
+
+    algo_cls = _algo_class(cfg["algo"])
+    ne = cfg["n_envs"]
+    venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor")
+    eval_env = _make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None)
+    eval_env = VecNormalize(eval_env, training=False, norm_reward=False) if cfg["normalize"] else eval_env
+    if resume is not None:
+        zip_path, vn_path, steps = latest_checkpoint(run)
+        venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] else venv
+        model = algo_cls.load(str(zip_path), env=venv, device="cpu", tensorboard_log=str(run / "tb"))
+        model.num_timesteps = steps
+    else:
+        venv = VecNormalize(venv, gamma=cfg["hyperparams"].get("gamma", 0.99)) if cfg["normalize"] else venv
+        hp = dict(cfg["hyperparams"])
+        policy = hp.pop("policy", "MlpPolicy")
+        model = algo_cls(policy, venv, seed=cfg["seed"], device="cpu", tensorboard_log=str(run / "tb"), verbose=0, **hp)
+
+    def save_best_stats(*_a, **_k) -> bool:
+        if cfg["normalize"]:
+            venv.save(str(run / "best_vecnormalize.pkl"))
+        return True
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class _OnBest(BaseCallback):
+        def _on_step(self) -> bool:
+            return save_best_stats()
+
+    evcb = EvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
+                        best_model_save_path=str(run), log_path=str(run), deterministic=True, callback_on_new_best=_OnBest())
+    ckcb = CheckpointCallback(save_freq=max(cfg["checkpoint_freq"] // ne, 1), save_path=str(run / "checkpoints"),
+                              save_vecnormalize=cfg["normalize"])
+    remaining = cfg["timesteps"] - model.num_timesteps
+    t0 = time.perf_counter()
+    try:
+        if remaining > 0:
+            model.learn(total_timesteps=remaining, callback=CallbackList([ckcb, evcb]), progress_bar=progress,
+                        reset_num_timesteps=resume is None, tb_log_name=cfg["algo"])
+    except KeyboardInterrupt:
+        sys.stderr.write(f"exo-gym: interrupted at {model.num_timesteps} steps; saving the model and statistics\n")
+    finally:
+        model.save(str(run / "model.zip"))
+        if cfg["normalize"]:
+            venv.save(str(run / "vecnormalize.pkl"))
+        with open(run / "train_log.txt", "a") as f:
+            f.write(f"steps={model.num_timesteps} wall_s={time.perf_counter() - t0:.1f}\n")
+        venv.close()
+        eval_env.close()
+    return run

@@ -1,0 +1,110 @@
+"""Training from the CLI with SB3: round trip, resume, the policy controller, the shipped agent."""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import exo_gym  # noqa: F401
+from exo_gym.controllers import make_controller
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.evaluate import evaluate
+from exo_gym.experiments.train import latest_checkpoint, train
+from exo_gym.rollout import rollout
+
+AGENT = Path(__file__).resolve().parents[1] / "agents" / "ppo_sinusoid"
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run") / "ppo_tiny"
+    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=1024, n_envs=2, seed=3, recovery_range=(0.1, 0.9),
+          out=run, eval_freq=512, checkpoint_freq=512, eval_episodes=1, progress=False, command="test")
+    return run
+
+
+def test_train_writes_the_zoo_layout(tiny_run):
+    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.pkl", "evaluations.npz",
+                 "config.yaml", "command.txt"):
+        assert (tiny_run / name).is_file(), name
+    assert (tiny_run / "tb").is_dir() and any((tiny_run / "monitor").iterdir())
+    cfg = yaml.safe_load((tiny_run / "config.yaml").read_text())
+    assert cfg["env_kwargs"]["recovery_range"] == [0.1, 0.9] and cfg["timesteps"] == 1024
+    ev = np.load(tiny_run / "evaluations.npz")
+    assert ev["timesteps"].tolist() == [512, 1024]
+    _, _, steps = latest_checkpoint(tiny_run)
+    assert steps == 1024
+
+
+def test_round_trip_train_save_load_evaluate(tiny_run):
+    ctrl = make_controller(str(tiny_run))
+    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), ctrl, seed=0)
+    assert ro.n == 400 and np.all(np.isfinite(ro.q))
+    # deterministic: the same actions twice
+    ro2 = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), make_controller(str(tiny_run)), seed=0)
+    assert np.array_equal(ro.excitation, ro2.excitation)
+    res = evaluate(controllers=(str(tiny_run / "model.zip"), "pid"), recoveries=(0.5,), progress=False)
+    assert {r["controller"] for r in res.metrics} == {tiny_run.name, "pid"}
+
+
+def test_policy_normalises_with_the_saved_statistics(tiny_run):
+    ctrl = make_controller(str(tiny_run))
+    with open(tiny_run / "best_vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    obs = np.linspace(-1, 1, 28).astype(np.float32)
+    expected, _ = ctrl.model.predict(vn.normalize_obs(obs[None])[0], deterministic=True)
+    assert np.allclose(ctrl.act(obs, None), expected)
+
+
+def test_resume_continues_steps_and_reuses_normalisation(tiny_run, tmp_path):
+    import shutil
+
+    run = tmp_path / "resumed"
+    shutil.copytree(tiny_run, run)
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        before = pickle.load(f).obs_rms.count
+    train(resume=run, timesteps=2048, progress=False, command="test resume")
+    from stable_baselines3 import PPO
+
+    m = PPO.load(str(run / "model.zip"), device="cpu")
+    assert m.num_timesteps == 2048  # continued from the 1024-step checkpoint, not restarted
+    with open(run / "vecnormalize.pkl", "rb") as f:
+        after = pickle.load(f).obs_rms.count
+    assert after > before  # statistics carried over and updated, not re-initialised
+    assert after == pytest.approx(before + 1024, abs=4)
+    assert (run / "command.txt").read_text().count("\n") == 2
+
+
+def test_policy_refuses_a_mismatched_env(tiny_run):
+    ctrl = make_controller(str(tiny_run))
+    env = gym.make("exo_gym/SinusoidJoint-v0").unwrapped
+    with pytest.raises(ParameterError, match=r"outputs actions of shape \(3,\).*takes \(7,\)"):
+        ctrl.reset(env)
+    env2 = gym.make("exo_gym/Sinusoid-v0", preview_s=(0.05,)).unwrapped
+    with pytest.raises(ParameterError, match=r"expects observations of shape \(28,\).*\(25,\)"):
+        ctrl.reset(env2)
+
+
+def test_bad_training_input_is_a_clear_cli_error(tmp_path):
+    for argv, needle in ((["--algo", "a2c"], "algo='a2c'"), (["--recovery", "2"], "recovery=2.0"),
+                         (["--n-envs", "0"], "n_envs=0"), (["--resume", str(tmp_path)], "not a run directory")):
+        p = subprocess.run([sys.executable, "-m", "exo_gym", "train", *argv, "--out", str(tmp_path / "x")],
+                           capture_output=True, text=True)
+        assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr, (argv, p.stderr)
+
+
+@pytest.mark.skipif(not (AGENT / "best_model.zip").is_file(), reason="shipped agent not present")
+def test_shipped_agent_loads_and_runs():
+    ctrl = make_controller(str(AGENT))
+    for r in (0.15, 0.85):
+        ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=r), ctrl, seed=0)
+        assert ro.n == 400 and not ro.unstable and np.all(np.isfinite(ro.q))
+    assert (AGENT / "README.md").is_file()
+    assert sum(f.stat().st_size for f in AGENT.glob("*.zip")) < 1_000_000
