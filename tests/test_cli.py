@@ -86,3 +86,13 @@ def test_unwritable_out_is_a_clear_error(tmp_path):
     f.write_text("x")
     p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--out", str(f), "--recovery", "0.5"], capture_output=True, text=True)
     assert p.returncode == 2 and "cannot be written" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_default_controllers_include_cmc_and_the_shipped_agent():
+    from exo_gym.cli import SHIPPED_AGENT, default_controllers
+
+    d = default_controllers("exo_gym/Sinusoid-v0")
+    assert d[:2] == ("pid", "cmc") and d[-1] == "none"
+    if (SHIPPED_AGENT / "config.yaml").is_file():
+        assert str(SHIPPED_AGENT) in d
+    assert str(SHIPPED_AGENT) not in default_controllers("exo_gym/SinusoidJoint-v0")  # trained on another env
