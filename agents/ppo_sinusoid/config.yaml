@@ -7,8 +7,8 @@ env_kwargs:
   recovery_range:
   - 0.0
   - 1.0
-  w_effort: 0.1
-  w_jrf: 0.05
+  w_effort: 0.3
+  w_jrf: 0.2
 normalize: true
 hyperparams:
   policy: MlpPolicy

@@ -1,6 +1,7 @@
 # PPO hyper-parameters (RL Baselines3 Zoo style): `default`, then per-env-id blocks on top; CLI flags win.
-# Sinusoid: reward weights raised over the env defaults (effort 0.05 -> 0.1, JRF 0.01 -> 0.05) because with
-# the defaults PPO learns to co-contract TFD against TE (JRF ~50 N RMS vs ~16 N for PID, measured at 90k steps).
+# Sinusoid: reward weights raised over the env defaults (effort 0.05 -> 0.3, JRF 0.01 -> 0.2) because with
+# the defaults PPO learns to co-contract TFD against TE (JRF ~50 N RMS vs ~16 N for PID, measured at 90k steps);
+# with (0.1, 0.05) it still reached ~33 N after 600k steps, with (0.3, 0.2) ~20 N (PID: 16-20 N).
 default:
   policy: MlpPolicy
   n_timesteps: 200000
@@ -16,4 +17,4 @@ default:
   normalize: true
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
 exo_gym/Sinusoid-v0:
-  env_kwargs: {recovery_range: [0.0, 1.0], w_effort: 0.1, w_jrf: 0.05}
+  env_kwargs: {recovery_range: [0.0, 1.0], w_effort: 0.3, w_jrf: 0.2}
