@@ -46,9 +46,6 @@ from exo_gym.sim import Sim
 from exo_gym.tasks import Reference, make_task
 
 CONTROL_MODES = ("device", "joint")
-_BADQPOS = int(mujoco.mjtWarning.mjWARN_BADQPOS)
-_BADQVEL = int(mujoco.mjtWarning.mjWARN_BADQVEL)
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 TRACK_SCALE_RAD = math.radians(10.0)
 #: Joint speed above which the simulation is declared unstable [rad/s]: ~30x the fastest finger motions
 #: (~ 2000 deg/s in flicks).
@@ -167,7 +164,6 @@ class ExoFingerEnv(gym.Env):
             if abs(round(p / control_dt) * control_dt - p) > 1e-9:
                 raise ParameterError(f"preview_s[{i}]={p!r} must be a multiple of control_dt={control_dt!r}")
         self._precompute_reference()
-        self._warn0 = 0
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in mj_step
 
@@ -186,7 +182,6 @@ class ExoFingerEnv(gym.Env):
         self.sim.set_excitations(self._u)
         self.last_reserve[:] = 0.0
         self._reserve_pending = self._reserve_used = False
-        self._warn0 = self._warnings()
         return self._observation(), {"recovery": imp.recovery, "time": 0.0}
 
     def _precompute_reference(self) -> None:
@@ -205,10 +200,6 @@ class ExoFingerEnv(gym.Env):
         """The reference at the current control step (q, q', q'' in rad, rad/s, rad/s^2)."""
         k = self._steps
         return Reference(self.ref_q[k], self.ref_qd[k], self.ref_qdd[k])
-
-    def _warnings(self) -> int:
-        w = self.sim.data.warning
-        return int(w[_BADQPOS].number + w[_BADQVEL].number + w[_BADQACC].number)
 
     def set_recovery(self, recovery: float) -> None:
         """Change the recovery level (takes effect immediately; use between episodes)."""
@@ -270,7 +261,6 @@ class ExoFingerEnv(gym.Env):
         # MAX_SPEED_RAD_S is unphysical too. Either ends the episode, from a sane (rest) state.
         unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
         if unstable:
-            self._warn0 = self._warnings()
             sim.reset()
             d.time = self._steps * self.control_dt
             obs, reward, info = self._observe_and_reward(used)

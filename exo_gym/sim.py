@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from exo_gym.model.build import BuiltModel
-from exo_gym.model.params import ACTUATORS, EXO_JOINTS, EXOTENDONS, JOINTS, MUSCLES
+from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, JOINTS, MUSCLES
 
 _WRAP_SITE = int(mujoco.mjtWrap.mjWRAP_SITE)
 
@@ -269,5 +269,3 @@ class Sim:
             m.actuator_gainprm[a, 2] *= muscle_force_scale
             m.actuator_biasprm[a, 2] *= muscle_force_scale
 
-
-ACTUATOR_NAMES = ACTUATORS

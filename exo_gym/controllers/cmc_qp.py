@@ -78,7 +78,7 @@ class CMCController:
         r_max_exo: float = 1.0,
         lookahead_s: float | None = None,
     ):
-        self.kp, self.kv = wn * wn, 2.0 * wn
+        self.kp, self.kv = critical_gains(wn)
         self.w_fin, self.w_exo, self.w_res = w_fin, w_exo, w_res
         self.r_max = (r_max_fin, r_max_exo)
         self._lookahead = lookahead_s
