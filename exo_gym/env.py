@@ -254,8 +254,6 @@ class ExoFingerEnv(gym.Env):
             self.last_reserve[:] = 0.0
             self._reserve_used = False
         self._steps += 1
-        # MuJoCo resets the state itself (time back to 0) on NaN/huge values and counts a warning: the
-        # episode ends there
         obs, reward, info = self._observe_and_reward(used)
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values; a finger faster than
         # MAX_SPEED_RAD_S is unphysical too. Either ends the episode, from a sane (rest) state.
