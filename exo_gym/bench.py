@@ -139,6 +139,40 @@ def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
             "ppo_train_steps_per_s": steps / learn_s, "ratio": (steps / learn_s) / (steps / random_s)}
 
 
+def bench_logging(repeats: int = 7) -> dict:
+    """A PID rollout of the sinusoid, plain vs. with the 3-D capture and the Rerun recording (saved to a
+    temporary .rrd), in one run: the time logging adds."""
+    import tempfile
+
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.rollout import rollout
+    from exo_gym.viz.rerun_log import Capture, record
+
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5)
+    plain, logged = np.inf, np.inf
+    with tempfile.TemporaryDirectory() as tmp:
+        # Rerun's first recording in a process pays a one-time start-up (~0.4 s here): measured apart
+        t0 = time.perf_counter()
+        cap = Capture.for_sim(env.unwrapped.sim)
+        ro = rollout(env, make_controller("pid"), seed=0, on_step=cap)
+        record([("pid", ro, cap, env.unwrapped.sim)], save=f"{tmp}/warm.rrd")
+        first = time.perf_counter() - t0
+        for i in range(repeats):
+            t0 = time.perf_counter()
+            rollout(env, make_controller("pid"), seed=0)
+            plain = min(plain, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            cap = Capture.for_sim(env.unwrapped.sim)
+            ro = rollout(env, make_controller("pid"), seed=0, on_step=cap)
+            record([("pid", ro, cap, env.unwrapped.sim)], save=f"{tmp}/b{i}.rrd")
+            logged = min(logged, time.perf_counter() - t0)
+    return {"plain_rollout_s": plain, "logged_rollout_s": logged, "overhead": logged / plain - 1.0,
+            "first_logged_rollout_s": first}
+
+
 def run_bench(steps: int = 2000) -> dict:
     report = {
         "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
@@ -147,6 +181,7 @@ def run_bench(steps: int = 2000) -> dict:
         "env_passive_patient": bench_env(steps=steps, patient="passive"),
         "cmc": bench_cmc(),
         "training": bench_training(),
+        "logging": bench_logging(),
     }
     return report
 
@@ -174,6 +209,12 @@ def format_report(rep: dict) -> str:
         f"PPO training ({tr['n_envs']} envs, DummyVecEnv, 1 torch thread): {tr['ppo_train_steps_per_s']:.0f} env steps/s vs"
         f" {tr['random_steps_per_s']:.0f} with random actions through the same VecNormalize'd envs"
         f" ({100 * tr['ratio']:.0f} %)"
+    )
+    lg = rep["logging"]
+    lines.append(
+        f"Rerun logging (PID rollout, 4 s): {lg['plain_rollout_s'] * 1e3:.0f} ms plain vs {lg['logged_rollout_s'] * 1e3:.0f} ms"
+        f" with 3-D capture + recording -> +{100 * lg['overhead']:.0f} % (the first recording in a process:"
+        f" {lg['first_logged_rollout_s'] * 1e3:.0f} ms, Rerun's start-up)"
     )
     p = rep["env_passive_patient"]
     lines.append(

@@ -36,6 +36,19 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
     e.add_argument("--no-progress", action="store_true")
 
+    v = sub.add_parser("view", help="run controllers and log the rollouts to Rerun (or open a saved .rrd)")
+    v.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
+    v.add_argument("--controller", action="append", help="controller (repeatable; default: pid)")
+    v.add_argument("--recovery", action="append", type=float, help="recovery level (repeatable; default: 0.15)")
+    v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
+    v.add_argument("--subject", default=None)
+    v.add_argument("--finger", default=None)
+    v.add_argument("--save", default=None, metavar="FILE.rrd", help="write the recording to a file (works headless)")
+    v.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    v.add_argument("--serve", action="store_true", help="serve the web viewer (bound to localhost)")
+    v.add_argument("--open", default=None, metavar="FILE.rrd", help="open a saved recording in the viewer")
+
     t = sub.add_parser("train", help="train an agent with stable-baselines3 (PPO, SAC, TD3)")
     t.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default: %(default)s)")
     t.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
@@ -133,6 +146,48 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_view(args) -> int:
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.errors import ParameterError, check_range
+    from exo_gym.rollout import rollout
+    from exo_gym.viz.rerun_log import Capture, record
+
+    if args.open:
+        import shutil
+        import subprocess
+
+        if not Path(args.open).is_file():
+            raise ParameterError(f"open={args.open!r} does not exist")
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+        return subprocess.call([exe, args.open])
+    if not (args.save or args.spawn or args.serve):
+        raise ParameterError("view needs an output: --save FILE.rrd, --spawn or --serve (or --open FILE.rrd)")
+    controllers = args.controller or ["pid"]
+    recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
+    ctrls = [make_controller(c) for c in controllers]
+    kw = _env_kwargs(args)
+    runs = []
+    for ctrl in ctrls:
+        for r in recoveries:
+            env = gym.make(args.env, recovery=r, **kw)
+            cap = Capture.for_sim(env.unwrapped.sim)
+            ro = rollout(env, ctrl, seed=args.seed, on_step=cap)
+            runs.append((f"{ctrl.name}_r{r:g}".replace(".", "p"), ro, cap, env.unwrapped.sim))
+    record(runs, save=args.save, spawn=args.spawn, serve=args.serve)
+    if args.save:
+        print(f"wrote {args.save} ({len(runs)} rollouts: {', '.join(r[0] for r in runs)}); open it with: exo-gym view --open {args.save}")
+    if args.serve:
+        print("serving the web viewer on localhost; Ctrl-C to stop")
+        import time
+
+        while True:
+            time.sleep(1)
+    return 0
+
+
 def cmd_train(args) -> int:
     from exo_gym.experiments.train import train
 
@@ -182,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_envs()
         if args.cmd == "evaluate":
             return cmd_evaluate(args)
+        if args.cmd == "view":
+            return cmd_view(args)
         if args.cmd == "train":
             return cmd_train(args)
         if args.cmd == "experiment":

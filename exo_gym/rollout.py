@@ -44,8 +44,11 @@ class Rollout:
         return len(self.t)
 
 
-def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_steps: int | None = None) -> Rollout:
-    """Reset ``env`` with ``seed``, run ``controller`` until the episode ends; return the time series."""
+def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_steps: int | None = None, on_step=None) -> Rollout:
+    """Reset ``env`` with ``seed``, run ``controller`` until the episode ends; return the time series.
+
+    ``on_step(sim)``, if given, is called after each recorded step (e.g. to capture 3-D poses for Rerun).
+    """
     base = env.unwrapped
     obs, _ = env.reset(seed=seed)
     controller.reset(base)
@@ -82,6 +85,8 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         TEN[k] = sim.actuator_tensions()
         U[k] = sim.excitations()
         RES[k] = base.last_reserve
+        if on_step is not None:
+            on_step(sim)
         R[k] = r
         for key in terms:
             terms[key].append(info[key])
