@@ -65,6 +65,14 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--checkpoint-freq", type=int, default=None, help="steps between checkpoints")
     t.add_argument("--no-progress", action="store_true")
 
+    w = sub.add_parser("sweep", help="a grid of controllers x recoveries x env kwargs x seeds, in parallel")
+    w.add_argument("config", help="sweep YAML, e.g. configs/sweep_design.yaml")
+    w.add_argument("--out", default=None, help="output folder (default: runs/sweeps/<config name>)")
+    w.add_argument("--backend", default="pool", help="pool (local processes, default) or ray")
+    w.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    w.add_argument("--workers", type=int, default=None, help="pool workers (default: one per core)")
+    w.add_argument("--no-progress", action="store_true")
+
     x = sub.add_parser("experiment", help="run a paper reproduction from a YAML config (see configs/)")
     x.add_argument("config", help="path to the YAML config, e.g. configs/stiffness_study.yaml")
     x.add_argument("--out", default=None, help="output folder (default: runs/<config name>)")
@@ -132,6 +140,9 @@ def cmd_evaluate(args) -> int:
         env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
         out=args.out, env_kwargs=_env_kwargs(args), progress=not args.no_progress,
     )
+    from exo_gym.experiments.report import evaluate_report
+
+    pngs = evaluate_report(res, args.out)
     print(format_table(res.metrics))
     bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})
     if bad:
@@ -142,7 +153,7 @@ def cmd_evaluate(args) -> int:
     print()
     print(format_actuators(res.actuators))
     out = Path(args.out)
-    print(f"\nwrote {out / 'metrics.csv'} and {out / 'actuators.csv'}")
+    print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'}, {out / 'summary.md'} and {', '.join(p.name for p in pngs)}")
     return 0
 
 
@@ -202,6 +213,21 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    from exo_gym.experiments.report import sweep_report
+    from exo_gym.experiments.sweep import load_sweep, run_sweep
+
+    import time as _time
+
+    t0 = _time.perf_counter()
+    res = run_sweep(args.config, out=args.out, backend=args.backend, workers=args.workers, address=args.address,
+                    progress=not args.no_progress)
+    cfg = load_sweep(args.config)
+    pngs = sweep_report(res, res.parent, sorted(cfg["grid"]))
+    print(f"wrote {res} ({_time.perf_counter() - t0:.1f} s), {res.parent / 'summary.md'} and {', '.join(p.name for p in pngs)}")
+    return 0
+
+
 def cmd_experiment(args) -> int:
     from exo_gym.experiments.experiment import run_experiment
 
@@ -241,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
             return cmd_view(args)
         if args.cmd == "train":
             return cmd_train(args)
+        if args.cmd == "sweep":
+            return cmd_sweep(args)
         if args.cmd == "experiment":
             return cmd_experiment(args)
         if args.cmd == "bench":

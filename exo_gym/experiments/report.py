@@ -1,0 +1,132 @@
+"""Reports with plots (matplotlib, Agg): ``summary.md`` and PNGs for ``evaluate`` and ``sweep``.
+
+* ``tracking.png``: reference vs actual angle of each joint, one column per controller, a colour per
+  recovery level;
+* ``jrf.png``: joint reaction force magnitude over time, same layout;
+* ``forces.png``: mean tension of the finger muscles vs the exotendons against recovery level (seed 000's
+  Fig. 10 view), one line pair per controller;
+* ``sweep_<param>.png``: metric-vs-parameter curves of a sweep (RMSE, exo-link angle, JRF), one line per
+  controller and recovery level (seed 000's Figs. 8-9 view for ``stiffness``).
+"""
+
+from __future__ import annotations
+
+import csv
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from exo_gym.model.params import JOINTS
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate") -> list[Path]:
+    """Write summary.md, tracking.png, jrf.png, forces.png for an ``EvalResult``; returns the PNG paths."""
+    from exo_gym.experiments.evaluate import format_actuators, format_table
+
+    plt = _plt()
+    out = Path(out)
+    ctrls = list(dict.fromkeys(c for c, _ in res.rollouts))
+    recs = sorted({r for _, r in res.rollouts})
+    colours = plt.cm.viridis(np.linspace(0.1, 0.9, max(len(recs), 2)))
+    pngs = []
+    for kind in ("tracking", "jrf"):
+        fig, axes = plt.subplots(3, len(ctrls), figsize=(4.2 * len(ctrls), 7), squeeze=False, sharex=True, dpi=100)
+        for ci, c in enumerate(ctrls):
+            for ri, r in enumerate(recs):
+                ro = res.rollouts.get((c, r))
+                if ro is None or ro.n == 0:
+                    continue
+                for j in range(3):
+                    ax = axes[j, ci]
+                    if kind == "tracking":
+                        if ri == 0:
+                            ax.plot(ro.t, np.degrees(ro.q_ref[:, j]), "k--", lw=1, label="reference")
+                        ax.plot(ro.t, np.degrees(ro.q[:, j]), color=colours[ri], lw=1.2, label=f"recovery {r:g}")
+                        ax.set_ylabel(f"{JOINTS[j].upper()} [deg]")
+                    else:
+                        ax.plot(ro.t, np.linalg.norm(ro.jrf[:, j], axis=1), color=colours[ri], lw=1.2, label=f"recovery {r:g}")
+                        ax.set_ylabel(f"{JOINTS[j].upper()} JRF [N]")
+            axes[0, ci].set_title(c)
+            axes[-1, ci].set_xlabel("time [s]")
+        axes[0, 0].legend(fontsize=7, loc="best")
+        fig.suptitle(f"{title}: {'joint angles' if kind == 'tracking' else 'joint reaction forces'}")
+        fig.tight_layout()
+        p = out / f"{kind}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        pngs.append(p)
+    # force distribution vs recovery
+    fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
+    for ci, c in enumerate(ctrls):
+        mus, exo, rr = [], [], []
+        for r in recs:
+            rows = {a["actuator"]: a["force_mean_n"] for a in res.actuators if a["controller"] == c and a["recovery"] == r}
+            if not rows:
+                continue
+            rr.append(r)
+            mus.append(sum(rows[a] for a in ("FDP", "FDS", "EDC", "EIP")))
+            exo.append(sum(rows[a] for a in ("TFD", "TFP", "TE")))
+        col = plt.cm.tab10(ci)
+        ax.plot(rr, mus, "o-", color=col, label=f"{c}: finger muscles")
+        ax.plot(rr, exo, "s--", color=col, label=f"{c}: exotendons")
+    ax.set_xlabel("recovery level (u_max)")
+    ax.set_ylabel("sum of mean tensions [N]")
+    ax.set_title("force distribution (seed 000 Fig. 10 view)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    p = out / "forces.png"
+    fig.savefig(p)
+    plt.close(fig)
+    pngs.append(p)
+    md = [f"# {title}", "", "```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
+    md += [f"![{q.stem}]({q.name})" for q in pngs]
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    return pngs
+
+
+def sweep_report(results_csv: str | Path, out: str | Path, params: list[str]) -> list[Path]:
+    """summary.md + one metric-vs-parameter PNG per swept parameter."""
+    plt = _plt()
+    out = Path(out)
+    with open(results_csv, newline="") as f:
+        rows = list(csv.DictReader(f))
+    pngs = []
+    metrics = (("rmse_deg", "finger RMSE [deg]"), ("exo_rms_deg", "exo-link angle RMS [deg]"), ("jrf_rms_n", "JRF RMS [N]"))
+    for prm in params:
+        values = list(dict.fromkeys(r[prm] for r in rows))
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.6), dpi=100)
+        groups = defaultdict(lambda: defaultdict(list))
+        for r in rows:
+            groups[(r["controller"], r["recovery"])][r[prm]].append(r)
+        for gi, ((c, rec), byv) in enumerate(sorted(groups.items())):
+            for ax, (key, label) in zip(axes, metrics):
+                ys = [np.mean([float(x[key]) for x in byv[v]]) if byv.get(v) else np.nan for v in values]
+                ax.plot(range(len(values)), ys, "o-", color=plt.cm.tab10(gi % 10), label=f"{c}, recovery {float(rec):g}")
+                ax.set_ylabel(label)
+        for ax in axes:
+            ax.set_xticks(range(len(values)))
+            ax.set_xticklabels(values)
+            ax.set_xlabel(prm)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.suptitle(f"sweep: metrics vs {prm} (means over MCP/PIP/DIP and seeds)")
+        fig.tight_layout()
+        p = out / f"sweep_{prm}.png"
+        fig.savefig(p)
+        plt.close(fig)
+        pngs.append(p)
+    md = [f"# sweep ({len({r['cell'] for r in rows})} cells)", "", f"results: `{Path(results_csv).name}`", ""]
+    md += [f"![{q.stem}]({q.name})" for q in pngs]
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    return pngs

@@ -1,0 +1,246 @@
+"""``exo-gym sweep CONFIG``: a grid of controllers x recovery levels x env kwargs x seeds, in parallel.
+
+Config (YAML)::
+
+    name: design_sweep
+    env: exo_gym/Sinusoid-v0
+    controllers: [pid, cmc]
+    recoveries: [0.15, 0.5, 0.85]
+    seeds: [0]
+    grid:                     # any env kwargs, each a list of values (the product is swept)
+      stiffness: [low, high]
+    env_kwargs: {}            # fixed env kwargs
+
+Each cell (controller, recovery, seed, grid values) is one episode; its per-joint rows (the metrics columns
+of ``evaluate`` plus the grid parameters and ``cell``) are appended to ``OUT/results.csv`` and flushed as
+soon as the cell finishes, by the parent process only. Running the same sweep again skips the cells
+already in ``results.csv`` and completes the rest, so a sweep killed at any moment loses at most the
+cells in flight. Backends: a local process pool (default, one worker per core) or Ray (``--backend ray``;
+a local Ray by default, an existing cluster with ``--address``); both run the same cell function, and a
+cell's result depends only on its parameters, so the files agree (rows are sorted at the end).
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+from pathlib import Path
+
+import yaml
+
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.evaluate import METRIC_COLUMNS
+
+KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs"}
+
+
+def load_sweep(path: str | Path) -> dict:
+    p = Path(path)
+    if not p.is_file():
+        raise ParameterError(f"config={str(path)!r} does not exist (see configs/ for examples)")
+    try:
+        cfg = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise ParameterError(f"config={str(path)!r} is not valid YAML: {str(e).splitlines()[0]}") from None
+    where = f"config={str(path)!r}"
+    if not isinstance(cfg, dict):
+        raise ParameterError(f"{where} must be a mapping with keys {sorted(KEYS)}")
+    unknown = set(cfg) - KEYS
+    if unknown:
+        raise ParameterError(f"{where} has unknown keys {sorted(unknown)}; valid keys are {sorted(KEYS)}")
+    for key, typ in (("controllers", str), ("recoveries", (int, float))):
+        v = cfg.get(key)
+        if not isinstance(v, list) or not v or not all(isinstance(x, typ) and not isinstance(x, bool) for x in v):
+            raise ParameterError(f"{where}: {key!r} must be a non-empty list, got {v!r}")
+    seeds = cfg.setdefault("seeds", [0])
+    if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
+        raise ParameterError(f"{where}: 'seeds' must be a non-empty list of integers >= 0, got {seeds!r}")
+    grid = cfg.setdefault("grid", {}) or {}
+    if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
+        raise ParameterError(f"{where}: 'grid' must map env kwargs to non-empty lists of values")
+    if not isinstance(cfg.get("env_kwargs", {}) or {}, dict):
+        raise ParameterError(f"{where}: 'env_kwargs' must be a mapping")
+    if "recovery" in grid or "recovery" in (cfg.get("env_kwargs") or {}):
+        raise ParameterError(f"{where}: the recovery level is the 'recoveries' list, not a grid/env kwarg")
+    if not isinstance(cfg.get("env"), str):
+        raise ParameterError(f"{where}: 'env' must be an environment id string")
+    name = cfg.setdefault("name", p.stem)
+    if not isinstance(name, str) or "/" in name or name.startswith("."):
+        raise ParameterError(f"{where}: 'name' must be a plain folder name, got {name!r}")
+    cfg["grid"], cfg["env_kwargs"] = grid, cfg.get("env_kwargs") or {}
+    return cfg
+
+
+def cells(cfg: dict) -> list[dict]:
+    """Every cell of the grid, each a dict of its parameters and a stable ``cell`` key."""
+    keys = sorted(cfg["grid"])
+    out = []
+    for ctrl, rec, seed, *vals in itertools.product(cfg["controllers"], cfg["recoveries"], cfg["seeds"], *[cfg["grid"][k] for k in keys]):
+        params = {"controller": ctrl, "recovery": float(rec), "seed": int(seed), **dict(zip(keys, vals))}
+        params["cell"] = json.dumps(params, sort_keys=True, default=str)
+        out.append(params)
+    return out
+
+
+def run_cell(env_id: str, env_kwargs: dict, params: dict) -> list[dict]:
+    """One episode of one cell -> its per-joint metric rows (runs in a worker)."""
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.experiments.evaluate import joint_metrics
+    from exo_gym.model.params import JOINTS
+    from exo_gym.rollout import rollout
+
+    kw = dict(env_kwargs)
+    grid_kw = {k: v for k, v in params.items() if k not in ("controller", "recovery", "seed", "cell")}
+    kw.update({k: (tuple(v) if isinstance(v, list) else v) for k, v in grid_kw.items()})
+    env = gym.make(env_id, recovery=params["recovery"], **kw)
+    ctrl = make_controller(params["controller"])
+    ro = rollout(env, ctrl, seed=params["seed"])
+    m = joint_metrics(ro)
+    rows = []
+    for j, joint in enumerate(JOINTS):
+        row = {**params, "controller": ctrl.name, "joint": joint, "episodes": 1, "unstable": int(ro.unstable)}
+        for key, vals in m.items():
+            row[key] = float(vals[j])
+        mus = ro.tension[:, :4].clip(min=0).mean(axis=0).sum()
+        exo = ro.tension[:, 4:].clip(min=0).mean(axis=0).sum()
+        row["muscle_force_n"], row["exotendon_force_n"] = float(mus), float(exo)
+        rows.append(row)
+    env.close()
+    return rows
+
+
+def _columns(cfg: dict) -> list[str]:
+    return ["cell", "seed", *sorted(cfg["grid"])] + list(METRIC_COLUMNS) + ["muscle_force_n", "exotendon_force_n"]
+
+
+def done_cells(path: Path, n_joints: int = 3) -> set[str]:
+    """Cells with all their rows in ``path``; a row cut short by a kill, and its cell's other rows, are
+    dropped from the file first (the file is rewritten without them), so they run again."""
+    if not path.is_file():
+        return set()
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        fields = reader.fieldnames or []
+        rows = [r for r in reader if None not in r.values() and all(k in r for k in fields) and r.get(fields[-1]) not in (None, "")]
+    count: dict[str, int] = {}
+    for r in rows:
+        count[r["cell"]] = count.get(r["cell"], 0) + 1
+    done = {c for c, n in count.items() if n == n_joints}
+    keep = [r for r in rows if r["cell"] in done]
+    if len(keep) != sum(1 for _ in open(path)) - 1:
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=fields)
+            w.writeheader()
+            w.writerows(keep)
+    return done
+
+
+def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = "pool", workers: int | None = None,
+              address: str | None = None, progress: bool = True, max_cells: int | None = None) -> Path:
+    """Run (or complete) a sweep; returns the path of results.csv."""
+    cfg = load_sweep(config)
+    if backend not in ("pool", "ray"):
+        raise ParameterError(f"backend={backend!r} is unknown; valid values are 'pool', 'ray'")
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+
+    for c in cfg["controllers"]:
+        make_controller(c)
+    for vals in itertools.product(*cfg["grid"].values()):  # every grid point builds before anything runs
+        kw = {**cfg["env_kwargs"], **{k: (tuple(v) if isinstance(v, list) else v) for k, v in zip(cfg["grid"], vals)}}
+        try:
+            gym.make(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
+        except TypeError as e:
+            raise ParameterError(f"config={str(config)!r}: {e}") from None
+    outp = Path(out or Path("runs") / "sweeps" / cfg["name"])
+    try:
+        outp.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ParameterError(f"out={str(outp)!r} cannot be written: {e.strerror or e}") from None
+    (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    res_path = outp / "results.csv"
+    todo = [c for c in cells(cfg) if c["cell"] not in done_cells(res_path)]
+    if max_cells is not None:
+        todo = todo[:max_cells]
+    cols = _columns(cfg)
+    new_file = not res_path.is_file()
+    f = open(res_path, "a", newline="")
+    w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+    if new_file:
+        w.writeheader()
+        f.flush()
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc=f"sweep ({backend})", unit="cell")
+
+    def write(rows):
+        for r in rows:
+            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+        f.flush()
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        if backend == "pool":
+            _run_pool(cfg, todo, write, workers)
+        else:
+            _run_ray(cfg, todo, write, address)
+    finally:
+        f.close()
+        if bar is not None:
+            bar.close()
+    return res_path
+
+
+def _run_pool(cfg, todo, write, workers):
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    n = workers or os.cpu_count() or 1
+    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(run_cell, cfg["env"], cfg["env_kwargs"], c) for c in todo]
+        try:
+            for fut in as_completed(futs):
+                write(fut.result())
+        except KeyboardInterrupt:
+            for fu in futs:
+                fu.cancel()
+            raise
+
+
+def _run_ray(cfg, todo, write, address):
+    try:
+        import ray
+    except ImportError:
+        raise ParameterError("backend='ray' needs Ray: pip install 'ray>=2.9'") from None
+    started = False
+    if not ray.is_initialized():
+        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+        started = True
+    try:
+        remote = ray.remote(num_cpus=1)(run_cell)
+        pending = [remote.remote(cfg["env"], cfg["env_kwargs"], c) for c in todo]
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            write(ray.get(ready[0]))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def sorted_rows(path: Path) -> list[dict]:
+    """results.csv rows in a canonical order (cell, joint): the comparison form for two backends."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    order = {"mcp": 0, "pip": 1, "dip": 2}
+    return sorted(rows, key=lambda r: (r["cell"], order.get(r["joint"], 9)))
