@@ -187,15 +187,21 @@ def cmd_view(args) -> int:
             cap = Capture.for_sim(env.unwrapped.sim)
             ro = rollout(env, ctrl, seed=args.seed, on_step=cap)
             runs.append((f"{ctrl.name}_r{r:g}".replace(".", "p"), ro, cap, env.unwrapped.sim))
-    record(runs, save=args.save, spawn=args.spawn, serve=args.serve)
-    if args.save:
-        print(f"wrote {args.save} ({len(runs)} rollouts: {', '.join(r[0] for r in runs)}); open it with: exo-gym view --open {args.save}")
+    save = args.save
+    if args.serve and not save:
+        save = "runs/view/latest.rrd"
+    record(runs, save=save, spawn=args.spawn)
+    if save:
+        print(f"wrote {save} ({len(runs)} rollouts: {', '.join(r[0] for r in runs)}); open it with: exo-gym view --open {save}")
     if args.serve:
-        print("serving the web viewer on localhost; Ctrl-C to stop")
-        import time
+        # the bundled viewer serves the recording over HTTP + gRPC, bound to the loopback interface only
+        # (the SDK's serve_grpc / serve_web_viewer listen on 0.0.0.0)
+        import shutil
+        import subprocess
 
-        while True:
-            time.sleep(1)
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+        print("serving the web viewer on 127.0.0.1 (Ctrl-C to stop)")
+        return subprocess.call([exe, "--serve-web", "--bind", "127.0.0.1", save])
     return 0
 
 

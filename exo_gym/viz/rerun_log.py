@@ -163,9 +163,8 @@ def blueprint(labels: list[str]):
     )
 
 
-def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | None = None, spawn: bool = False,
-           serve: bool = False):
-    """Log ``(label, rollout, capture, sim)`` tuples to one recording; save/spawn/serve it."""
+def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | None = None, spawn: bool = False):
+    """Log ``(label, rollout, capture, sim)`` tuples to one recording; save it and/or spawn a viewer."""
     import rerun as rr
 
     rec = rr.RecordingStream("exo_gym")
@@ -175,9 +174,6 @@ def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | N
         rec.save(str(save), default_blueprint=bp)
     if spawn:
         rec.spawn(default_blueprint=bp)
-    if serve:
-        url = rec.serve_grpc(default_blueprint=bp)
-        rr.serve_web_viewer(connect_to=url, open_browser=False)
     for label, ro, cap, sim in runs:
         log_rollout(rec, label, ro, cap, sim)
     rec.flush()
