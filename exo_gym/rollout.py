@@ -27,6 +27,7 @@ class Rollout:
     excitation: np.ndarray  # (T, 7) actuator controls in [0, 1]
     reward: np.ndarray  # (T,)
     reserve: np.ndarray | None = None  # (T, 6) reserve torques N m (MCP, PIP, DIP, exo prox, mid, dist)
+    activation: np.ndarray | None = None  # (T, 7) actuator activations (muscle activation, tension fraction)
     reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
     unstable: bool = False
     q0: np.ndarray | None = None  # (3,) initial angles
@@ -63,6 +64,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     TEN = np.zeros((n_max, sim.model.nu))
     U = np.zeros((n_max, sim.model.nu))
     RES = np.zeros((n_max, len(base.last_reserve)))
+    ACT = np.zeros((n_max, sim.model.na))
     R = np.zeros(n_max)
     terms: dict[str, list] = {"reward_tracking": [], "reward_effort": [], "reward_jrf": []}
     q0 = sim.joint_angles()
@@ -85,6 +87,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         TEN[k] = sim.actuator_tensions()
         U[k] = sim.excitations()
         RES[k] = base.last_reserve
+        ACT[k] = sim.data.act
         if on_step is not None:
             on_step(sim)
         R[k] = r
@@ -93,7 +96,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         if terminated or truncated:
             break
     return Rollout(
-        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n], reserve=RES[:n],
+        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n], reserve=RES[:n], activation=ACT[:n],
         reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()}, unstable=unstable, q0=q0,
         controller=getattr(controller, "name", type(controller).__name__), recovery=base.impairment.recovery,
         task=base.task.name, is_step=base.task.is_step, dt=base.control_dt,

@@ -37,6 +37,7 @@ def test_view_saves_a_recording_with_the_expected_entities_and_rows(tmp_path):
             assert rows[(f"{root}/jrf/{j}", "Scalars:scalars")] == 400
         for a in ("FDP", "TFD", "TE"):
             assert rows[(f"{root}/tension/{a}", "Scalars:scalars")] == 400
+            assert rows[(f"{root}/activation/{a}", "Scalars:scalars")] == 400
             assert rows[(f"{root}/world/tendons/{a}", "LineStrips3D:strips")] == 400
         for b in ("proximal", "middle", "distal", "exo_proximal"):
             assert any(e == f"{root}/world/{b}" and "Transform3D" in c and n == 400 for (e, c), n in rows.items())

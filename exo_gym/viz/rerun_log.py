@@ -8,7 +8,8 @@ recovery levels share one timeline (``time``, seconds):
 * ``.../world/tendons/<name>``: the tendon, exotendon and spring paths as ``LineStrips3D`` (columns,
   one strip per step);
 * ``.../angles/<joint>/{actual,reference}`` [deg], ``.../jrf/<joint>`` [N], ``.../tension/<actuator>``
-  [N], ``.../excitation/<actuator>``, ``.../exo_angle/<link>`` [deg], ``.../reserve/<joint>`` [N m].
+  [N], ``.../excitation/<actuator>``, ``.../activation/<actuator>``, ``.../exo_angle/<link>`` [deg],
+  ``.../reserve/<joint>`` [N m].
 
 All data are sent with ``send_columns`` after the rollout, so logging costs a few column builds per
 entity rather than a call per step (``exo-gym bench`` measures the overhead). A default blueprint opens
@@ -142,6 +143,8 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim) -> None:
     for a, an in enumerate(ACTUATORS[: ro.tension.shape[1]]):
         series[f"tension/{an}"] = ro.tension[:, a]
         series[f"excitation/{an}"] = ro.excitation[:, a]
+        if ro.activation is not None and a < ro.activation.shape[1]:
+            series[f"activation/{an}"] = ro.activation[:, a]
     for path, vals in series.items():
         rr.send_columns(f"{root}/{path}", indexes=[t], columns=rr.Scalars.columns(scalars=vals), recording=rec)
 
@@ -156,7 +159,7 @@ def blueprint(labels: list[str]):
         rrb.Horizontal(
             rrb.Spatial3DView(name="finger + exoskeleton", origin="/", contents=[f"/{lab}/world/**" for lab in labels]),
             rrb.Vertical(ts("joint angles [deg]", "angles"), ts("joint reaction forces [N]", "jrf"),
-                         ts("tensions [N]", "tension"), ts("excitations", "excitation")),
+                         ts("tensions [N]", "tension"), ts("activations", "activation")),
             column_shares=[2, 3],
         ),
         collapse_panels=True,
