@@ -264,21 +264,10 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     from exo_gym.errors import ParameterError
 
+    commands = {"envs": lambda a: cmd_envs(), "evaluate": cmd_evaluate, "view": cmd_view, "train": cmd_train,
+                "sweep": cmd_sweep, "experiment": cmd_experiment, "bench": cmd_bench}
     try:
-        if args.cmd == "envs":
-            return cmd_envs()
-        if args.cmd == "evaluate":
-            return cmd_evaluate(args)
-        if args.cmd == "view":
-            return cmd_view(args)
-        if args.cmd == "train":
-            return cmd_train(args)
-        if args.cmd == "sweep":
-            return cmd_sweep(args)
-        if args.cmd == "experiment":
-            return cmd_experiment(args)
-        if args.cmd == "bench":
-            return cmd_bench(args)
+        return commands[args.cmd](args)
     except ParameterError as e:
         sys.stderr.write(f"exo-gym: error: {e}\n")
         return 2
@@ -287,7 +276,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write("exo-gym: interrupted (finished cells are already written)\n")
         return 130
-    return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -32,8 +32,8 @@ from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, evalu
 KEYS = {"name", "description", "env", "controllers", "recoveries", "episodes", "seed", "env_kwargs", "variants"}
 
 
-def load_config(path: str | Path) -> dict:
-    """Read and validate an experiment config (clear errors naming the file and the key)."""
+def read_mapping(path: str | Path, keys: set[str]) -> dict:
+    """A YAML config file as a dict whose keys are all in ``keys`` (errors name the file)."""
     p = Path(path)
     if not p.is_file():
         raise ParameterError(f"config={str(path)!r} does not exist (see configs/ for examples)")
@@ -42,10 +42,17 @@ def load_config(path: str | Path) -> dict:
     except yaml.YAMLError as e:
         raise ParameterError(f"config={str(path)!r} is not valid YAML: {str(e).splitlines()[0]}") from None
     if not isinstance(cfg, dict):
-        raise ParameterError(f"config={str(path)!r} must be a mapping with keys {sorted(KEYS)}")
-    unknown = set(cfg) - KEYS
+        raise ParameterError(f"config={str(path)!r} must be a mapping with keys {sorted(keys)}")
+    unknown = set(cfg) - keys
     if unknown:
-        raise ParameterError(f"config={str(path)!r} has unknown keys {sorted(unknown)}; valid keys are {sorted(KEYS)}")
+        raise ParameterError(f"config={str(path)!r} has unknown keys {sorted(unknown)}; valid keys are {sorted(keys)}")
+    return cfg
+
+
+def load_config(path: str | Path) -> dict:
+    """Read and validate an experiment config (clear errors naming the file and the key)."""
+    p = Path(path)
+    cfg = read_mapping(path, KEYS)
     for key in ("env", "controllers", "recoveries"):
         if key not in cfg:
             raise ParameterError(f"config={str(path)!r} misses the key {key!r}")

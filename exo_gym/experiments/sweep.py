@@ -37,19 +37,12 @@ KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "gri
 
 
 def load_sweep(path: str | Path) -> dict:
+    """Read and validate a sweep config (clear errors naming the file and the key)."""
+    from exo_gym.experiments.experiment import read_mapping
+
     p = Path(path)
-    if not p.is_file():
-        raise ParameterError(f"config={str(path)!r} does not exist (see configs/ for examples)")
-    try:
-        cfg = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as e:
-        raise ParameterError(f"config={str(path)!r} is not valid YAML: {str(e).splitlines()[0]}") from None
+    cfg = read_mapping(path, KEYS)
     where = f"config={str(path)!r}"
-    if not isinstance(cfg, dict):
-        raise ParameterError(f"{where} must be a mapping with keys {sorted(KEYS)}")
-    unknown = set(cfg) - KEYS
-    if unknown:
-        raise ParameterError(f"{where} has unknown keys {sorted(unknown)}; valid keys are {sorted(KEYS)}")
     for key, typ in (("controllers", str), ("recoveries", (int, float))):
         v = cfg.get(key)
         if not isinstance(v, list) or not v or not all(isinstance(x, typ) and not isinstance(x, bool) for x in v):
