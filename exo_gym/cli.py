@@ -178,6 +178,9 @@ def cmd_view(args) -> int:
         raise ParameterError("view needs an output: --save FILE.rrd, --spawn or --serve (or --open FILE.rrd)")
     controllers = args.controller or ["pid"]
     recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
+    if args.env not in gym.registry:
+        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
+        raise ParameterError(f"env={args.env!r} is unknown; valid values are {', '.join(map(repr, valid))}")
     ctrls = [make_controller(c) for c in controllers]
     kw = _env_kwargs(args)
     runs = []

@@ -70,9 +70,24 @@ def test_evaluate_writes_summary_and_plots(tmp_path):
 
 @pytest.mark.parametrize("patch, needle", [({"grid": {"stiffness": "low"}}, "'grid' must map"),
                                            ({"seeds": [-1]}, "'seeds'"), ({"grid": {"recovery": [0.1]}}, "recoveries"),
-                                           ({"controllers": []}, "'controllers'")])
+                                           ({"controllers": []}, "'controllers'"),
+                                           ({"recoveries": [0.5, 0.5]}, "duplicate"), ({"recoveries": [0.5, 2.0]}, "recovery=2.0"),
+                                           ({"grid": {"stiffness": ["low", "low"]}}, "duplicate")])
 def test_bad_sweep_configs(tmp_path, patch, needle):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump({**TINY, **patch}))
     with pytest.raises(ParameterError, match=needle):
         load_sweep(p)
+
+
+def test_sweep_refuses_another_sweeps_results_and_unknown_envs(tiny, tmp_path):
+    out = tmp_path / "o"
+    run_sweep(tiny, out=out, workers=2, progress=False, max_cells=1)
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump({**TINY, "grid": {"subject": ["TH1", "TH2"]}}))
+    with pytest.raises(ParameterError, match="another sweep"):
+        run_sweep(other, out=out, progress=False)
+    bad = tmp_path / "bad_env.yaml"
+    bad.write_text(yaml.safe_dump({**TINY, "env": "exo_gym/Nope-v0"}))
+    with pytest.raises(ParameterError, match="env='exo_gym/Nope-v0' is unknown"):
+        run_sweep(bad, out=tmp_path / "b", progress=False)

@@ -80,6 +80,18 @@ def test_resume_continues_steps_and_reuses_normalisation(tiny_run, tmp_path):
     assert after > before  # statistics carried over and updated, not re-initialised
     assert after == pytest.approx(before + 1024, abs=4)
     assert (run / "command.txt").read_text().count("\n") == 2
+    ev = np.load(run / "evaluations.npz")  # the evaluation history before the resume is kept
+    assert ev["timesteps"].tolist()[:2] == [512, 1024] and ev["timesteps"].max() == 2048
+
+
+def test_checkpoint_zip_loads_with_its_own_statistics(tiny_run):
+    ck = tiny_run / "checkpoints" / "rl_model_512_steps.zip"
+    ctrl = make_controller(str(ck))
+    with open(tiny_run / "checkpoints" / "rl_model_vecnormalize_512_steps.pkl", "rb") as f:
+        vn = pickle.load(f)
+    obs = np.linspace(-1, 1, 28).astype(np.float32)
+    expected, _ = ctrl.model.predict(vn.normalize_obs(obs[None])[0], deterministic=True)
+    assert np.allclose(ctrl.act(obs, None), expected)
 
 
 def test_policy_refuses_a_mismatched_env(tiny_run):
@@ -94,7 +106,8 @@ def test_policy_refuses_a_mismatched_env(tiny_run):
 
 def test_bad_training_input_is_a_clear_cli_error(tmp_path):
     for argv, needle in ((["--algo", "a2c"], "algo='a2c'"), (["--recovery", "2"], "recovery=2.0"),
-                         (["--n-envs", "0"], "n_envs=0"), (["--resume", str(tmp_path)], "not a run directory")):
+                         (["--n-envs", "0"], "n_envs=0"), (["--resume", str(tmp_path)], "not a run directory"),
+                         (["--eval-freq", "-5"], "eval_freq=-5")):
         p = subprocess.run([sys.executable, "-m", "exo_gym", "train", *argv, "--out", str(tmp_path / "x")],
                            capture_output=True, text=True)
         assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr, (argv, p.stderr)

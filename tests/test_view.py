@@ -50,3 +50,6 @@ def test_view_needs_an_output_and_validates_input(tmp_path):
     p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--recovery", "3", "--save", str(tmp_path / "x.rrd")],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "recovery=3.0" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--env", "exo_gym/Nope-v0", "--save", str(tmp_path / "x.rrd")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "is unknown" in p.stderr and "Traceback" not in p.stderr

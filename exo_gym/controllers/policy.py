@@ -10,6 +10,7 @@ loads paths the user names).
 from __future__ import annotations
 
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
@@ -20,18 +21,31 @@ from exo_gym.errors import ParameterError
 _ALGOS = ("ppo", "sac", "td3")
 
 
+_STATS = {"best_model.zip": "best_vecnormalize.pkl", "model.zip": "vecnormalize.pkl"}
+
+
+def _stats_for(zip_path: Path) -> Path | None:
+    """The VecNormalize statistics saved with this model, or None if the run was not normalised; refuses a
+    normalised run whose matching statistics are missing (other statistics would silently mislead it)."""
+    m = re.fullmatch(r"rl_model_(\d+)_steps\.zip", zip_path.name)
+    name = f"rl_model_vecnormalize_{m.group(1)}_steps.pkl" if m else _STATS.get(zip_path.name, "vecnormalize.pkl")
+    cand = zip_path.parent / name
+    if cand.is_file():
+        return cand
+    run = zip_path.parent.parent if m else zip_path.parent
+    if any(run.glob("*vecnormalize*.pkl")) or any((run / "checkpoints").glob("*vecnormalize*.pkl")):
+        raise ParameterError(f"controller={str(zip_path)!r}: its normalisation statistics {name!r} are missing")
+    return None
+
+
 def _resolve(path: Path) -> tuple[Path, Path | None]:
     if path.is_dir():
-        for model, stats in (("best_model.zip", "best_vecnormalize.pkl"), ("model.zip", "vecnormalize.pkl")):
+        for model in ("best_model.zip", "model.zip"):
             if (path / model).is_file():
-                vn = path / stats if (path / stats).is_file() else (path / "vecnormalize.pkl")
-                return path / model, vn if vn.is_file() else None
+                return path / model, _stats_for(path / model)
         raise ParameterError(f"controller={str(path)!r} is a folder without best_model.zip or model.zip")
     if path.suffix == ".zip" and path.is_file():
-        for name in ("best_vecnormalize.pkl" if path.name == "best_model.zip" else "vecnormalize.pkl", "vecnormalize.pkl"):
-            if (path.parent / name).is_file():
-                return path, path.parent / name
-        return path, None
+        return path, _stats_for(path)
     raise ParameterError(f"controller={str(path)!r} is neither a known controller name nor a model .zip / run folder")
 
 

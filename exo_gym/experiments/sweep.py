@@ -17,7 +17,8 @@ soon as the cell finishes, by the parent process only. Running the same sweep ag
 already in ``results.csv`` and completes the rest, so a sweep killed at any moment loses at most the
 cells in flight. Backends: a local process pool (default, one worker per core) or Ray (``--backend ray``;
 a local Ray by default, an existing cluster with ``--address``); both run the same cell function, and a
-cell's result depends only on its parameters, so the files agree (rows are sorted at the end).
+cell's result depends only on its parameters, so the rows agree (their order in the file follows completion;
+``sorted_rows`` gives the canonical order).
 """
 
 from __future__ import annotations
@@ -47,12 +48,21 @@ def load_sweep(path: str | Path) -> dict:
         v = cfg.get(key)
         if not isinstance(v, list) or not v or not all(isinstance(x, typ) and not isinstance(x, bool) for x in v):
             raise ParameterError(f"{where}: {key!r} must be a non-empty list, got {v!r}")
+        if len(set(map(str, v))) != len(v):
+            raise ParameterError(f"{where}: {key!r} has duplicate values {v!r}")
+    from exo_gym.errors import check_range
+
+    for r in cfg["recoveries"]:
+        check_range("recovery", r, 0.0, 1.0)
     seeds = cfg.setdefault("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) and s >= 0 for s in seeds):
         raise ParameterError(f"{where}: 'seeds' must be a non-empty list of integers >= 0, got {seeds!r}")
     grid = cfg.setdefault("grid", {}) or {}
     if not isinstance(grid, dict) or not all(isinstance(v, list) and v for v in grid.values()):
         raise ParameterError(f"{where}: 'grid' must map env kwargs to non-empty lists of values")
+    for k, v in list(grid.items()) + [("seeds", seeds)]:
+        if len({json_key(x) for x in v}) != len(v):
+            raise ParameterError(f"{where}: {k!r} has duplicate values {v!r}")
     if not isinstance(cfg.get("env_kwargs", {}) or {}, dict):
         raise ParameterError(f"{where}: 'env_kwargs' must be a mapping")
     if "recovery" in grid or "recovery" in (cfg.get("env_kwargs") or {}):
@@ -64,6 +74,10 @@ def load_sweep(path: str | Path) -> dict:
         raise ParameterError(f"{where}: 'name' must be a plain folder name, got {name!r}")
     cfg["grid"], cfg["env_kwargs"] = grid, cfg.get("env_kwargs") or {}
     return cfg
+
+
+def json_key(v) -> str:
+    return json.dumps(v, sort_keys=True, default=str)
 
 
 def cells(cfg: dict) -> list[dict]:
@@ -147,6 +161,9 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
 
     for c in cfg["controllers"]:
         make_controller(c)
+    if cfg["env"] not in gym.registry:
+        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
+        raise ParameterError(f"config={str(config)!r}: env={cfg['env']!r} is unknown; valid values are {', '.join(map(repr, valid))}")
     for vals in itertools.product(*cfg["grid"].values()):  # every grid point builds before anything runs
         kw = {**cfg["env_kwargs"], **{k: (tuple(v) if isinstance(v, list) else v) for k, v in zip(cfg["grid"], vals)}}
         try:
@@ -160,10 +177,16 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
         raise ParameterError(f"out={str(outp)!r} cannot be written: {e.strerror or e}") from None
     (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     res_path = outp / "results.csv"
-    todo = [c for c in cells(cfg) if c["cell"] not in done_cells(res_path)]
+    cols = _columns(cfg)
+    if res_path.is_file():
+        with open(res_path, newline="") as fh:
+            header = next(csv.reader(fh), [])
+        if header != cols:
+            raise ParameterError(f"out={str(outp)!r} holds a results.csv of another sweep (different columns); use another --out")
+    done = done_cells(res_path)
+    todo = [c for c in cells(cfg) if c["cell"] not in done]
     if max_cells is not None:
         todo = todo[:max_cells]
-    cols = _columns(cfg)
     new_file = not res_path.is_file()
     f = open(res_path, "a", newline="")
     w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")

@@ -66,7 +66,7 @@ def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
     return base / f"{name}_{n}"
 
 
-def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path | None):
+def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir: Path | None, append: bool = False):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
@@ -74,7 +74,7 @@ def _make_vec(env_id: str, n_envs: int, seed: int, env_kwargs: dict, monitor_dir
 
     return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=DummyVecEnv,
                         monitor_dir=str(monitor_dir) if monitor_dir else None,
-                        monitor_kwargs={"info_keywords": INFO_KEYWORDS})
+                        monitor_kwargs={"info_keywords": INFO_KEYWORDS, "override_existing": not append})
 
 
 def latest_checkpoint(run: Path) -> tuple[Path, Path, int]:
@@ -90,6 +90,21 @@ def latest_checkpoint(run: Path) -> tuple[Path, Path, int]:
         raise ParameterError(f"resume={str(run)!r} has no checkpoint (checkpoints/rl_model_<steps>_steps.zip with its vecnormalize)")
     steps, p, vn = max(found)
     return p, vn, steps
+
+
+def _resume_point(run: Path, algo_cls) -> tuple[Path, Path | None, int]:
+    """The newest of the last checkpoint and the final/interrupted ``model.zip`` (with its statistics)."""
+    zip_path, vn_path, steps = latest_checkpoint(run)
+    final = run / "model.zip"
+    if final.is_file():
+        try:
+            n = int(algo_cls.load(str(final), device="cpu").num_timesteps)
+        except Exception:  # pragma: no cover - a broken final save: fall back to the checkpoint
+            n = -1
+        if n > steps:
+            vn = run / "vecnormalize.pkl"
+            return final, (vn if vn.is_file() else None), n
+    return zip_path, vn_path, steps
 
 
 def train(
@@ -121,8 +136,15 @@ def train(
         cfg_path = run / "config.yaml"
         if not cfg_path.is_file():
             raise ParameterError(f"resume={str(resume)!r} is not a run directory (no config.yaml)")
-        cfg = yaml.safe_load(cfg_path.read_text())
-        if timesteps is not None:
+        try:
+            cfg = yaml.safe_load(cfg_path.read_text())
+        except yaml.YAMLError:
+            cfg = None
+        if not isinstance(cfg, dict) or not {"algo", "env", "timesteps", "n_envs", "env_kwargs"} <= set(cfg):
+            raise ParameterError(f"resume={str(resume)!r}: its config.yaml is not an exo-gym training config")
+        if timesteps is not None:  # the run keeps its own settings; only the step budget can change
+            if int(timesteps) < 1:
+                raise ParameterError(f"timesteps={timesteps} must be >= 1")
             cfg["timesteps"] = int(timesteps)
     else:
         hp = load_hyperparams(algo, env_id, config)
@@ -148,6 +170,9 @@ def train(
             raise ParameterError(f"n_envs={ne} is out of range; valid range is [1, 64]")
         if int(seed) != seed or seed < 0:
             raise ParameterError(f"seed={seed!r} must be an integer >= 0")
+        for name, v in (("eval_freq", eval_freq), ("checkpoint_freq", checkpoint_freq)):
+            if v is not None and v < 1:
+                raise ParameterError(f"{name}={v} must be >= 1 environment steps")
         normalize = hp.pop("normalize", True)
         cfg = {
             "algo": algo, "env": env_id, "timesteps": ts, "n_envs": ne, "seed": int(seed), "env_kwargs": env_kwargs,
@@ -165,26 +190,35 @@ def train(
         valid = [k for k in gym.registry if k.startswith("exo_gym/")]
         raise ParameterError(f"env={cfg['env']!r} is unknown; valid values are {', '.join(map(repr, valid))}")
     gym.make(cfg["env"], **cfg["env_kwargs"]).close()  # validate env kwargs before anything is written
-    run.mkdir(parents=True, exist_ok=True)
-    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    with open(run / "command.txt", "a") as f:
-        f.write((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
 
     algo_cls = _algo_class(cfg["algo"])
     ne = cfg["n_envs"]
-    venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor")
+    if resume is not None:
+        zip_path, vn_path, steps = _resume_point(run, algo_cls)
+    run.mkdir(parents=True, exist_ok=True)
+    venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor", append=resume is not None)
     eval_env = _make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None)
     eval_env = VecNormalize(eval_env, training=False, norm_reward=False) if cfg["normalize"] else eval_env
     if resume is not None:
-        zip_path, vn_path, steps = latest_checkpoint(run)
-        venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] else venv
+        venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] and vn_path is not None else venv
         model = algo_cls.load(str(zip_path), env=venv, device="cpu", tensorboard_log=str(run / "tb"))
         model.num_timesteps = steps
+        rb = run / "checkpoints" / f"rl_model_replay_buffer_{steps}_steps.pkl"
+        if hasattr(model, "load_replay_buffer") and rb.is_file():
+            model.load_replay_buffer(str(rb))
     else:
         venv = VecNormalize(venv, gamma=cfg["hyperparams"].get("gamma", 0.99)) if cfg["normalize"] else venv
         hp = dict(cfg["hyperparams"])
         policy = hp.pop("policy", "MlpPolicy")
-        model = algo_cls(policy, venv, seed=cfg["seed"], device="cpu", tensorboard_log=str(run / "tb"), verbose=0, **hp)
+        try:
+            model = algo_cls(policy, venv, seed=cfg["seed"], device="cpu", tensorboard_log=str(run / "tb"), verbose=0, **hp)
+        except TypeError as e:
+            venv.close()
+            eval_env.close()
+            raise ParameterError(f"hyper-parameters for {cfg['algo']}: {e}") from None
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+    with open(run / "command.txt", "a") as f:
+        f.write((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
 
     def save_best_stats(*_a, **_k) -> bool:
         if cfg["normalize"]:
@@ -199,9 +233,23 @@ def train(
 
     evcb = EvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
                         best_model_save_path=str(run), log_path=str(run), deterministic=True, callback_on_new_best=_OnBest())
+    if resume is not None and (run / "evaluations.npz").is_file():  # keep the history and the best so far
+        import numpy as np
+
+        old = np.load(run / "evaluations.npz")
+        keep = old["timesteps"] <= model.num_timesteps
+        evcb.evaluations_timesteps = old["timesteps"][keep].tolist()
+        evcb.evaluations_results = old["results"][keep].tolist()
+        evcb.evaluations_length = old["ep_lengths"][keep].tolist()
+        if keep.any():
+            evcb.best_mean_reward = float(np.max(old["results"][keep].mean(axis=1)))
     ckcb = CheckpointCallback(save_freq=max(cfg["checkpoint_freq"] // ne, 1), save_path=str(run / "checkpoints"),
-                              save_vecnormalize=cfg["normalize"])
+                              save_vecnormalize=cfg["normalize"], save_replay_buffer=cfg["algo"] in ("sac", "td3"))
     remaining = cfg["timesteps"] - model.num_timesteps
+    if remaining <= 0:
+        venv.close()
+        eval_env.close()
+        return run
     t0 = time.perf_counter()
     try:
         if remaining > 0:
