@@ -40,15 +40,15 @@ import numpy as np
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
-from exo_gym.model.params import EXOTENDONS, FINGERS, SUBJECTS, ExoParams, FingerParams, ModelParams, resolve_stiffness
+from exo_gym.model.params import FINGERS, SUBJECTS, ExoParams, FingerParams, ModelParams, resolve_stiffness
 from exo_gym.patient import PATIENTS
 from exo_gym.sim import Sim
 from exo_gym.tasks import Reference, make_task
 
 CONTROL_MODES = ("device", "joint")
 TRACK_SCALE_RAD = math.radians(10.0)
-#: Joint speed above which the simulation is declared unstable [rad/s]: ~30x the fastest finger motions
-#: (~ 2000 deg/s in flicks).
+#: Joint speed above which the simulation is declared unstable [rad/s] [OWN]: 1000 rad/s = 57,000 deg/s,
+#: beyond anything a finger does (the sinusoid peaks at ~1.1 rad/s; the step task, measured, < 60 rad/s).
 MAX_SPEED_RAD_S = 1000.0
 JRF_SCALE_N = 10.0
 
@@ -156,7 +156,9 @@ class ExoFingerEnv(gym.Env):
         self.last_reserve = np.zeros(len(self._reserve_dofs))
         self._reserve_pending = self._reserve_used = False
         self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, self.max_tension_n)]
-        self._jrf_adr = int(i.jrf_sensor_adr[0])
+        self._jrf_adr = int(i.jrf_sensor_adr[0])  # the reward reads the 3 x 3 JRF sensor values in one block
+        if not np.array_equal(i.jrf_sensor_adr, self._jrf_adr + 3 * np.arange(3)):  # pragma: no cover
+            raise RuntimeError("the joint reaction force sensors must be contiguous in sensordata")
         self._u = np.zeros(self.sim.model.nu)
         self._steps = 0
         self._n_steps = int(round(self.task.duration_s / control_dt))
@@ -236,7 +238,7 @@ class ExoFingerEnv(gym.Env):
         else:
             a = np.array(vals)
             umax = self.impairment.u_max
-            reflex = self.impairment.reflex(sim.muscle_velocities(), self.patient._L0)
+            reflex = self.stretch_reflex()
             voluntary = np.minimum(umax * 0.5 * (a[:4] + 1.0), umax)
             u[:4] = np.clip(voluntary + reflex, 0.0, 1.0)
             u[4:] = 0.5 * (a[4:] + 1.0)
@@ -320,6 +322,21 @@ class ExoFingerEnv(gym.Env):
             self._renderer = None
 
     # ---------------------------------------------------------------- helpers for controllers
+    def stretch_reflex(self) -> np.ndarray:
+        """The involuntary excitation the spastic muscles get this step (added to any voluntary drive)."""
+        return self.impairment.reflex(self.sim.muscle_velocities(), self.sim.optimal_lengths)
+
+    def action_from_excitations(self, u: np.ndarray) -> np.ndarray:
+        """The action that makes ``step`` apply excitations ``u`` (inverse of its mapping): 3 exotendon
+        excitations in device control; 4 muscle (scaled by u_max) + 3 exotendon in joint control."""
+        u = np.asarray(u, dtype=np.float64)
+        if self._is_device:
+            return (2.0 * u - 1.0).astype(np.float32)
+        a = 2.0 * u - 1.0
+        umax = self.impairment.u_max
+        a[:4] = 2.0 * u[:4] / umax - 1.0 if umax > 0 else -1.0
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
     def set_reserves(self, torques_nm) -> None:
         """Ideal reserve torques [N m] at MCP, PIP, DIP and the three exo pivots, applied during the next
         ``step`` only (CMC-style controllers use them, penalised, where the actuators fall short; they are
@@ -329,10 +346,6 @@ class ExoFingerEnv(gym.Env):
             raise ParameterError(f"reserve torques={t.tolist()!r} must be {self.last_reserve.shape[0]} finite values in N m")
         self.last_reserve[:] = t
         self._reserve_pending = self._reserve_used = True
-
-    @property
-    def exotendon_names(self) -> tuple[str, ...]:
-        return EXOTENDONS
 
     @property
     def u_max(self) -> float:

@@ -45,7 +45,6 @@ class VoluntaryPatient:
         m = sim.model
         self._jnt = m.dof_jntid[sim.idx.dof_fin]
         self._q_rest = sim.built.rest_qpos[sim.idx.qpos_fin]
-        self._L0 = sim.muscle_optimal_lengths()
         self._M = np.zeros((m.nv, m.nv))
         self._lsq = WarmBoxLsq()
         self._zeros4 = np.zeros(4)
@@ -78,7 +77,7 @@ class VoluntaryPatient:
             rhs = tau - R @ bias
             scale = float(np.mean(A * A)) + 1e-12
             u = self._lsq(A, rhs, self._zeros4, np.full(4, umax), lam=self.lam * scale)
-        u = u + self.imp.reflex(sim.muscle_velocities(), self._L0)
+        u = u + self.imp.reflex(sim.muscle_velocities(), sim.optimal_lengths)
         return np.clip(u, 0.0, 1.0)
 
 
@@ -88,11 +87,10 @@ class PassivePatient:
     def __init__(self, sim: Sim, impairment: Impairment):
         self.sim = sim
         self.imp = impairment
-        self._L0 = sim.muscle_optimal_lengths()
 
     def excitation(self, ref: Reference) -> np.ndarray:
         del ref
-        return np.clip(self.imp.reflex(self.sim.muscle_velocities(), self._L0), 0.0, 1.0)
+        return np.clip(self.imp.reflex(self.sim.muscle_velocities(), self.sim.optimal_lengths), 0.0, 1.0)
 
 
 PATIENTS = {"voluntary": VoluntaryPatient, "passive": PassivePatient}

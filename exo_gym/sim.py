@@ -76,9 +76,7 @@ class Sim:
             + [-m.actuator_gainprm[i, 0] for i in self.idx.act_exo]
         )
         self._init_jrf_tables()
-        a0 = int(self.idx.jrf_sensor_adr[0])
-        assert np.all(self.idx.jrf_sensor_adr == a0 + 3 * np.arange(3)), "JRF sensors must be contiguous"
-        self._jrf_slice = slice(a0, a0 + 9)
+        self.optimal_lengths = self.muscle_optimal_lengths()  # L0 as MuJoCo uses them [m]
         self.nominal = {
             "jnt_stiffness": m.jnt_stiffness.copy(),
             "actuator_gainprm": m.actuator_gainprm.copy(),
@@ -121,11 +119,6 @@ class Sim:
         """Exo link angular velocities [rad/s]."""
         return self.data.qvel[self.idx.dof_exo].copy()
 
-    def is_finite(self) -> bool:
-        """True if the state is finite and not exploding."""
-        d = self.data
-        return bool(np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)) and np.max(np.abs(d.qvel)) < 1e3)
-
     # ------------------------------------------------------------------ actuators
     def set_excitations(self, u: np.ndarray) -> None:
         """Set all actuator controls (FDP, FDS, EDC, EIP[, TFD, TFP, TE]) in [0, 1]."""
@@ -167,21 +160,26 @@ class Sim:
         ten = np.concatenate([self.idx.ten_muscle, self.idx.ten_exo])
         return -J[np.ix_(ten, self.idx.dof_fin)]
 
+    def muscle_gains(self) -> np.ndarray:
+        """dTension/dActivation of each muscle at the current state, F0 * FL(l) * FV(v) [N]."""
+        m, d = self.model, self.data
+        return np.array([
+            -mujoco.mju_muscleGain(d.actuator_length[a], d.actuator_velocity[a], m.actuator_lengthrange[a],
+                                   m.actuator_acc0[a], m.actuator_gainprm[a, :9])
+            for a in self.idx.act_muscle
+        ])
+
     def muscle_force_map(self) -> tuple[np.ndarray, np.ndarray]:
         """Muscle tension = gain * activation + bias at the current state: returns (gain, bias) [N].
 
         ``gain`` is F0 * FL(l) * FV(v) and ``bias`` the passive force, both as tensions (positive pull).
         """
         m, d = self.model, self.data
-        gain = np.empty(4)
-        bias = np.empty(4)
-        for k, a in enumerate(self.idx.act_muscle):
-            prm = m.actuator_gainprm[a, :9]
-            L, V = d.actuator_length[a], d.actuator_velocity[a]
-            lr, acc0 = m.actuator_lengthrange[a], m.actuator_acc0[a]
-            gain[k] = -mujoco.mju_muscleGain(L, V, lr, acc0, prm)
-            bias[k] = -mujoco.mju_muscleBias(L, lr, acc0, m.actuator_biasprm[a, :9])
-        return gain, bias
+        bias = np.array([
+            -mujoco.mju_muscleBias(d.actuator_length[a], m.actuator_lengthrange[a], m.actuator_acc0[a], m.actuator_biasprm[a, :9])
+            for a in self.idx.act_muscle
+        ])
+        return self.muscle_gains(), bias
 
     def muscle_velocities(self) -> np.ndarray:
         """Muscle-tendon lengthening velocities [m/s] (positive = being stretched)."""
@@ -248,11 +246,6 @@ class Sim:
         f_local = d.sensordata[self.idx.jrf_sensor_adr[:, None] + np.arange(3)]
         R = d.site_xmat[self.idx.jc_site].reshape(3, 3, 3)
         return np.einsum("kij,kj->ki", R, f_local)
-
-    def joint_reaction_magnitudes(self) -> np.ndarray:
-        """|F| of the three joint reaction forces [N] (frame-independent, cheap)."""
-        f = self.data.sensordata[self._jrf_slice].reshape(3, 3)
-        return np.sqrt((f * f).sum(axis=1))
 
     # ------------------------------------------------------------------ impairment (the one place that edits
     # a compiled model, once per episode)

@@ -136,13 +136,10 @@ class CMCController:
         m, d = self.m, self.d
         mujoco.mj_forward(m, d)
         mujoco.mju_sparse2dense(self._mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
-        gain = np.empty(self.na)
-        for k, a in enumerate(self.act_ids):
-            if self.is_muscle[k]:
-                gain[k] = mujoco.mju_muscleGain(d.actuator_length[a], d.actuator_velocity[a], m.actuator_lengthrange[a],
-                                                m.actuator_acc0[a], m.actuator_gainprm[a, :9])
-            else:
-                gain[k] = m.actuator_gainprm[a, 0]
+        # actuator force per unit activation (MuJoCo sign: negative = pull)
+        gain = m.actuator_gainprm[self.act_ids, 0].copy()
+        if not self.device:
+            gain[:4] = -self.env.sim.muscle_gains()
         self._rhs[: self.na] = self._mom[self.act_ids] * gain[:, None]
         # joint limits in contact respond to the actuators too: MuJoCo's soft constraint force in its
         # quadratic regime is -D (J q'' - a_ref), so q'' = (M + J_a' D_a J_a)^-1 (...) on the active set
@@ -197,21 +194,14 @@ class CMCController:
         if not self.device and self.reflex_aware:
             # the env adds the stretch reflex (involuntary) to the muscles' voluntary excitation: ask for
             # what remains (it cannot be negative: a reflex larger than the need stays a disturbance)
-            u[:4] -= env.impairment.reflex(env.sim.muscle_velocities(), env.patient._L0)
+            u[:4] -= env.stretch_reflex()
         u = np.clip(u, 0.0, self.umax)
         qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
         self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred,
                      "a_lo": a_lo, "a_hi": a_hi, "saturated": bool(np.any((a_star >= a_hi - 1e-9) & (a_hi > a_lo + 1e-9)))}
         self.saturated_steps += int(self.last["saturated"])
         env.set_reserves(r)
-        if self.device:
-            return (2.0 * u - 1.0).astype(np.float32)
-        a = 2.0 * u - 1.0
-        if env.u_max > 0:
-            a[:4] = 2.0 * u[:4] / env.u_max - 1.0
-        else:
-            a[:4] = -1.0
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+        return env.action_from_excitations(u)
 
 
 def critical_gains(wn: float) -> tuple[float, float]:

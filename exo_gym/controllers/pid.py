@@ -56,17 +56,8 @@ class PIDController:
         R = env.sim.moment_arms().T  # (3 joints, n_act) [m]
         tmax = self._tmax
         if env.control == "device":
-            A = R[:, 4:] * tmax[4:]
-            u = self._lsq(A, tau, np.zeros(3), np.ones(3), lam=self.lam)
-            return (2.0 * u - 1.0).astype(np.float32)
-        umax = env.u_max
-        # muscles: tension per unit excitation ~ F0 (isometric, optimal length)
-        A = R * tmax
-        hi = np.concatenate([np.full(4, umax), np.ones(3)])
-        u = self._lsq(A, tau, np.zeros(7), hi, lam=self.lam)
-        a = 2.0 * u - 1.0
-        if umax > 0:
-            a[:4] = 2.0 * u[:4] / umax - 1.0
-        else:
-            a[:4] = -1.0
-        return np.clip(a, -1, 1).astype(np.float32)
+            u = self._lsq(R[:, 4:] * tmax[4:], tau, np.zeros(3), np.ones(3), lam=self.lam)
+        else:  # muscles: tension per unit excitation ~ F0 (isometric, optimal length)
+            hi = np.concatenate([np.full(4, env.u_max), np.ones(3)])
+            u = self._lsq(R * tmax, tau, np.zeros(7), hi, lam=self.lam)
+        return env.action_from_excitations(u)

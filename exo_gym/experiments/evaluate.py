@@ -93,6 +93,11 @@ class EvalResult:
     rollouts: dict[tuple[str, float], Rollout]
 
 
+def csv_row(row: dict) -> dict:
+    """A result row with floats written to 6 significant digits (every CSV exo-gym writes)."""
+    return {k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()}
+
+
 class _CsvAppender:
     def __init__(self, path: Path, columns: tuple[str, ...]):
         self.f = open(path, "w", newline="")
@@ -102,7 +107,7 @@ class _CsvAppender:
 
     def write(self, rows: list[dict]) -> None:
         for r in rows:
-            self.w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            self.w.writerow(csv_row(r))
         self.f.flush()
 
     def close(self) -> None:

@@ -27,7 +27,7 @@ import numpy as np
 import yaml
 
 from exo_gym.errors import ParameterError
-from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, evaluate
+from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, csv_row, evaluate
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "episodes", "seed", "env_kwargs", "variants"}
 
@@ -126,11 +126,11 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
             for r in res.metrics:
                 r = {"variant": vname, **r}
                 rows_m.append(r)
-                wm.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+                wm.writerow(csv_row(r))
             for r in res.actuators:
                 r = {"variant": vname, **r}
                 rows_a.append(r)
-                wa.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+                wa.writerow(csv_row(r))
             fm.flush()
             fa.flush()
     finally:

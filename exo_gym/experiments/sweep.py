@@ -32,7 +32,7 @@ from pathlib import Path
 import yaml
 
 from exo_gym.errors import ParameterError
-from exo_gym.experiments.evaluate import METRIC_COLUMNS
+from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs"}
 
@@ -109,14 +109,12 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict) -> list[dict]:
     ctrl = make_controller(params["controller"])
     ro = rollout(env, ctrl, seed=params["seed"])
     m = joint_metrics(ro)
+    mean_tension = ro.tension.clip(min=0).mean(axis=0)
+    forces = {"muscle_force_n": float(mean_tension[:4].sum()), "exotendon_force_n": float(mean_tension[4:].sum())}
     rows = []
     for j, joint in enumerate(JOINTS):
-        row = {**params, "controller": ctrl.name, "joint": joint, "episodes": 1, "unstable": int(ro.unstable)}
-        for key, vals in m.items():
-            row[key] = float(vals[j])
-        mus = ro.tension[:, :4].clip(min=0).mean(axis=0).sum()
-        exo = ro.tension[:, 4:].clip(min=0).mean(axis=0).sum()
-        row["muscle_force_n"], row["exotendon_force_n"] = float(mus), float(exo)
+        row = {**params, "controller": ctrl.name, "joint": joint, "episodes": 1, "unstable": int(ro.unstable), **forces}
+        row.update({key: float(vals[j]) for key, vals in m.items()})
         rows.append(row)
     env.close()
     return rows
@@ -201,7 +199,7 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
 
     def write(rows):
         for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            w.writerow(csv_row(r))
         f.flush()
         if bar is not None:
             bar.update(1)
