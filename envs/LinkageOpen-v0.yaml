@@ -1,9 +1,12 @@
-# seed 001 linkage device opens the resistant (passive, hypertonic) TH1 hand in 2.5 s; action = servo speed
-# Mirrors exo_gym/registry.py (a test keeps them in sync). Any env kwarg can be added at gymnasium.make().
+# One registered environment: `import exo_gym` reads every envs/*.yaml into the Gymnasium registry.
+# Adding an id is adding a file. Any env keyword can still be given to gymnasium.make().
 id: exo_gym/LinkageOpen-v0
-entry_point: exo_gym.linkage.env:LinkageEnv
+description: seed 001 linkage device opens the resistant (passive, hypertonic) TH1 hand in 2.5 s; action = servo speed
 kwargs:
-  gesture: open
+  task: open
+  control: device
+  device: linkage
   patient: passive
   recovery: 0.0
   hypertonia: 4.0
+  w_jrf: 0.0

@@ -1,7 +1,8 @@
-# seed 001 opening (2.5 s) and closing gesture, device control
-# Mirrors exo_gym/registry.py (a test keeps them in sync). Any env kwarg can be added at gymnasium.make().
+# One registered environment: `import exo_gym` reads every envs/*.yaml into the Gymnasium registry.
+# Adding an id is adding a file. Any env keyword can still be given to gymnasium.make().
 id: exo_gym/OpenClose-v0
-entry_point: exo_gym.env:ExoFingerEnv
+description: seed 001 opening (2.5 s) and closing gesture, device control
 kwargs:
   task: open_close
   control: device
+  device: serial

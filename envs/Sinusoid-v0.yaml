@@ -1,7 +1,8 @@
-# seed 000 eq. 1 sinusoidal flexion-extension, device control (TFD, TFP, TE)
-# Mirrors exo_gym/registry.py (a test keeps them in sync). Any env kwarg can be added at gymnasium.make().
+# One registered environment: `import exo_gym` reads every envs/*.yaml into the Gymnasium registry.
+# Adding an id is adding a file. Any env keyword can still be given to gymnasium.make().
 id: exo_gym/Sinusoid-v0
-entry_point: exo_gym.env:ExoFingerEnv
+description: seed 000 eq. 1 sinusoidal flexion-extension, device control (TFD, TFP, TE)
 kwargs:
   task: sinusoid
   control: device
+  device: serial

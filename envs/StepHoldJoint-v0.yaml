@@ -1,7 +1,8 @@
-# step-and-hold, joint control of all 7 actuators
-# Mirrors exo_gym/registry.py (a test keeps them in sync). Any env kwarg can be added at gymnasium.make().
+# One registered environment: `import exo_gym` reads every envs/*.yaml into the Gymnasium registry.
+# Adding an id is adding a file. Any env keyword can still be given to gymnasium.make().
 id: exo_gym/StepHoldJoint-v0
-entry_point: exo_gym.env:ExoFingerEnv
+description: step-and-hold, joint control of all 7 actuators
 kwargs:
   task: step_hold
   control: joint
+  device: serial

@@ -30,6 +30,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
     e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--device", default=None, help="the device worn: serial, linkage, none, or module:Class / file.py:Class "
+                   "(a Device subclass; default: the env's)")
     e.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
     e.add_argument("--subject", default=None, help="TH1 or TH2")
     e.add_argument("--finger", default=None, help="index, middle, ring, little (default: index)")
@@ -42,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--controller", action="append", help="controller (repeatable; default: pid)")
     v.add_argument("--recovery", action="append", type=float, help="recovery level (repeatable; default: 0.15)")
     v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--device", default=None, help="the device worn: serial, linkage, none, or module:Class / file.py:Class "
+                   "(a Device subclass; default: the env's)")
     v.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
     v.add_argument("--subject", default=None)
     v.add_argument("--finger", default=None)
@@ -137,6 +141,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def _env_kwargs(args) -> dict:
     kw: dict = {}
+    if getattr(args, "device", None) is not None:
+        kw["device"] = args.device
     if args.stiffness is not None:
         s = args.stiffness
         if "," in s:
@@ -158,29 +164,43 @@ def _env_kwargs(args) -> dict:
 
 
 def cmd_envs() -> int:
+    from exo_gym.devices import DEVICES
     from exo_gym.registry import DESCRIPTIONS, ENV_SPECS, env_kwargs
+    from exo_gym.tasks import TASKS
 
-    print("Registered environments (gymnasium.make(id, **kwargs) after `import exo_gym`):")
+    print("Registered environments (gymnasium.make(id, **kwargs) after `import exo_gym`; one file each in envs/):")
     for env_id, spec in ENV_SPECS.items():
         print(f"  {env_id:<28} {DESCRIPTIONS[env_id]}  [{', '.join(f'{k}={v!r}' for k, v in spec.items())}]")
-    print("\nKeyword arguments (defaults):")
+    print("\nKeyword arguments of every environment (defaults):")
     for k, v in env_kwargs().items():
         print(f"  {k} = {v!r}")
-    print("\nKeyword arguments of the linkage envs (exo_gym/Linkage*-v0; defaults):")
-    for k, v in env_kwargs(linkage=True).items():
-        print(f"  {k} = {v!r}")
+    print(f"\ntask: {', '.join(TASKS)}")
+    print("\nDevices (device=...), their control modes and their own keyword arguments (defaults):")
+    for name, cls in DEVICES.items():
+        opts = ", ".join(f"{k}={v!r}" for k, v in cls.options.items()) or "-"
+        print(f"  {name:<8} {cls.description}; control: {', '.join(cls.controls)}; options: {opts}")
     return 0
 
 
 SHIPPED_AGENT = Path(__file__).resolve().parents[1] / "agents" / "ppo_sinusoid"
 
 
-def default_controllers(env_id: str) -> tuple[str, ...]:
-    """pid, cmc, the shipped agent (when it was trained on ``env_id``) and the passive device (the linkage
-    envs: pid and none; CMC's joint-space allocation has no meaning for a one-servo device)."""
-    if env_id.startswith("exo_gym/Linkage"):
-        return ("pid", "none")
-    out = ["pid", "cmc"]
+def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[str, ...]:
+    """pid and cmc where the env's device can take them (asked, not looked up: the linkage's servo takes its
+    own pid but no CMC), the shipped agent (when it was trained on ``env_id``) and the passive device."""
+    from exo_gym.controllers import make_controller
+    from exo_gym.errors import ParameterError
+    from exo_gym.registry import make_env
+
+    env = make_env(env_id, **(env_kwargs or {})).unwrapped
+    out = []
+    for name in ("pid", "cmc"):
+        try:
+            make_controller(name, env).reset(env)
+            out.append(name)
+        except ParameterError:
+            pass
+    env.close()
     cfg = SHIPPED_AGENT / "config.yaml"
     if cfg.is_file():
         import yaml
@@ -193,7 +213,10 @@ def default_controllers(env_id: str) -> tuple[str, ...]:
 def cmd_evaluate(args) -> int:
     from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
 
-    controllers = tuple(args.controller or default_controllers(args.env))
+    from exo_gym.registry import check_env_id
+
+    check_env_id(args.env)
+    controllers = tuple(args.controller or default_controllers(args.env, _env_kwargs(args)))
     recoveries = tuple(args.recovery or (0.0, 0.15, 0.5, 0.85))
     res = evaluate(
         env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
@@ -212,25 +235,18 @@ def cmd_evaluate(args) -> int:
     print()
     print(format_actuators(res.actuators))
     out = Path(args.out)
-    if res.device:
-        print("\nlinkage device (means over episodes): interaction peak N (mid / dist), cable peak N / limit, servo torque peak N m / limit, "
-              "speed peak rad/s / limit, dorsal points vs reference mm (mean / max), vs bare finger mm (mean / max)")
-        for d in res.device:
-            print(f"  {d['controller']:<10} {d['recovery']:5.2f}  {d['interaction_mid_peak_n']:5.1f} / {d['interaction_dist_peak_n']:5.1f}  "
-                  f"{d['cable_tension_peak_n']:5.1f} / {d['cable_tension_limit_n']:.1f}  {d['servo_torque_peak_nm']:.3f} / {d['servo_torque_limit_nm']:.3f}  "
-                  f"{d['servo_speed_peak_rad_s']:.2f} / {d['servo_speed_limit_rad_s']:.2f}  {d['track_mean_mm']:.1f} / {d['track_max_mm']:.1f}  "
-                  f"{d['transparency_mean_mm']:.1f} / {d['transparency_max_mm']:.1f}")
-        print(f"wrote {out / 'linkage.csv'}")
+    if res.device:  # the device's own metrics (the linkage's: linkage.csv)
+        print("\n" + res.device_text)
+        print(f"wrote {out / res.device_file}")
     print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'}, {out / 'summary.md'} and {', '.join(p.name for p in pngs)}")
     return 0
 
 
 def cmd_view(args) -> int:
-    import gymnasium as gym
-
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
     from exo_gym.errors import ParameterError, check_range
+    from exo_gym.registry import make_env
     from exo_gym.rollout import rollout
     from exo_gym.viz.rerun_log import Capture, record
 
@@ -246,18 +262,13 @@ def cmd_view(args) -> int:
         raise ParameterError("view needs an output: --save FILE.rrd, --spawn or --serve (or --open FILE.rrd)")
     controllers = args.controller or ["pid"]
     recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
-    if args.env not in gym.registry:
-        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
-        raise ParameterError(f"env={args.env!r} is unknown; valid values are {', '.join(map(repr, valid))}")
-    ctrls = [make_controller(c) for c in controllers]
     kw = _env_kwargs(args)
+    probe = make_env(args.env, recovery=recoveries[0], **kw)
+    ctrls = [make_controller(c, probe) for c in controllers]
     runs = []
     for ctrl in ctrls:
         for r in recoveries:
-            try:
-                env = gym.make(args.env, recovery=r, **kw)
-            except TypeError as e:  # a keyword this env does not take
-                raise ParameterError(f"env={args.env!r} does not accept these arguments: {e}; valid: see `exo-gym envs`") from None
+            env = make_env(args.env, recovery=r, **kw)
             cap = Capture.for_sim(env.unwrapped.sim)
             ro = rollout(env, ctrl, seed=args.seed, on_step=cap)
             runs.append((f"{ctrl.name}_r{r:g}".replace(".", "p"), ro, cap, env.unwrapped.sim))

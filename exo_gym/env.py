@@ -1,37 +1,45 @@
-"""Gymnasium environments: the finger + serial exoskeleton with an impaired patient.
+"""The environment: one hand x one device x one task, under device or joint control, with an impaired patient.
 
-Observation (float32, all angles in rad, velocities in rad/s), in this order:
+``ExoEnv(task=..., control=..., device=..., hand=...)`` is every registered id (``envs/*.yaml``): the
+device (:mod:`exo_gym.devices`) declares its actuators, observation blocks, action mapping, reward terms
+and signals; the hand (:mod:`exo_gym.model.hands`) the finger. The env adds the task's reference, the
+patient, the reward and the instability guard, and asks the device for nothing by name.
 
-====================  =====  =====================================================================
-block                 size   content
-====================  =====  =====================================================================
-q                     3      finger joint angles MCP, PIP, DIP (flexion +)
-qd                    3      finger joint velocities
-q_exo                 3      exo link angles relative to their phalanges (proximal, middle, distal)
-qd_exo                3      exo link angular velocities
-q_ref                 3      reference angles now
-qd_ref                3      reference velocities now
-q_ref_preview         3 x P  reference angles at t + preview_s[i] (default P = 2: +0.05 s, +0.10 s)
-tension               3      exotendon tensions TFD, TFP, TE / tension limit (0..1)
-recovery              1      recovery level r (0..1)
-====================  =====  =====================================================================
+Observation (float32), blocks in this order (``env.observation_structure`` gives each block's slice; the
+``Layout`` on ``env.layout`` their sizes and units):
 
-Action in [-1, 1]: device control (``control="device"``): 3 values -> TFD, TFP, TE excitations
-u = (a + 1) / 2 (tension = u x 38.2 N after a 20 ms lag); the finger muscles are driven by the patient
-model. Joint control (``control="joint"``, seed 000's virtual experiment): 7 values -> FDP, FDS, EDC, EIP
-excitations u_max (a + 1) / 2 and TFD, TFP, TE excitations (a + 1) / 2.
+==================  =====  =======================================================================
+block               size   content
+==================  =====  =======================================================================
+q                   3      finger joint angles MCP, PIP, DIP [rad] (flexion +)
+qd                  3      finger joint velocities [rad/s]
+(device state)      ...    the device's state blocks (serial: q_exo 3, qd_exo 3; linkage: 3 + 1; none)
+q_ref               3      reference angles now [rad]
+qd_ref              3      reference velocities now [rad/s]
+q_ref_preview       3 x P  reference angles at t + preview_s[i] (default P = 2: +0.05 s, +0.10 s)
+(device actuators)  ...    the device's actuator blocks (serial: tension 3 / limit; linkage: 3; none)
+recovery            1      recovery level r (0..1)
+==================  =====  =======================================================================
 
-Reward = tracking + effort + joint-reaction terms, each returned in ``info``:
-``reward_tracking = -w_track * mean_j(e_j^2) / (10 deg)^2``, ``reward_effort = -w_effort * mean(u^2)``
-over the commanded actuators, ``reward_jrf = -w_jrf * mean_j |F_j| / 10 N``.
+Action in [-1, 1]. Device control (``control="device"``): the device's values (serial: TFD, TFP, TE
+excitations u = (a + 1) / 2; linkage: the servo speed command); the patient model drives the finger
+muscles. With ``device="none"`` there is nothing to drive: one value, ignored (Gymnasium and SB3 have no
+empty action space), i.e. the patient alone. Joint control (``control="joint"``, seed 000's virtual
+experiment): one value per actuator, muscles first (excitation u_max (a + 1) / 2), then the device's
+(a + 1) / 2; only for devices whose actuators take an excitation (serial, none).
+
+Reward = ``reward_tracking`` (-w_track mean_j e_j^2 / (10 deg)^2) + ``reward_effort`` (-w_effort x the
+device's effort: mean u^2 over the commanded actuators; linkage: (servo torque / stall)^2) + ``reward_jrf``
+(-w_jrf mean_j |F_j| / 10 N) + the device's terms (linkage: ``reward_interaction``), each in ``info``
+(``env.reward_terms`` lists them) with the device's signals (``env.signal_names``).
 """
 
 from __future__ import annotations
 
 import copy
-import functools
 import math
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, replace
 from pathlib import Path
 from time import perf_counter
 
@@ -39,13 +47,15 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from exo_gym.devices import Device, make_device
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
-from exo_gym.model.params import FINGERS, SUBJECTS, ExoParams, FingerParams, ModelParams, resolve_stiffness
+from exo_gym.model.hands import make_hand
+from exo_gym.model.params import FINGERS, SUBJECTS, FingerParams, ModelParams
 from exo_gym.model.paths import PathOffsets, resolve_path_offsets
 from exo_gym.patient import PATIENTS
-from exo_gym.sim import Sim
+from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import Reference, make_task
 
 CONTROL_MODES = ("device", "joint")
@@ -54,28 +64,40 @@ TRACK_SCALE_RAD = math.radians(10.0)
 #: beyond anything a finger does (the sinusoid peaks at ~1.1 rad/s; the step task, measured, < 60 rad/s).
 MAX_SPEED_RAD_S = 1000.0
 JRF_SCALE_N = 10.0
+ENV_TERMS = ("reward_tracking", "reward_effort", "reward_jrf")
 
 
-@functools.lru_cache(maxsize=32)
-def _built(subject: str, finger: str, stiffness: tuple[float, ...], timestep: float, paths: PathOffsets | None) -> BuiltModel:
-    params = ModelParams(finger=FingerParams(subject=subject, finger=finger), exo=ExoParams(stiffness=stiffness),
-                         timestep=timestep, paths=paths)
-    return build_model(params)
+_CACHE: OrderedDict[tuple, BuiltModel] = OrderedDict()
+_CACHE_SIZE = 32
 
 
-def built_model(subject: str = "TH1", finger: str = "index", stiffness="high", timestep: float = 0.001,
-                muscle_paths=None) -> BuiltModel:
-    """A fresh copy of the (cached) compiled model for these parameters (``muscle_paths``: see the env)."""
+def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, device: Device) -> BuiltModel:
+    """The compiled model, built once per (hand, subject, finger, timestep, paths, device.build_key())."""
+    key = (hand, subject, finger, timestep, paths, device.build_key())
+    if key in _CACHE:
+        _CACHE.move_to_end(key)
+        return _CACHE[key]
+    params = ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths)
+    b = _CACHE[key] = build_model(make_hand(hand, params), device)
+    if len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return b
+
+
+def built_model(subject: str = "TH1", finger: str = "index", device: str | Device = "serial", timestep: float = 0.001,
+                muscle_paths=None, hand: str = "parametric", **device_options) -> BuiltModel:
+    """A fresh copy of the (cached) compiled model of this hand wearing this device (``muscle_paths``: see
+    the env)."""
     check_choice("subject", subject, SUBJECTS)
     check_choice("finger", finger, FINGERS)
-    k = resolve_stiffness(stiffness if isinstance(stiffness, str) else tuple(stiffness))
-    b = _built(subject, finger, tuple(k), float(timestep), resolve_path_offsets(muscle_paths))
-    return BuiltModel(model=copy.copy(b.model), params=b.params, rest_qpos=b.rest_qpos.copy())
+    dev = make_device(device, **device_options)
+    b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), dev)
+    return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy())
 
 
 @dataclass(frozen=True)
 class CommonSettings:
-    """The validated settings every environment shares (``common_settings``)."""
+    """The validated settings of an environment that do not depend on its device."""
 
     timestep: float
     control_dt: float
@@ -87,8 +109,8 @@ class CommonSettings:
 
 def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticity, patient, control_dt, timestep,
                     preview_s, task_kwargs, render_mode, render_modes, width, height) -> CommonSettings:
-    """Validate the keyword arguments the serial and the linkage environments share (one error per bad value,
-    naming it and its valid range)."""
+    """Validate the keyword arguments every environment has (one error per bad value, naming it and its
+    valid range)."""
     check_choice("patient", patient, PATIENTS)
     timestep = check_range("timestep", timestep, 1e-4, 0.001)  # 2 ms already blows up the step task
     control_dt = check_range("control_dt", control_dt, timestep, 0.1)
@@ -120,27 +142,8 @@ def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticit
     return CommonSettings(timestep, control_dt, n_sub, impairment, rr, pv)
 
 
-class RenderMixin:
-    """``rgb_array`` rendering from the model's ``side`` camera, shared by the envs (needs ``self.sim``,
-    ``self.render_mode``, ``self._size`` = (height, width) and ``self._renderer = None`` set in ``__init__``)."""
-
-    def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        if self._renderer is None:
-            h, w = self._size
-            self._renderer = mujoco.Renderer(self.sim.model, height=h, width=w)
-        self._renderer.update_scene(self.sim.data, camera="side")
-        return self._renderer.render()
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-
-class ExoFingerEnv(RenderMixin, gym.Env):
-    """Index finger + serial exoskeleton tracking a reference, with a parametrised patient."""
+class ExoEnv(gym.Env):
+    """A hand wearing a device tracking a task's reference, with a parametrised patient."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
@@ -148,12 +151,13 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         self,
         task: str = "sinusoid",
         control: str = "device",
+        device: str | Device = "serial",
+        hand: str = "parametric",
         recovery: float = 0.15,
         recovery_range: tuple[float, float] | None = None,
         weakness: float = 0.0,
         hypertonia: float = 1.0,
         spasticity: float = 0.0,
-        stiffness: str | tuple[float, float, float, float] = "high",
         subject: str = "TH1",
         finger: str = "index",
         muscle_paths: "str | Path | PathOffsets | None" = None,
@@ -168,9 +172,14 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
+        **device_options,
     ):
         super().__init__()
+        self.device = dev = make_device(device, **device_options)
         check_choice("control", control, CONTROL_MODES)
+        if control not in dev.controls:
+            raise ParameterError(f"control={control!r} cannot run with device={dev.name!r}; valid: "
+                                 + ", ".join(f"control={c!r}" for c in dev.controls) + " (or another device for this control mode)")
         cs = common_settings(recovery=recovery, recovery_range=recovery_range, weakness=weakness, hypertonia=hypertonia,
                              spasticity=spasticity, patient=patient, control_dt=control_dt, timestep=timestep,
                              preview_s=preview_s, task_kwargs=task_kwargs, render_mode=render_mode,
@@ -180,34 +189,46 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         self.task = make_task(task, **(task_kwargs or {}))
         if self.task.duration_s < control_dt:
             raise ParameterError(f"task duration_s={self.task.duration_s!r} must be at least control_dt={control_dt!r}")
+        dev.check_task(self.task)
         self.control = control
         self.w = (check_range("w_track", w_track, 0.0, 1e6), check_range("w_effort", w_effort, 0.0, 1e6),
                   check_range("w_jrf", w_jrf, 0.0, 1e6))
         self.control_dt = control_dt
         self.n_substeps = n_sub
-        self.sim = Sim(built_model(subject, finger, stiffness, timestep, muscle_paths))
+        self.sim = Sim(built_model(subject, finger, dev, timestep, muscle_paths, hand))
         self._patient_kind = patient
         self.patient = PATIENTS[patient](self.sim, self.impairment)
-        self.max_tension_n = self.sim.max_force_n[4:]
         self.render_mode = render_mode
         self._size = (int(height), int(width))
         self._renderer = None
-        n_act = 3 if control == "device" else 7
+        lay = self.sim.layout
+        self._is_device = control == "device"
+        n_act = dev.action_size() if self._is_device else len(lay.actuators)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self._act_shape = (n_act,)
-        self._is_device = control == "device"
-        self.obs_size = 3 * 6 + 3 * len(self.preview_s) + 3 + 1
+        P = len(self.preview_s)
+        blocks = (ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"), ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
+                  *dev.state_blocks,
+                  ObsBlock("q_ref", 3, "rad", "reference angles now"), ObsBlock("qd_ref", 3, "rad/s", "reference velocities now"),
+                  ObsBlock("q_ref_preview", 3 * P, "rad", "reference angles at t + preview_s"),
+                  *dev.actuator_blocks, ObsBlock("recovery", 1, "1", "recovery level"))
+        self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
+        #: each observation block's slice (as Gymnasium's MuJoCo envs' ``observation_structure``)
+        self.observation_structure = lay.obs_slices()
+        self.obs_size = lay.obs_size
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_size,), dtype=np.float32)
+        self.reward_terms = ENV_TERMS + tuple(dev.reward_terms)
+        self.signal_names = tuple(dev.signals)
+        self._has_extra = bool(dev.reward_terms or dev.signals)
         i = self.sim.idx
         nq = self.sim.model.nq
-        self._state_idx = np.concatenate([i.qpos_fin, nq + i.dof_fin, i.qpos_exo, nq + i.dof_exo])
-        self._act_exo = i.act_exo
-        self._state_idx_list = self._state_idx.tolist()
-        # reserve actuators (ideal joint torques, N m), in the order MCP, PIP, DIP, exo prox, mid, dist
+        self._fin_idx = np.concatenate([i.qpos_fin, nq + i.dof_fin]).tolist()
+        self._act_muscle = i.act_muscle
+        self._nm = lay.n_muscles
+        # reserve actuators (ideal joint torques, N m): the finger joints, then the device's link joints
         self._reserve_dofs = np.concatenate([i.dof_fin, i.dof_exo])
         self.last_reserve = np.zeros(len(self._reserve_dofs))
         self._reserve_pending = self._reserve_used = False
-        self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, self.max_tension_n)]
         self._jrf_adr = int(i.jrf_sensor_adr[0])  # the reward reads the 3 x 3 JRF sensor values in one block
         if not np.array_equal(i.jrf_sensor_adr, self._jrf_adr + 3 * np.arange(3)):  # pragma: no cover
             raise RuntimeError("the joint reaction force sensors must be contiguous in sensordata")
@@ -215,20 +236,21 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         self._steps = 0
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
+        dev.attach(self)
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
-        self.physics_time_s = 0.0  # wall time spent in mj_step
+        self.physics_time_s = 0.0  # wall time spent in the physics
 
     # ---------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self.recovery_range is not None:
-            r = float(self.np_random.uniform(*self.recovery_range))
-            self.set_recovery(r)
+            self.set_recovery(float(self.np_random.uniform(*self.recovery_range)))
         imp = self.impairment
         self.sim.apply_model_scales(imp.force_scale, imp.hypertonia)
         q0, qd0 = self.task.initial_state()
         self.sim.reset(q0, qd0)
         self._steps = 0
+        self.device.reset(self)
         self._u[:] = 0.0
         self.sim.set_excitations(self._u)
         self.last_reserve[:] = 0.0
@@ -275,28 +297,29 @@ class ExoFingerEnv(RenderMixin, gym.Env):
 
     def step(self, action):
         vals = self._check_action(action)
-        sim = self.sim
+        sim, dev = self.sim, self.device
         d = sim.data
         u = self._u
         if self._is_device:
-            used = [0.5 * x + 0.5 for x in vals]
             t0 = perf_counter()
             mus = self.patient.excitation(self.current_reference())
             self.patient_time_s += perf_counter() - t0
-            d.ctrl[:] = np.concatenate((mus, used))
+            d.ctrl[self._act_muscle] = mus
+            used = dev.apply(self, vals)
         else:
             a = np.array(vals)
+            nm = self._nm
             umax = self.impairment.u_max
             reflex = self.stretch_reflex()
-            voluntary = np.minimum(umax * 0.5 * (a[:4] + 1.0), umax)
-            u[:4] = np.clip(voluntary + reflex, 0.0, 1.0)
-            u[4:] = 0.5 * (a[4:] + 1.0)
+            voluntary = np.minimum(umax * 0.5 * (a[:nm] + 1.0), umax)
+            u[:nm] = np.clip(voluntary + reflex, 0.0, 1.0)
+            u[nm:] = 0.5 * (a[nm:] + 1.0)
             used = u.tolist()
             d.ctrl[:] = u
         if self._reserve_pending:  # reserve torques requested by the controller for this step only
             d.qfrc_applied[self._reserve_dofs] = self.last_reserve
         t0 = perf_counter()
-        mujoco.mj_step(sim.model, d, nstep=self.n_substeps)
+        dev.advance(self, self.n_substeps)
         self.physics_time_s += perf_counter() - t0
         if self._reserve_pending:
             d.qfrc_applied[self._reserve_dofs] = 0.0
@@ -311,6 +334,7 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
         if unstable:
             sim.reset()
+            dev.restart(self)
             d.time = self._steps * self.control_dt
             obs, reward, info = self._observe_and_reward(used)
         info["unstable"] = unstable
@@ -326,12 +350,11 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         d = self.sim.data
         qv = d.qvel.tolist()
         s = d.qpos.tolist() + qv
-        st = [s[i] for i in self._state_idx_list]
+        st = [s[i] for i in self._fin_idx]
         self._vmax = max(max(qv), -min(qv))
         ref = self._ref_rows[self._steps]
-        fa = d.actuator_force.tolist()
-        ten = [fa[i] * k for i, k in self._tension_scale]
-        obs = np.array(st + ref + ten + [self.impairment.recovery], dtype=np.float32)
+        dev_state, dev_act = self.device.observe(self, s)
+        obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
         e2 = ((st[0] - ref[0]) ** 2 + (st[1] - ref[1]) ** 2 + (st[2] - ref[2]) ** 2) / 3.0
         f = d.sensordata.tolist()
         a = self._jrf_adr
@@ -342,7 +365,8 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         ) / 3.0
         w_track, w_eff, w_jrf = self.w
         r_track = -w_track * e2 / TRACK_SCALE_RAD**2
-        r_eff = -w_eff * sum(x * x for x in used) / len(used)
+        effort = self.device.effort(self, used) if self._is_device else sum(x * x for x in used) / len(used)
+        r_eff = -w_eff * effort
         r_jrf = -w_jrf * jrf_mean / JRF_SCALE_N
         info = {
             "time": self._steps * self.control_dt,
@@ -353,7 +377,14 @@ class ExoFingerEnv(RenderMixin, gym.Env):
             "jrf_mean_n": jrf_mean,
             "recovery": self.impairment.recovery,
         }
-        return obs, r_track + r_eff + r_jrf, info
+        reward = r_track + r_eff + r_jrf
+        if self._has_extra:
+            terms, signals = self.device.extra(self)
+            for v in terms.values():
+                reward += v
+            info.update(terms)
+            info.update(signals)
+        return obs, reward, info
 
     # ---------------------------------------------------------------- helpers for controllers
     def stretch_reflex(self) -> np.ndarray:
@@ -361,20 +392,33 @@ class ExoFingerEnv(RenderMixin, gym.Env):
         return self.impairment.reflex(self.sim.muscle_velocities(), self.sim.optimal_lengths)
 
     def action_from_excitations(self, u: np.ndarray) -> np.ndarray:
-        """The action that makes ``step`` apply excitations ``u`` (inverse of its mapping): 3 exotendon
-        excitations in device control; 4 muscle (scaled by u_max) + 3 exotendon in joint control."""
+        """The action that makes ``step`` apply excitations ``u`` (inverse of its mapping): the device
+        actuators' excitations in device control; muscles (scaled by u_max), then the device's, in joint
+        control."""
         u = np.asarray(u, dtype=np.float64)
         if self._is_device:
             return (2.0 * u - 1.0).astype(np.float32)
         a = 2.0 * u - 1.0
         umax = self.impairment.u_max
-        a[:4] = 2.0 * u[:4] / umax - 1.0 if umax > 0 else -1.0
+        nm = self._nm
+        a[:nm] = 2.0 * u[:nm] / umax - 1.0 if umax > 0 else -1.0
         return np.clip(a, -1.0, 1.0).astype(np.float32)
 
+    def passive_action(self) -> np.ndarray:
+        """The action of a passive device (controller ``none``): the device's own in device control; zero
+        excitation on every actuator in joint control."""
+        if self._is_device:
+            return self.device.passive_action(self)
+        return -np.ones(self._act_shape, dtype=np.float32)
+
+    def controller_entries(self) -> dict:
+        """Controllers this env's device brings for generic names (e.g. the linkage's own ``pid``)."""
+        return self.device.controllers()
+
     def set_reserves(self, torques_nm) -> None:
-        """Ideal reserve torques [N m] at MCP, PIP, DIP and the three exo pivots, applied during the next
-        ``step`` only (CMC-style controllers use them, penalised, where the actuators fall short; they are
-        recorded by ``rollout`` and reported by ``evaluate``)."""
+        """Ideal reserve torques [N m] at MCP, PIP, DIP and the device's link joints (serial: the three exo
+        pivots), applied during the next ``step`` only (CMC-style controllers use them, penalised, where the
+        actuators fall short; they are recorded by ``rollout`` and reported by ``evaluate``)."""
         t = np.asarray(torques_nm, dtype=np.float64)
         if t.shape != self.last_reserve.shape or not np.all(np.isfinite(t)):
             raise ParameterError(f"reserve torques={t.tolist()!r} must be {self.last_reserve.shape[0]} finite values in N m")
@@ -384,3 +428,23 @@ class ExoFingerEnv(RenderMixin, gym.Env):
     @property
     def u_max(self) -> float:
         return self.impairment.u_max
+
+    @property
+    def max_tension_n(self) -> np.ndarray:
+        """Tension limits of the device's actuators [N]."""
+        return self.sim.max_force_n[self.layout.device_slice]
+
+    # ---------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            h, w = self._size
+            self._renderer = mujoco.Renderer(self.sim.model, height=h, width=w)
+        self._renderer.update_scene(self.sim.data, camera="side")
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

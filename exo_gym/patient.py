@@ -47,12 +47,14 @@ class VoluntaryPatient:
         self._q_rest = sim.built.rest_qpos[sim.idx.qpos_fin]
         self._M = np.zeros((m.nv, m.nv))
         self._lsq = WarmBoxLsq()
-        self._zeros4 = np.zeros(4)
+        self._muscles = sim.layout.muscle_slice
+        self._nm = sim.layout.n_muscles
+        self._zeros = np.zeros(self._nm)
 
     def excitation(self, ref: Reference) -> np.ndarray:
-        """Muscle excitations (FDP, FDS, EDC, EIP) in [0, 1] for the current state and reference."""
+        """Muscle excitations (``sim.layout.muscles``) in [0, 1] for the current state and reference."""
         sim, m, d = self.sim, self.sim.model, self.sim.data
-        u = np.zeros(4)
+        u = np.zeros(self._nm)
         umax = self.imp.u_max
         if umax > 0.0:
             q, qd = sim.joint_angles(), sim.joint_velocities()
@@ -71,12 +73,12 @@ class VoluntaryPatient:
                 + self.kp * (ref.q - q)
                 + self.kd * (ref.qd - qd)
             )
-            R = sim.moment_arms()[:4].T  # (3 joints, 4 muscles)
+            R = sim.moment_arms()[self._muscles].T  # (joints, muscles)
             gain, bias = sim.muscle_force_map()
             A = R * gain
             rhs = tau - R @ bias
             scale = float(np.mean(A * A)) + 1e-12
-            u = self._lsq(A, rhs, self._zeros4, np.full(4, umax), lam=self.lam * scale)
+            u = self._lsq(A, rhs, self._zeros, np.full(self._nm, umax), lam=self.lam * scale)
         u = u + self.imp.reflex(sim.muscle_velocities(), sim.optimal_lengths)
         return np.clip(u, 0.0, 1.0)
 

@@ -1,58 +1,87 @@
-"""The registered environments: variants are parameters, not subclasses.
+"""The registered environments, read from ``envs/*.yaml``: one file per id, the registry's only source.
 
-Every id lives in the Gymnasium registry under the namespace ``exo_gym``; ``envs/<Name>-v0.yaml``
-mirrors this table (a test keeps the two in sync).
+Each file holds ``id`` (``exo_gym/<Name>-v0``), ``description`` and ``kwargs`` (the env's defaults for that
+id, at least ``task``, ``control`` and ``device``), and optionally ``entry_point`` (default
+``exo_gym.env:ExoEnv``). The folder is installed with the package as ``exo_gym.envs`` (``pyproject.toml``
+maps it), so a non-editable install reads the same files. Adding an id is adding a file.
+
+``make_env`` is the one way the CLI and the experiments make an environment: an unknown id or keyword
+becomes one ``ParameterError`` naming it and what is valid.
 """
 
 from __future__ import annotations
 
 import inspect
+from importlib import resources
 
 import gymnasium as gym
+import yaml
 
-ENV_SPECS: dict[str, dict] = {
-    "exo_gym/Sinusoid-v0": {"task": "sinusoid", "control": "device"},
-    "exo_gym/OpenClose-v0": {"task": "open_close", "control": "device"},
-    "exo_gym/StepHold-v0": {"task": "step_hold", "control": "device"},
-    "exo_gym/SinusoidJoint-v0": {"task": "sinusoid", "control": "joint"},
-    "exo_gym/OpenCloseJoint-v0": {"task": "open_close", "control": "joint"},
-    "exo_gym/StepHoldJoint-v0": {"task": "step_hold", "control": "joint"},
-    # seed 001's linkage device (exo_gym.linkage.env.LinkageEnv)
-    "exo_gym/LinkageOpen-v0": {"gesture": "open", "patient": "passive", "recovery": 0.0, "hypertonia": 4.0},
-    "exo_gym/LinkageClose-v0": {"gesture": "close", "patient": "voluntary", "recovery": 1.0, "hypertonia": 1.0},
-}
+from exo_gym.errors import ParameterError
 
-DEFAULT_ENTRY_POINT = "exo_gym.env:ExoFingerEnv"
-#: Entry points that are not ``DEFAULT_ENTRY_POINT``.
-ENTRY_POINTS = {
-    "exo_gym/LinkageOpen-v0": "exo_gym.linkage.env:LinkageEnv",
-    "exo_gym/LinkageClose-v0": "exo_gym.linkage.env:LinkageEnv",
-}
+DEFAULT_ENTRY_POINT = "exo_gym.env:ExoEnv"
+NAMESPACE = "exo_gym/"
 
-DESCRIPTIONS = {
-    "exo_gym/Sinusoid-v0": "seed 000 eq. 1 sinusoidal flexion-extension, device control (TFD, TFP, TE)",
-    "exo_gym/OpenClose-v0": "seed 001 opening (2.5 s) and closing gesture, device control",
-    "exo_gym/StepHold-v0": "step-and-hold for overshoot/settling, device control",
-    "exo_gym/SinusoidJoint-v0": "sinusoid, joint control of all 7 actuators (seed 000 virtual experiment)",
-    "exo_gym/OpenCloseJoint-v0": "open/close gesture, joint control of all 7 actuators",
-    "exo_gym/StepHoldJoint-v0": "step-and-hold, joint control of all 7 actuators",
-    "exo_gym/LinkageOpen-v0": "seed 001 linkage device opens the resistant (passive, hypertonic) TH1 hand in 2.5 s; action = servo speed",
-    "exo_gym/LinkageClose-v0": "seed 001 linkage device: the patient closes the hand in 2.5 s, the device follows; action = servo speed",
-}
+
+def _read_specs() -> dict[str, dict]:
+    specs: dict[str, dict] = {}
+    files = sorted((f for f in resources.files("exo_gym.envs").iterdir() if f.name.endswith(".yaml")), key=lambda f: f.name)
+    for f in files:
+        doc = yaml.safe_load(f.read_text()) or {}
+        env_id = doc.get("id")
+        if not isinstance(env_id, str) or not env_id.startswith(NAMESPACE) or f.name != env_id[len(NAMESPACE):] + ".yaml":
+            raise RuntimeError(f"envs/{f.name}: id={env_id!r} must be 'exo_gym/<file name without .yaml>'")
+        kw = doc.get("kwargs") or {}
+        missing = [k for k in ("task", "control", "device") if k not in kw]
+        if missing:
+            raise RuntimeError(f"envs/{f.name}: kwargs must set {', '.join(missing)}")
+        specs[env_id] = {"kwargs": dict(kw), "description": str(doc.get("description", "")),
+                         "entry_point": doc.get("entry_point", DEFAULT_ENTRY_POINT)}
+    return specs
+
+
+SPECS = _read_specs()
+#: id -> the env keyword defaults of that id
+ENV_SPECS: dict[str, dict] = {k: v["kwargs"] for k, v in SPECS.items()}
+DESCRIPTIONS = {k: v["description"] for k, v in SPECS.items()}
 
 
 def register_all() -> None:
-    for env_id, kwargs in ENV_SPECS.items():
+    for env_id, spec in SPECS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=ENTRY_POINTS.get(env_id, DEFAULT_ENTRY_POINT), kwargs=dict(kwargs))
+            gym.register(id=env_id, entry_point=spec["entry_point"], kwargs=dict(spec["kwargs"]))
 
 
-def env_kwargs(linkage: bool = False) -> dict[str, object]:
-    """Keyword arguments the serial-exo environments (or, with ``linkage``, the linkage ones) accept."""
-    if linkage:
-        from exo_gym.linkage.env import LinkageEnv as cls
-    else:
-        from exo_gym.env import ExoFingerEnv as cls
+def env_ids() -> list[str]:
+    """Every id in the ``exo_gym`` namespace of the Gymnasium registry (the shipped ones and any added)."""
+    return [k for k in gym.registry if k.startswith(NAMESPACE)]
 
-    sig = inspect.signature(cls.__init__)
-    return {k: p.default for k, p in sig.parameters.items() if k != "self"}
+
+def check_env_id(env_id) -> str:
+    if not isinstance(env_id, str) or env_id not in gym.registry or not env_id.startswith(NAMESPACE):
+        raise ParameterError(f"env={env_id!r} is unknown; valid values are {', '.join(map(repr, env_ids()))}")
+    return env_id
+
+
+def make_env(env_id: str, **kwargs) -> gym.Env:
+    """``gymnasium.make(env_id, **kwargs)`` with one-line errors for an unknown id or keyword."""
+    check_env_id(env_id)
+    try:
+        return gym.make(env_id, **kwargs)
+    except TypeError as e:  # a keyword the entry point does not take
+        raise ParameterError(f"env={env_id!r} does not accept these arguments: {e}; valid: see `exo-gym envs`") from None
+
+
+def env_kwargs() -> dict[str, object]:
+    """The keyword arguments every environment accepts (defaults), without the devices' own options."""
+    from exo_gym.env import ExoEnv
+
+    sig = inspect.signature(ExoEnv.__init__)
+    return {k: p.default for k, p in sig.parameters.items() if k != "self" and p.kind != p.VAR_KEYWORD}
+
+
+def device_options() -> dict[str, dict[str, object]]:
+    """Each device's own keyword arguments (defaults)."""
+    from exo_gym.devices import DEVICES
+
+    return {name: dict(cls.options) for name, cls in DEVICES.items()}

@@ -21,14 +21,15 @@ class Rollout:
     q: np.ndarray  # (T, 3) finger angles
     qd: np.ndarray  # (T, 3)
     q_ref: np.ndarray  # (T, 3)
-    q_exo: np.ndarray  # (T, 3) exo link angles
+    q_exo: np.ndarray  # (T, L) the device's link angles (serial: exo links; linkage: hinges A, C, E; none: L = 0)
     jrf: np.ndarray  # (T, 3, 3) joint reaction forces, world frame
-    tension: np.ndarray  # (T, A) actuator tensions (FDP, FDS, EDC, EIP, TFD, TFP, TE; linkage: ..., servo = cable)
-    excitation: np.ndarray  # (T, A) actuator controls in [0, 1] (linkage servo: |torque| / stall torque)
+    tension: np.ndarray  # (T, A) actuator tensions, ``actuators`` order (muscles, then the device's; linkage servo = cable)
+    excitation: np.ndarray  # (T, A) actuator excitations in [0, 1] (linkage servo: |torque| / stall torque)
     reward: np.ndarray  # (T,)
-    reserve: np.ndarray | None = None  # (T, 6) reserve torques N m (MCP, PIP, DIP, exo prox, mid, dist)
-    activation: np.ndarray | None = None  # (T, 7) actuator activations (muscle activation, tension fraction)
-    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
+    reserve: np.ndarray | None = None  # (T, 3 + L) reserve torques N m (MCP, PIP, DIP, then the device's link joints)
+    activation: np.ndarray | None = None  # (T, na) actuator activations (muscle activation, tension fraction)
+    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)  # every term the env declares (env.reward_terms)
+    signals: dict[str, np.ndarray] = field(default_factory=dict)  # the device's per-step signals (env.signal_names)
     unstable: bool = False
     q0: np.ndarray | None = None  # (3,) initial angles
     controller: str = ""
@@ -59,7 +60,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     Q = np.zeros((n_max, 3))
     QD = np.zeros((n_max, 3))
     QR = np.zeros((n_max, 3))
-    QE = np.zeros((n_max, 3))
+    QE = np.zeros((n_max, len(base.layout.link_joints)))
     F = np.zeros((n_max, 3, 3))
     n_act = len(sim.actuator_names)
     TEN = np.zeros((n_max, n_act))
@@ -67,7 +68,8 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     RES = np.zeros((n_max, len(base.last_reserve)))
     ACT = np.zeros((n_max, sim.model.na))
     R = np.zeros(n_max)
-    terms: dict[str, list] = {"reward_tracking": [], "reward_effort": [], "reward_jrf": []}
+    terms: dict[str, list] = {k: [] for k in base.reward_terms}
+    signals: dict[str, list] = {k: [] for k in base.signal_names}
     q0 = sim.joint_angles()
     unstable = False
     n = 0
@@ -94,11 +96,14 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         R[k] = r
         for key in terms:
             terms[key].append(info[key])
+        for key in signals:
+            signals[key].append(info[key])
         if terminated or truncated:
             break
     return Rollout(
         t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n], reserve=RES[:n], activation=ACT[:n],
-        reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()}, unstable=unstable, q0=q0,
+        reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()},
+        signals={key: np.array(v, dtype=float) for key, v in signals.items()}, unstable=unstable, q0=q0,
         controller=getattr(controller, "name", type(controller).__name__), recovery=base.impairment.recovery,
         task=base.task.name, is_step=base.task.is_step, dt=base.control_dt, actuators=tuple(sim.actuator_names),
     )

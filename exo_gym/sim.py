@@ -21,14 +21,15 @@ import mujoco
 import numpy as np
 
 from exo_gym.model.build import BuiltModel
-from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, JOINTS, MUSCLES
 
 _WRAP_SITE = int(mujoco.mjtWrap.mjWRAP_SITE)
+_TRN_TENDON = int(mujoco.mjtTrn.mjTRN_TENDON)
 
 
 @dataclass(frozen=True)
 class Index:
-    """Integer index arrays resolved once by name."""
+    """Integer index arrays resolved once by name. ``*_exo``: the device's (its link joints, its actuators
+    and the tendons of those that pull on a tendon); empty for the bare hand."""
 
     qpos_fin: np.ndarray
     dof_fin: np.ndarray
@@ -42,6 +43,89 @@ class Index:
     jc_site: np.ndarray
 
 
+@dataclass(frozen=True)
+class ObsBlock:
+    """One named block of an observation vector."""
+
+    name: str
+    size: int
+    unit: str
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What the plant is made of, by name: the one map every layer reads instead of slicing by hand.
+
+    Actuators are the hand's muscles, then the device's actuators (``muscle_slice``, ``device_slice`` into
+    ``actuators``, ``data.ctrl``, ``Sim.actuator_tensions()``, ``Sim.excitations()``, ``Sim.max_force_n``).
+    ``link_joints`` are the device's own DOFs a controller may regulate (seed 000's exo links). ``obs`` is the
+    observation's blocks in order (filled by the environment: it adds the task's reference blocks).
+    """
+
+    joints: tuple[str, ...]
+    muscles: tuple[str, ...]
+    device_actuators: tuple[str, ...]
+    link_joints: tuple[str, ...]
+    obs: tuple[ObsBlock, ...] = ()
+
+    @property
+    def actuators(self) -> tuple[str, ...]:
+        return self.muscles + self.device_actuators
+
+    @property
+    def n_muscles(self) -> int:
+        return len(self.muscles)
+
+    @property
+    def n_device(self) -> int:
+        return len(self.device_actuators)
+
+    @property
+    def muscle_slice(self) -> slice:
+        return slice(0, len(self.muscles))
+
+    @property
+    def device_slice(self) -> slice:
+        return slice(len(self.muscles), len(self.muscles) + len(self.device_actuators))
+
+    @property
+    def obs_size(self) -> int:
+        return sum(b.size for b in self.obs)
+
+    def obs_slices(self) -> dict[str, slice]:
+        """Each observation block's slice, by name."""
+        out, i = {}, 0
+        for b in self.obs:
+            out[b.name] = slice(i, i + b.size)
+            i += b.size
+        return out
+
+
+class DeviceState:
+    """A device's named accessors on a :class:`Sim` (``device.bind(sim)`` returns one).
+
+    This default serves a device whose actuators MuJoCo models in full (tension = -actuator force,
+    excitation = control, limit = -gain, e.g. seed 000's exotendons); with no actuators it is the bare
+    hand's. Devices with their own actuation (seed 001's servo) subclass it."""
+
+    def __init__(self, sim: "Sim"):
+        self.sim = sim
+        self._act = sim.idx.act_exo
+
+    def tensions(self) -> np.ndarray:
+        """Tension of each device actuator [N]."""
+        return -self.sim.data.actuator_force[self._act]
+
+    def excitations(self) -> np.ndarray:
+        """Excitation of each device actuator in [0, 1]."""
+        return self.sim.data.ctrl[self._act]
+
+    def max_forces_n(self) -> np.ndarray:
+        """Tension limit of each device actuator [N]."""
+        return -self.sim.model.actuator_gainprm[self._act, 0]
+
+
 class Sim:
     """A MuJoCo model + data pair with named accessors used by envs, controllers and metrics."""
 
@@ -50,31 +134,32 @@ class Sim:
         self.model = built.model
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.has_exo = built.params.exo is not None
-        names_act = MUSCLES + (EXOTENDONS if self.has_exo else ())
+        hand, device = built.hand, built.device
+        joints, muscles = tuple(hand.joints), tuple(hand.muscles)
+        dev_act = tuple(device.actuator_names) if device is not None else ()
+        links = tuple(getattr(device, "link_joints", ())) if device is not None else ()
+        self.layout = Layout(joints=joints, muscles=muscles, device_actuators=dev_act, link_joints=links)
 
         def ids(kind, names):
             return np.array([m.__getattribute__(kind)(n).id for n in names], dtype=int)
 
-        jf = ids("joint", JOINTS)
-        je = ids("joint", EXO_JOINTS) if self.has_exo else np.zeros(0, dtype=int)
+        jf, je = ids("joint", joints), ids("joint", links)
+        act_dev = ids("actuator", dev_act)
         self.idx = Index(
             qpos_fin=m.jnt_qposadr[jf].copy(),
             dof_fin=m.jnt_dofadr[jf].copy(),
             qpos_exo=m.jnt_qposadr[je].copy(),
             dof_exo=m.jnt_dofadr[je].copy(),
-            act_muscle=ids("actuator", MUSCLES),
-            act_exo=ids("actuator", EXOTENDONS) if self.has_exo else np.zeros(0, dtype=int),
-            ten_muscle=ids("tendon", MUSCLES),
-            ten_exo=ids("tendon", EXOTENDONS) if self.has_exo else np.zeros(0, dtype=int),
-            jrf_sensor_adr=np.array([m.sensor_adr[m.sensor(f"jrf_{j}").id] for j in JOINTS]),
-            jc_site=ids("site", [f"{j}_jc" for j in JOINTS]),
+            act_muscle=ids("actuator", muscles),
+            act_exo=act_dev,
+            ten_muscle=ids("tendon", muscles),
+            ten_exo=np.array([m.actuator_trnid[a, 0] for a in act_dev if m.actuator_trntype[a] == _TRN_TENDON], dtype=int),
+            jrf_sensor_adr=np.array([m.sensor_adr[m.sensor(f"jrf_{j}").id] for j in joints]),
+            jc_site=ids("site", [f"{j}_jc" for j in joints]),
         )
-        self.actuator_names = names_act
-        self.max_force_n = np.array(
-            [m.actuator_gainprm[i, 2] for i in self.idx.act_muscle]
-            + [-m.actuator_gainprm[i, 0] for i in self.idx.act_exo]
-        )
+        self.actuator_names = self.layout.actuators
+        self.dev = device.bind(self) if device is not None else DeviceState(self)
+        self.max_force_n = np.concatenate([[m.actuator_gainprm[i, 2] for i in self.idx.act_muscle], self.dev.max_forces_n()])
         self._init_jrf_tables()
         self.optimal_lengths = self.muscle_optimal_lengths()  # L0 as MuJoCo uses them [m]
         self.nominal = {
@@ -112,29 +197,30 @@ class Sim:
         return self.data.qvel[self.idx.dof_fin].copy()
 
     def exo_angles(self) -> np.ndarray:
-        """Exo link angles relative to their phalanges (proximal, middle, distal) [rad]."""
+        """The device's link angles [rad] (``layout.link_joints``; serial: the exo links relative to their
+        phalanges, proximal, middle, distal); empty for the bare hand."""
         return self.data.qpos[self.idx.qpos_exo].copy()
 
     def exo_velocities(self) -> np.ndarray:
-        """Exo link angular velocities [rad/s]."""
+        """The device's link angular velocities [rad/s]."""
         return self.data.qvel[self.idx.dof_exo].copy()
 
     # ------------------------------------------------------------------ actuators
     def set_excitations(self, u: np.ndarray) -> None:
-        """Set all actuator controls (FDP, FDS, EDC, EIP[, TFD, TFP, TE]) in [0, 1]."""
+        """Set all actuator controls (``layout.actuators``: muscles, then the device's)."""
         self.data.ctrl[:] = u
 
     def excitations(self) -> np.ndarray:
-        """Current controls (excitations) of all actuators."""
-        return self.data.ctrl.copy()
+        """Current excitations of all actuators (muscles, then the device's as it defines them)."""
+        return np.concatenate([self.data.ctrl[self.idx.act_muscle], self.dev.excitations()])
 
     def activations(self) -> np.ndarray:
         """Activation state of all actuators (muscle activation, exotendon tension fraction)."""
         return self.data.act.copy()
 
     def actuator_tensions(self) -> np.ndarray:
-        """Tension of every actuator [N] (muscle force incl. passive part; exotendon tension)."""
-        return -self.data.actuator_force.copy()
+        """Tension of every actuator [N] (muscle force incl. passive part, then the device's tensions)."""
+        return np.concatenate([-self.data.actuator_force[self.idx.act_muscle], self.dev.tensions()])
 
     def tendon_tensions(self) -> np.ndarray:
         """Tension of every tendon [N]: actuator force plus passive spring/damper force."""
@@ -155,7 +241,8 @@ class Sim:
         return J
 
     def moment_arms(self) -> np.ndarray:
-        """Moment arms of the actuators at the finger joints, shape (n_act, 3) [m], flexion positive."""
+        """Moment arms at the finger joints of the muscles and of the device actuators that pull on a
+        tendon, shape (n_muscles + n_tendon_actuators, 3) [m], flexion positive."""
         J = self.tendon_jacobian()
         ten = np.concatenate([self.idx.ten_muscle, self.idx.ten_exo])
         return -J[np.ix_(ten, self.idx.dof_fin)]
@@ -209,8 +296,8 @@ class Sim:
                     site_bodies.append(m.site_bodyid[m.wrap_objid[w]])
         self._site_bodies = np.array(site_bodies, dtype=int)
         # subtree membership of each body for the child of each finger joint
-        child = [m.jnt_bodyid[m.joint(j).id] for j in JOINTS]
-        member = np.zeros((3, m.nbody), dtype=np.int8)
+        child = [m.jnt_bodyid[m.joint(j).id] for j in self.layout.joints]
+        member = np.zeros((len(child), m.nbody), dtype=np.int8)
         for b in range(m.nbody):
             a = b
             while a > 0:

@@ -7,6 +7,10 @@
 * ``OpenClose`` - seed 001: the hand opens in 2.5 s (the device's job) then closes (the patient's job).
   Seed 001's joint trajectories come from MoCap (its Fig. 7-8, not in the seed text), so we use
   minimum-jerk profiles (Flash & Hogan 1985) between a closed and an open posture [OWN].
+* ``open`` / ``close`` - seed 001's grasp gesture alone (``OpenClose`` with ``gesture`` 'open' or 'close'):
+  a hand closed around a small object (``GRASP_CLOSED_DEG``) opens in 2.5 s (the device drives) or the
+  patient closes it in 2.5 s, each then held 0.5 s (seed 001 sec. 5.2.2). The linkage is synthesised for
+  this gesture (``exo_gym.linkage.synthesis``).
 * ``StepHold``  - a step from the start posture to a target at ``t_step``, held: for overshoot, rise and
   settling time. q' = q'' = 0 except at the jump.
 """
@@ -192,7 +196,24 @@ class StepHold(Task):
         return Reference(q=q, qd=z, qdd=z.copy())
 
 
-TASKS = {"sinusoid": Sinusoid, "open_close": OpenClose, "step_hold": StepHold}
+#: Closed and open hand of seed 001's grasp gesture [deg] (MCP, PIP, DIP) [OWN]: seed 001's device opens a
+#: hand closed around a small object (its Fig. 26), not a fist; with the fist of ``OpenClose`` (60, 80, 50
+#: deg) a rigid linkage hung from the hand back would have to pass through the proximal phalanx to reach
+#: the intermediate one. Open posture as in ``OpenClose``.
+GRASP_CLOSED_DEG = (45.0, 60.0, 40.0)
+GRASP_OPEN_DEG = (0.0, 5.0, 3.0)
+
+
+def _grasp(gesture: str):
+    def make(**kw) -> OpenClose:
+        base = {"closed_deg": GRASP_CLOSED_DEG, "open_deg": GRASP_OPEN_DEG, "open_s": 2.5, "close_s": 2.5, "hold_s": 0.5}
+        return OpenClose(**{**base, **kw, "gesture": gesture, "name": gesture})
+
+    make.__doc__ = f"Seed 001's grasp gesture, {gesture} only (``OpenClose(gesture={gesture!r})`` on the grasp postures)."
+    return make
+
+
+TASKS = {"sinusoid": Sinusoid, "open_close": OpenClose, "step_hold": StepHold, "open": _grasp("open"), "close": _grasp("close")}
 
 
 def make_task(name: str, **kw) -> Task:

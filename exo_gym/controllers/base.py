@@ -2,7 +2,13 @@
 
 A controller is reset with the (unwrapped) environment it will drive and is then asked, once per
 control step, for an action in the env's action space. Model-based controllers read the state through
-``env.sim`` (named accessors) and the reference through ``env.task``; learned controllers use ``obs``.
+``env.sim`` (named accessors, ``env.layout``) and the reference through ``env.current_reference()``;
+learned controllers use ``obs``.
+
+Controllers are chosen by capability, not by device: ``make_controller(name, env)`` takes the env's own
+entry for ``name`` when its device brings one (``env.controller_entries()``, e.g. the linkage's speed PID
+for ``pid``), else the generic controller, which checks in ``reset`` that the env offers what it needs
+(e.g. PID's and CMC's allocations need device actuators with ``tendon_actuation``).
 """
 
 from __future__ import annotations
@@ -24,17 +30,17 @@ class Controller(Protocol):
 
 
 class ZeroController:
-    """Commands zero tension on every device actuator (action -1): the passive device."""
+    """The passive device: whatever the env's device commands when passive (``env.passive_action()``: zero
+    tension on every exotendon; the linkage slackens its cable, then holds the servo)."""
 
     name = "none"
 
     def reset(self, env) -> None:
-        self._n = env.action_space.shape[0]
+        del env
 
     def act(self, obs, env) -> np.ndarray:
-        if hasattr(env, "passive_action"):  # e.g. the linkage: slacken the cable, then hold the servo
-            return env.passive_action()
-        return -np.ones(self._n, dtype=np.float32)
+        del obs
+        return env.passive_action()
 
 
 def _pid(**kw):
@@ -52,9 +58,14 @@ def _cmc(**kw):
 CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
-def make_controller(spec: str, **kw) -> Controller:
+def make_controller(spec: str, env=None, **kw) -> Controller:
     """A controller by name (``pid``, ``cmc``, ``none``) or the path of a trained agent (a model ``.zip`` or
-    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded)."""
+    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded). With ``env``,
+    the env's own entry for the name comes first (its device's controller, e.g. the linkage's ``pid``)."""
+    if env is not None:
+        own = env.unwrapped.controller_entries()
+        if spec in own:
+            return own[spec](**kw)
     if spec in CONTROLLERS:
         return CONTROLLERS[spec](**kw)
     from pathlib import Path
@@ -69,3 +80,15 @@ def make_controller(spec: str, **kw) -> Controller:
     raise ParameterError(
         f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))} or a trained agent (.zip or run folder)"
     )
+
+
+def require_tendon_actuation(name: str, env) -> None:
+    """Refuse an env whose commanded actuators are not all tendons with tension = limit x activation (what
+    an allocation over moment arms needs): in device control, a device without ``tendon_actuation``."""
+    dev = env.device
+    if env.control == "device" and not (dev.tendon_actuation and dev.actuator_names):
+        ok = [c for c, f in CONTROLLERS.items() if c != name] + list(env.controller_entries())
+        raise ParameterError(
+            f"controller={name!r} allocates joint torques to tendon actuators; device={dev.name!r} in control='device' has "
+            f"{'none' if not dev.actuator_names else 'actuators of another kind (' + ', '.join(dev.actuator_names) + ')'}; "
+            f"valid here: {', '.join(sorted(set(ok) - {name}))}" + (" (or control='joint')" if "joint" in dev.controls else ""))

@@ -60,6 +60,7 @@ from time import perf_counter
 import mujoco
 import numpy as np
 
+from exo_gym.controllers.base import require_tendon_actuation
 from exo_gym.static_opt import solve_box_qp
 
 _QUADRATIC = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
@@ -89,10 +90,7 @@ class CMCController:
 
     # ------------------------------------------------------------------ set-up per episode
     def reset(self, env) -> None:
-        if getattr(env, "device_kind", "serial") == "linkage":
-            from exo_gym.errors import ParameterError
-
-            raise ParameterError("controller='cmc' does not apply to the linkage envs (one servo, no exotendon allocation); valid: pid, none")
+        require_tendon_actuation(self.name, env)
         self.env = env
         # the excitation is held for one control period, so that is the look-ahead unless told otherwise
         self.T = float(self._lookahead) if self._lookahead is not None else float(env.control_dt)
@@ -117,7 +115,8 @@ class CMCController:
         self.W[self.dof_fin] = self.w_fin
         self.W[self.dof_exo] = self.w_exo
         self.D = np.concatenate([np.ones(na), np.full(nr, self.w_res)])
-        self.r_lo = np.concatenate([np.full(3, -self.r_max[0]), np.full(nr - 3, -self.r_max[1])])
+        nf = len(self.dof_fin)
+        self.r_lo = np.concatenate([np.full(nf, -self.r_max[0]), np.full(nr - nf, -self.r_max[1])])
         self.r_hi = -self.r_lo
         self._mom = np.zeros((m.nu, nv))
         self._rhs = np.zeros((na + nr, nv))
@@ -143,7 +142,7 @@ class CMCController:
         # actuator force per unit activation (MuJoCo sign: negative = pull)
         gain = m.actuator_gainprm[self.act_ids, 0].copy()
         if not self.device:
-            gain[:4] = -self.env.sim.muscle_gains()
+            gain[self.is_muscle] = -self.env.sim.muscle_gains()
         self._rhs[: self.na] = self._mom[self.act_ids] * gain[:, None]
         # joint limits in contact respond to the actuators too: MuJoCo's soft constraint force in its
         # quadratic regime is -D (J q'' - a_ref), so q'' = (M + J_a' D_a J_a)^-1 (...) on the active set
@@ -198,7 +197,7 @@ class CMCController:
         if not self.device and self.reflex_aware:
             # the env adds the stretch reflex (involuntary) to the muscles' voluntary excitation: ask for
             # what remains (it cannot be negative: a reflex larger than the need stays a disturbance)
-            u[:4] -= env.stretch_reflex()
+            u[self.is_muscle] -= env.stretch_reflex()
         u = np.clip(u, 0.0, self.umax)
         qacc_pred = qacc0 + B @ (x - np.concatenate([a_now, np.zeros(self.nr)]))
         self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred,

@@ -1,16 +1,18 @@
 """PID on the finger joints, with the joint-torque demand allocated to the antagonistic exotendons.
 
-(On the linkage envs of seed 001, ``exo_gym/Linkage*-v0``, ``pid`` runs :class:`exo_gym.linkage.control.LinkagePID`.)
+(A device may bring its own ``pid``: seed 001's linkage does, :class:`exo_gym.linkage.control.LinkagePID`.)
 
     tau = Kp e + Ki int(e) + Kd (q'_ref - q'),        e = q_ref - q        (per joint, N m)
     u   = argmin ||R_exo T_max u - tau||^2 + lam ||u||^2,  0 <= u <= 1      (TFD, TFP, TE excitations)
 
 R_exo are the exotendons' moment arms about the finger joints from MuJoCo at the current state (TFD and
-TFP flex, TE extends), so tensions stay non-negative: flexion demand goes to TFD/TFP, extension to TE.
+TFP flex, TE extends), so tensions stay non-negative: flexion demand goes to TFD/TFP, extension to TE. It
+runs on any device whose actuators are tendons with tension = limit x activation (``tendon_actuation``);
+``env.layout`` names which actuators are the muscles and which the device's.
 lam = 1e-3 (N m)^2 penalises antagonistic co-contraction of TFD against TE, which the three-cable
 device would otherwise use to shape the torque pattern (measured at recovery 0: JRF RMS 20 -> 17 N at the
 MCP, tracking unchanged to 0.01 deg). In joint-control environments the same allocation runs over all
-seven actuators (muscles capped at u_max).
+actuators (muscles capped at u_max; with ``device="none"``, the four muscles alone).
 
 Gains [OWN, checked by ``exo-gym evaluate``]: Kp = 2.0 N m/rad, Ki = 4.0 N m/(rad s), Kd = 0.01 N m s/rad at
 every joint. With the finger's damping b = 0.05 / 0.03 / 0.02 N m s/rad and a 10 ms control period, a
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from exo_gym.controllers.base import require_tendon_actuation
 from exo_gym.static_opt import WarmBoxLsq
 
 
@@ -40,15 +43,11 @@ class PIDController:
         self._lsq = WarmBoxLsq()
 
     def reset(self, env) -> None:
+        require_tendon_actuation(self.name, env)
         self.env = env
-        self._linkage = None
-        if getattr(env, "device_kind", "serial") == "linkage":  # seed 001's device: one servo speed command
-            from exo_gym.linkage.control import LinkagePID
-
-            self._linkage = LinkagePID()
-            self._linkage.reset(env)
-            return
         self._integral[:] = 0.0
+        lay = env.layout
+        self._dev, self._nm = lay.device_slice, lay.n_muscles
         self._dt = env.control_dt
         self._tmax = env.sim.max_force_n
 
@@ -60,15 +59,16 @@ class PIDController:
         return self.kp * e + self.ki * self._integral + self.kd * (ref.qd - sim.joint_velocities())
 
     def act(self, obs, env) -> np.ndarray:
-        if self._linkage is not None:
-            return self._linkage.act(obs, env)
         del obs
         tau = self.torque_demand(env)
         R = env.sim.moment_arms().T  # (3 joints, n_act) [m]
         tmax = self._tmax
         if env.control == "device":
-            u = self._lsq(R[:, 4:] * tmax[4:], tau, np.zeros(3), np.ones(3), lam=self.lam)
+            d = self._dev
+            n = d.stop - d.start
+            u = self._lsq(R[:, d] * tmax[d], tau, np.zeros(n), np.ones(n), lam=self.lam)
         else:  # muscles: tension per unit excitation ~ F0 (isometric, optimal length)
-            hi = np.concatenate([np.full(4, env.u_max), np.ones(3)])
-            u = self._lsq(R * tmax, tau, np.zeros(7), hi, lam=self.lam)
+            n = len(tmax)
+            hi = np.concatenate([np.full(self._nm, env.u_max), np.ones(n - self._nm)])
+            u = self._lsq(R * tmax, tau, np.zeros(n), hi, lam=self.lam)
         return env.action_from_excitations(u)

@@ -6,8 +6,8 @@ Both gestures of the linkage envs (postures 45/60/40 <-> 0/5/3 deg, 2.5 s + 0.5 
 * **open**: the device opens a passive, hypertonic hand (recovery 0, hypertonia 4; seed 001 sec. 3.3);
 * **close**: the patient closes the hand (voluntary, recovery 1) while wearing the device.
 
-Devices: ``serial`` = :class:`exo_gym.env.ExoFingerEnv` (seed 000: exo links, springs k1..k4 'high',
-exotendons TFD/TFP/TE) with the same task; ``linkage`` = :class:`exo_gym.linkage.env.LinkageEnv`; ``bare`` = the
+Devices (one :class:`exo_gym.env.ExoEnv`, tasks ``open`` / ``close``): ``serial`` (seed 000: exo links,
+springs k1..k4 'high', exotendons TFD/TFP/TE); ``linkage`` (seed 001); ``bare`` = ``device="none"``, the
 finger with no device. Controllers: ``pid`` (joint PID + exotendon allocation on the serial device; spool
 PID, opening on the reference / following on closing, on the linkage) and ``none`` (device worn, not
 commanded: zero exotendon tension; linkage cable paid out slack).
@@ -37,8 +37,8 @@ import numpy as np
 from exo_gym.controllers import make_controller
 from exo_gym.errors import ParameterError
 from exo_gym.fileio import out_dir
+from exo_gym.env import ExoEnv
 from exo_gym.linkage import metrics as LM
-from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG
 from exo_gym.rollout import rollout
 
 GESTURES = {
@@ -50,19 +50,8 @@ COLUMNS = ("device", "gesture", "controller", "rmse_deg", "max_error_deg", "trac
            "transparency_mean_mm", "transparency_max_mm", "unstable")
 
 
-def _serial_env(gesture: str, subject: str, finger: str):
-    from exo_gym.env import ExoFingerEnv
-
-    g = GESTURES[gesture]
-    return ExoFingerEnv(task="open_close", control="device", subject=subject, finger=finger, patient=g["patient"],
-                        recovery=g["recovery"], hypertonia=g["hypertonia"],
-                        task_kwargs={"gesture": gesture, "closed_deg": LINKAGE_CLOSED_DEG, "open_deg": LINKAGE_OPEN_DEG, "hold_s": 0.5})
-
-
-def _linkage_env(gesture: str, subject: str, finger: str, device: bool):
-    from exo_gym.linkage.env import LinkageEnv
-
-    return LinkageEnv(gesture=gesture, device=device, subject=subject, finger=finger, **GESTURES[gesture])
+def _env(device: str, gesture: str, subject: str, finger: str) -> ExoEnv:
+    return ExoEnv(task=gesture, control="device", device=device, subject=subject, finger=finger, **GESTURES[gesture])
 
 
 def _run_serial(env, ctrl, seed):
@@ -70,12 +59,18 @@ def _run_serial(env, ctrl, seed):
     straps = [sim.model.tendon(n).id for n in ("k2", "k3", "k4")]
     F: list[float] = []
     ro = rollout(env, ctrl, seed=seed, on_step=lambda s: F.append(float(np.max(s.tendon_tensions()[straps]))))
-    return ro, np.array(F), ro.tension[:, 4:], np.asarray(env.max_tension_n, dtype=float)  # per exotendon
+    return ro, np.array(F), ro.tension[:, env.layout.device_slice], np.asarray(env.max_tension_n, dtype=float)  # per exotendon
 
 
 def _run_linkage(env, ctrl, seed):
-    ro, rec = LM.run_episode(env, ctrl, seed=seed)
-    return ro, rec.interaction_n.max(axis=1) if rec.interaction_n.size else np.zeros(0), rec.cable_tension_n, float(env.servo.max_tension_n)
+    ro = rollout(env, ctrl, seed=seed)
+    rec = LM.device_record(ro)
+    return ro, rec.interaction_n.max(axis=1) if rec.interaction_n.size else np.zeros(0), rec.cable_tension_n, float(env.device.servo.max_tension_n)
+
+
+def _run_bare(env, seed):
+    ro = rollout(env, make_controller("none", env), seed=seed)
+    return ro, np.zeros(ro.n), np.zeros(ro.n), 1.0  # no device: no interaction, no effort
 
 
 def _row(device, gesture, cname, ro, F, ten, limit, q_bare, fp) -> dict:
@@ -112,14 +107,16 @@ def compare_devices(subject: str = "TH1", finger: str = "index", seed: int = 0, 
             raise ParameterError(f"controller={c!r} is not compared; valid values are 'pid', 'none'")
     rows = []
     for g in gestures:
-        bare = _linkage_env(g, subject, finger, device=False)
-        ro_b, F_b, ten_b, lim_b = _run_linkage(bare, make_controller("none"), seed)
+        bare = _env("none", g, subject, finger)
+        ro_b, F_b, ten_b, lim_b = _run_bare(bare, seed)
         fp = bare.sim.built.params.finger
         rows.append(_row("bare", g, "-", ro_b, F_b, ten_b, lim_b, ro_b.q, fp))
         for c in controllers:
-            ro, F, ten, lim = _run_serial(_serial_env(g, subject, finger), make_controller(c), seed)
+            env = _env("serial", g, subject, finger)
+            ro, F, ten, lim = _run_serial(env, make_controller(c, env), seed)
             rows.append(_row("serial", g, c, ro, F, ten, lim, ro_b.q, fp))
-            ro, F, ten, lim = _run_linkage(_linkage_env(g, subject, finger, device=True), make_controller(c), seed)
+            env = _env("linkage", g, subject, finger)
+            ro, F, ten, lim = _run_linkage(env, make_controller(c, env), seed)
             rows.append(_row("linkage", g, c, ro, F, ten, lim, ro_b.q, fp))
     if out is not None:
         outp = out_dir(out)

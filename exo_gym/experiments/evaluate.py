@@ -1,7 +1,9 @@
 """``exo-gym evaluate``: controllers x recovery levels under one protocol -> metrics.csv, actuators.csv.
 
 Each (controller, recovery) cell runs ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``); the
-rows are the means over episodes. Rows are appended and flushed as each cell finishes, so an interrupted
+rows are the means over episodes. A device that declares its own metrics (``metrics_file``, e.g. the
+linkage's ``linkage.csv``) gets them per cell too, from each episode and the same episode on the bare hand
+(``device="none"``, controller ``none``). Rows are appended and flushed as each cell finishes, so an interrupted
 run keeps every finished cell.
 """
 
@@ -13,13 +15,14 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 
 from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
+from exo_gym.controllers.base import ZeroController
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.model.params import ACTUATORS, JOINTS
+from exo_gym.registry import check_env_id, make_env
 from exo_gym.rollout import Rollout, rollout
 
 METRIC_COLUMNS = (
@@ -44,12 +47,13 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
         "steady_state_error_deg": M.steady_state_error_deg(ro.t, ro.q, ro.q_ref, window_s=0.5),
         "jrf_peak_n": M.force_peak_n(ro.jrf),
         "jrf_rms_n": M.force_rms_n(ro.jrf),
-        "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))),
+        # one device link per finger joint (serial: the exo links; linkage: hinges A, C, E); nan without links
+        "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))) if ro.q_exo.shape[1] == 3 else np.full(3, np.nan),
     }
-    res = ro.reserve if ro.reserve is not None else np.zeros((ro.n, 6))
+    res = ro.reserve if ro.reserve is not None else np.zeros((ro.n, 3))
     out["reserve_rms_nm"] = np.sqrt(np.mean(res[:, :3] ** 2, axis=0))
     out["reserve_peak_nm"] = np.abs(res[:, :3]).max(axis=0)
-    out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, 3:] ** 2, axis=0))
+    out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, 3:] ** 2, axis=0)) if res.shape[1] == 6 else np.full(3, np.nan)
     if ro.is_step:
         out.update(step_response_metrics(ro))
     else:
@@ -91,7 +95,9 @@ class EvalResult:
     metrics: list[dict]
     actuators: list[dict]
     rollouts: dict[tuple[str, float], Rollout]
-    device: list[dict] = field(default_factory=list)  # linkage envs: device metrics per (controller, recovery)
+    device: list[dict] = field(default_factory=list)  # the device's own metrics per (controller, recovery), if any
+    device_file: str | None = None  # where they were written (e.g. linkage.csv)
+    device_text: str = ""  # the device's own summary of them (its ``format_metrics``)
 
 
 def csv_row(row: dict) -> dict:
@@ -139,26 +145,25 @@ def evaluate(
         raise ParameterError("env_kwargs must not set the recovery: it is the evaluation's own axis (recoveries)")
     import exo_gym  # noqa: F401  (registers the envs)
 
-    if env_id not in gym.registry or not env_id.startswith("exo_gym/"):
-        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
-        raise ParameterError(f"env={env_id!r} is unknown; valid values are {', '.join(map(repr, valid))}")
-    ctrls = [make_controller(c) for c in controllers]  # validate all names before running anything
-    try:
-        probe = gym.make(env_id, recovery=recoveries[0], **(env_kwargs or {}))  # ... and the env kwargs
-    except TypeError as e:  # a keyword this env does not take (e.g. --stiffness on a linkage env)
-        raise ParameterError(f"env={env_id!r} does not accept these arguments: {e}; valid: see `exo-gym envs`") from None
-    linkage = getattr(probe.unwrapped, "device_kind", "") == "linkage" and probe.unwrapped.has_device
+    check_env_id(env_id)
+    kw = dict(env_kwargs or {})
+    probe = make_env(env_id, recovery=recoveries[0], **kw)  # validates the env kwargs ...
+    ctrls = [make_controller(c, probe) for c in controllers]  # ... and every controller before anything runs
+    for c in ctrls:
+        c.reset(probe.unwrapped)  # a controller that cannot drive this env says so now
+    dev = probe.unwrapped.device
     probe.close()
+    dev_file = dev.metrics_file
+    # the same episode on the bare hand, for device metrics that compare against it
+    bare_kw = {k: v for k, v in kw.items() if k not in dev.options} | {"device": "none"}
     writers = None
     if out is not None:
         outp = Path(out)
         try:
             outp.mkdir(parents=True, exist_ok=True)
             writers = (_CsvAppender(outp / "metrics.csv", METRIC_COLUMNS), _CsvAppender(outp / "actuators.csv", ACTUATOR_COLUMNS))
-            if linkage:
-                from exo_gym.linkage.metrics import DEVICE_COLUMNS
-
-                writers += (_CsvAppender(outp / "linkage.csv", DEVICE_COLUMNS),)
+            if dev_file:
+                writers += (_CsvAppender(outp / dev_file, dev.metric_columns),)
         except OSError as e:
             raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
     cells = [(c, r) for c in ctrls for r in recoveries]
@@ -167,20 +172,17 @@ def evaluate(
         from tqdm import tqdm
 
         bar = tqdm(total=len(cells) * episodes, desc="evaluate", unit="ep", file=sys.stderr, leave=False)
-    res = EvalResult([], [], {})
+    res = EvalResult([], [], {}, device_file=dev_file)
     try:
         for ctrl, r in cells:
-            env = gym.make(env_id, recovery=r, **(env_kwargs or {}))
+            env = make_env(env_id, recovery=r, **kw)
             jm, am, dm, unstable = [], [], [], 0
-            bare = gym.make(env_id, recovery=r, **{**(env_kwargs or {}), "device": False}) if linkage else None
+            bare = make_env(env_id, recovery=r, **bare_kw) if dev_file else None
             for ep in range(episodes):
-                if linkage:
-                    from exo_gym.linkage.metrics import episode_metrics
-
-                    ro, dmet = episode_metrics(env, ctrl, seed + ep, bare)
-                    dm.append(dmet)
-                else:
-                    ro = rollout(env, ctrl, seed=seed + ep)
+                ro = rollout(env, ctrl, seed=seed + ep)
+                if dev_file:
+                    ro0 = rollout(bare, ZeroController(), seed=seed + ep)
+                    dm.append(env.unwrapped.device.episode_metrics(env.unwrapped, ro, ro0))
                 jm.append(joint_metrics(ro))
                 am.append(actuator_metrics(ro))
                 unstable += int(ro.unstable)
@@ -196,7 +198,7 @@ def evaluate(
                     row[key] = float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
                 rows.append(row)
             arows = []
-            for a, name in enumerate(ro.actuators):  # the env's actuators (serial exo: ACTUATORS; linkage: muscles + servo)
+            for a, name in enumerate(ro.actuators):  # the env's actuators: muscles, then the device's
                 row = {"controller": ctrl.name, "recovery": r, "actuator": name, "episodes": episodes}
                 for key in am[0]:
                     vals = [m[key][a] for m in am if np.isfinite(m[key][a])]
@@ -214,6 +216,8 @@ def evaluate(
                 writers[1].write(arows)
                 if drows:
                     writers[2].write(drows)
+        if res.device:
+            res.device_text = dev.format_metrics(res.device)
     finally:
         if bar is not None:
             bar.close()

@@ -89,13 +89,14 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
 
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
+    from exo_gym.registry import make_env
 
     for c in cfg["controllers"]:
         make_controller(c)
     for vname, vkw in cfg["variants"].items():
         try:
-            gym.make(cfg["env"], recovery=float(cfg["recoveries"][0]), **{**cfg["env_kwargs"], **vkw}).close()
-        except TypeError as e:
+            make_env(cfg["env"], recovery=float(cfg["recoveries"][0]), **{**cfg["env_kwargs"], **vkw}).close()
+        except ParameterError as e:
             raise ParameterError(f"config={str(path)!r}, variant {vname!r}: {e}") from None
         except gym.error.Error as e:
             raise ParameterError(f"config={str(path)!r}: env={cfg['env']!r}: {e}") from None

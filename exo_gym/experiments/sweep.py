@@ -100,23 +100,23 @@ def cells(cfg: dict) -> list[dict]:
 def run_cell(env_id: str, env_kwargs: dict, params: dict) -> list[dict]:
     """One episode of one cell -> its per-joint metric rows (runs in a worker)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import gymnasium as gym
-
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import joint_metrics
+    from exo_gym.registry import make_env
     from exo_gym.model.params import JOINTS
     from exo_gym.rollout import rollout
 
     kw = dict(env_kwargs)
     grid_kw = {k: v for k, v in params.items() if k not in ("controller", "recovery", "seed", "cell")}
     kw.update({k: (tuple(v) if isinstance(v, list) else v) for k, v in grid_kw.items()})
-    env = gym.make(env_id, recovery=params["recovery"], **kw)
-    ctrl = make_controller(params["controller"])
+    env = make_env(env_id, recovery=params["recovery"], **kw)
+    ctrl = make_controller(params["controller"], env)
     ro = rollout(env, ctrl, seed=params["seed"])
     m = joint_metrics(ro)
     mean_tension = ro.tension.clip(min=0).mean(axis=0)
-    forces = {"muscle_force_n": float(mean_tension[:4].sum()), "exotendon_force_n": float(mean_tension[4:].sum())}
+    lay = env.unwrapped.layout
+    forces = {"muscle_force_n": float(mean_tension[lay.muscle_slice].sum()), "exotendon_force_n": float(mean_tension[lay.device_slice].sum())}
     rows = []
     for j, joint in enumerate(JOINTS):
         row = {**params, "controller": ctrl.name, "joint": joint, "episodes": 1, "unstable": int(ro.unstable), **forces}
@@ -158,22 +158,18 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
     cfg = load_sweep(config)
     if backend not in ("pool", "ray"):
         raise ParameterError(f"backend={backend!r} is unknown; valid values are 'pool', 'ray'")
-    import gymnasium as gym
-
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
+    from exo_gym.registry import make_env
 
     for c in cfg["controllers"]:
         make_controller(c)
-    if cfg["env"] not in gym.registry:
-        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
-        raise ParameterError(f"config={str(config)!r}: env={cfg['env']!r} is unknown; valid values are {', '.join(map(repr, valid))}")
-    for vals in itertools.product(*cfg["grid"].values()):  # every grid point builds before anything runs
-        kw = {**cfg["env_kwargs"], **{k: (tuple(v) if isinstance(v, list) else v) for k, v in zip(cfg["grid"], vals)}}
-        try:
-            gym.make(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
-        except TypeError as e:
-            raise ParameterError(f"config={str(config)!r}: {e}") from None
+    try:
+        for vals in itertools.product(*cfg["grid"].values()):  # every grid point builds before anything runs
+            kw = {**cfg["env_kwargs"], **{k: (tuple(v) if isinstance(v, list) else v) for k, v in zip(cfg["grid"], vals)}}
+            make_env(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
+    except ParameterError as e:
+        raise ParameterError(f"config={str(config)!r}: {e}") from None
     outp = out_dir(out or Path("runs") / "sweeps" / cfg["name"])
     (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
     res_path = outp / "results.csv"

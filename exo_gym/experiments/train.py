@@ -183,12 +183,9 @@ def train(
         if (run / "config.yaml").exists():
             raise ParameterError(f"out={str(run)!r} already holds a run; use --resume {run} or another --out")
     import exo_gym  # noqa: F401
-    import gymnasium as gym
+    from exo_gym.registry import make_env
 
-    if cfg["env"] not in gym.registry:
-        valid = [k for k in gym.registry if k.startswith("exo_gym/")]
-        raise ParameterError(f"env={cfg['env']!r} is unknown; valid values are {', '.join(map(repr, valid))}")
-    gym.make(cfg["env"], **cfg["env_kwargs"]).close()  # validate env kwargs before anything is written
+    make_env(cfg["env"], **cfg["env_kwargs"]).close()  # validate the id and env kwargs before anything is written
 
     algo_cls = _algo_class(cfg["algo"])
     ne = cfg["n_envs"]

@@ -220,7 +220,7 @@ def _bar(body, name, a, b, mass, rgba) -> None:
 
 
 class LinkageDevice:
-    """The :func:`exo_gym.model.build.build_model` device hook for the linkage (or the chain alone)."""
+    """The device-build protocol of :func:`exo_gym.model.build.build_model` for the linkage (or the chain alone)."""
 
     actuator_names = ("servo",)
 
@@ -241,7 +241,8 @@ class LinkageDevice:
         self.L_open = float(lk.cable_length(a[0])[0])
 
     # -------------------------------------------------------------------------------- bodies
-    def add_bodies(self, spec: mujoco.MjSpec, bodies) -> None:
+    def add_bodies(self, spec: mujoco.MjSpec, bodies, hand=None) -> None:
+        del hand
         lp, lk, R = self.lp, self.lp.linkage, self.R
         hand = bodies[0]
         mount = np.asarray(lk.mount_m)
@@ -358,8 +359,11 @@ class LinkageDevice:
                 t.width = 0.0006
                 t.rgba = [0.9, 0.2, 0.9, 1]
 
-    def add_actuators(self, spec: mujoco.MjSpec, m1) -> None:
-        del m1
+    def finalize(self, spec: mujoco.MjSpec, m1, hand=None) -> None:
+        """Nothing to measure on the first compile (the cable's length is closed-form)."""
+
+    def add_actuators(self, spec: mujoco.MjSpec, m1, hand=None) -> None:
+        del m1, hand
         sv = self.lp.servo
         a = spec.add_actuator(name="servo", target="servo", trntype=mujoco.mjtTrn.mjTRN_JOINT)
         a.gaintype = mujoco.mjtGain.mjGAIN_FIXED
@@ -404,7 +408,7 @@ def build_linkage_model(lp: LinkageParams, finger: FingerParams | None = None, t
     offsets (``exo_gym.model.paths.PathOffsets``) of the finger."""
     if finger is not None:
         dev = LinkageDevice(lp, finger)
-        bm = build_model(ModelParams(finger=finger, exo=None, timestep=timestep, gravity=gravity, paths=paths), device=dev)
+        bm = build_model(ModelParams(finger=finger, timestep=timestep, gravity=gravity, paths=paths), device=dev)
         return LinkageBuilt(built=bm, model=bm.model, device=dev, params=lp)
     dev = LinkageDevice(lp, None)
     spec = mujoco.MjSpec()

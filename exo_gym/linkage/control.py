@@ -1,22 +1,23 @@
-"""PID for the linkage device: the servo's speed command from the gesture (what ``pid`` runs on the
-linkage envs).
+"""PID for the linkage device: the servo's speed command from the gesture (the linkage device's own ``pid``
+entry, :meth:`exo_gym.devices.linkage.Linkage.controllers`).
 
 The servo knows its shaft angle (a hobby servo's potentiometer), i.e. the wound-in cable length x. With
 the cable taut, x = L(alpha_2,closed) - L(alpha_2) (:mod:`exo_gym.linkage.mechanism`), so a reference
 alpha_2(t) is a reference x*(t):
 
-* opening (``gesture="open"``, the device drives): x* = L_c - L(alpha_2,ref(t)),
+* tracking (every task but the closing gesture; e.g. ``task="open"``, the device drives): x* = L_c - L(alpha_2,ref(t)),
   omega* = (x*' + kp (x* - x) + ki int (x* - x)) / r, with the feed-forward x*' = -dL/dalpha_2 alpha_2,ref';
-* closing (``gesture="close"``, the patient drives, the device follows): x* = L_c - L(alpha_2) - slack, from
+* following (``task="close"``, the patient drives, the device follows): x* = L_c - L(alpha_2) - slack, from
   the measured alpha_2 (an encoder at pivot A [OWN]) and the feed-forward from the measured alpha_2', so the
   cable pays out ahead of the finger by ``slack`` and never pulls it back.
 
 alpha_2,ref(t) is the synthesised design's alpha_2 for the reference posture (linear in the gesture's
 progress, :func:`exo_gym.linkage.synthesis.desired_from_gesture`). The command is normalised by the no-load
-speed and saturates at +/-1; the servo's own speed loop (``LinkageEnv``) then respects its torque limits.
+speed and saturates at +/-1; the servo's own speed loop (the device's ``advance``) then respects its torque
+limits.
 
 Gains [OWN]: kp = 20 1/s (1 mm of cable error -> 20 mm/s, a quarter of the 77 mm/s the servo reaches),
-ki = 40 1/s^2, integral clamped to +/-2 mm s; slack 3 mm. Without a device (``device=False``) it commands 0.
+ki = 40 1/s^2, integral clamped to +/-2 mm s; slack 3 mm.
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ class LinkagePID:
 
     def spool_target(self, env) -> tuple[float, float]:
         """(x*, x*') [m, m/s] of the spool for the current step."""
-        lk = env.linkage
-        Lc = env.sim.device.L_closed
-        if env.gesture == "open":
-            a, ad = env.alpha2_reference(env._steps + 1)  # where the finger should be at the end of this step
+        dev = env.device
+        lk = dev.linkage
+        Lc = dev.geo.L_closed
+        if not dev.is_closing(env):
+            a, ad = dev.alpha2_reference(env, env._steps + 1)  # where the finger should be at the end of this step
             slack = 0.0
         else:
             a, ad = env.sim.exo_angles()[0], env.sim.exo_velocities()[0]
@@ -51,11 +53,9 @@ class LinkagePID:
 
     def act(self, obs, env) -> np.ndarray:
         del obs
-        if not env.has_device:
-            return np.zeros(1, dtype=np.float32)
         x_ref, v_ref = self.spool_target(env)
-        e = x_ref - env.sim.spool_position()
+        e = x_ref - env.sim.dev.spool_position()
         self._int = float(np.clip(self._int + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12)))
         v = v_ref + self.kp * e + self.ki * self._int
-        sv = env.servo
+        sv = env.device.servo
         return np.array([np.clip(v / sv.max_wire_speed_m_s, -1.0, 1.0)], dtype=np.float32)

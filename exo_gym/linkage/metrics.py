@@ -3,7 +3,7 @@ and transparency (seed 001 sec. 5.3: how much the device changes the natural pha
 
 Transparency = the Euclidean deviation [mm] of the dorsal skin points at the middle of the intermediate and
 distal phalanges (the points the mechanism is synthesised for and the seed's phalanx markers) between a
-rollout with the device and the same gesture, patient and seed without it (``device=False``): mean and max
+rollout with the device and the same gesture, patient and seed without it (``device="none"``): mean and max
 over time. Seed 001 measures 5-8 mm on its prototypes (TH2 max ~5 mm, TH1 max 8 mm).
 """
 
@@ -11,11 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import gymnasium as gym
 import numpy as np
 
 from exo_gym.linkage.kinematics import phalanx_points
-from exo_gym.rollout import Rollout, rollout
+from exo_gym.rollout import Rollout
 
 
 @dataclass
@@ -32,18 +31,13 @@ class DeviceRecord:
         return cls(np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
-def run_episode(env: gym.Env, controller, seed: int = 0) -> tuple[Rollout, DeviceRecord]:
-    """``rollout`` plus the linkage's device signals."""
-    rec: dict[str, list] = {"F": [], "T": [], "tau": [], "w": []}
-
-    def on_step(sim):
-        rec["F"].append(np.linalg.norm(sim.interaction_forces(), axis=1))
-        rec["T"].append(sim.cable_tension())
-        rec["tau"].append(sim.servo_torque())
-        rec["w"].append(sim.servo_speed())
-
-    ro = rollout(env, controller, seed=seed, on_step=on_step)
-    return ro, DeviceRecord(np.array(rec["F"]).reshape(-1, 2), np.array(rec["T"]), np.array(rec["tau"]), np.array(rec["w"]))
+def device_record(ro: Rollout) -> DeviceRecord:
+    """The linkage's signals of a rollout (``ro.signals``, recorded from the env's ``info`` every step)."""
+    s = ro.signals
+    if "cable_tension_n" not in s:
+        raise ValueError("device_record: the rollout holds no linkage signals (was it run with device='linkage'?)")
+    F = np.column_stack([s["interaction_mid_n"], s["interaction_dist_n"]]).reshape(-1, 2)
+    return DeviceRecord(F, s["cable_tension_n"], s["servo_torque_nm"], s["servo_speed_rad_s"])
 
 
 def dorsal_points(q: np.ndarray, lengths, radii) -> tuple[np.ndarray, np.ndarray]:
@@ -83,20 +77,15 @@ DEVICE_COLUMNS = (
 )
 
 
-def episode_metrics(env: gym.Env, controller, seed: int, bare_env: gym.Env) -> tuple[Rollout, dict[str, float]]:
-    """One episode with the device and the same episode on the bare finger (``bare_env``, controller
-    irrelevant): the device summary, the dorsal points' deviation from the reference (track) and from the
-    bare finger (transparency)."""
-    from exo_gym.controllers.base import ZeroController
-
-    ro, rec = run_episode(env, controller, seed=seed)
-    ro0 = rollout(bare_env, ZeroController(), seed=seed)
-    fp = env.unwrapped.sim.built.params.finger
-    out = device_summary(rec, env.unwrapped.servo)
-    tr = transparency_mm(ro.q, ro.q_ref, fp.lengths, fp.radii)
-    tb = gesture_transparency_mm(env.unwrapped.gesture, ro.q, ro0.q, fp.lengths, fp.radii)
+def episode_summary(ro: Rollout, ro_bare: Rollout, finger, servo, gesture: str) -> dict[str, float]:
+    """One episode with the device (``ro``) and the same episode on the bare finger (``ro_bare``): the device
+    summary, the dorsal points' deviation from the reference (track) and from the bare finger
+    (transparency, see ``gesture_transparency_mm``). ``finger``: the FingerParams; ``servo``: the ServoParams."""
+    out = device_summary(device_record(ro), servo)
+    tr = transparency_mm(ro.q, ro.q_ref, finger.lengths, finger.radii)
+    tb = gesture_transparency_mm(gesture, ro.q, ro_bare.q, finger.lengths, finger.radii)
     out.update(track_mean_mm=tr["mean_mm"], track_max_mm=tr["max_mm"], transparency_mean_mm=tb["mean_mm"], transparency_max_mm=tb["max_mm"])
-    return ro, out
+    return out
 
 
 def device_summary(rec: DeviceRecord, servo) -> dict[str, float]:
@@ -113,3 +102,15 @@ def device_summary(rec: DeviceRecord, servo) -> dict[str, float]:
         "servo_speed_peak_rad_s": float(np.abs(rec.servo_speed_rad_s).max(initial=0.0)),
         "servo_speed_limit_rad_s": servo.no_load_speed_rad_s,
     }
+
+
+def format_device_rows(rows: list[dict]) -> str:
+    """The evaluate table of these metrics (means over episodes), one line per (controller, recovery)."""
+    lines = ["linkage device (means over episodes): interaction peak N (mid / dist), cable peak N / limit, servo torque peak N m / limit, "
+             "speed peak rad/s / limit, dorsal points vs reference mm (mean / max), vs bare finger mm (mean / max)"]
+    for d in rows:
+        lines.append(f"  {d['controller']:<10} {d['recovery']:5.2f}  {d['interaction_mid_peak_n']:5.1f} / {d['interaction_dist_peak_n']:5.1f}  "
+                     f"{d['cable_tension_peak_n']:5.1f} / {d['cable_tension_limit_n']:.1f}  {d['servo_torque_peak_nm']:.3f} / {d['servo_torque_limit_nm']:.3f}  "
+                     f"{d['servo_speed_peak_rad_s']:.2f} / {d['servo_speed_limit_rad_s']:.2f}  {d['track_mean_mm']:.1f} / {d['track_max_mm']:.1f}  "
+                     f"{d['transparency_mean_mm']:.1f} / {d['transparency_max_mm']:.1f}")
+    return "\n".join(lines)

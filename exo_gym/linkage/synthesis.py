@@ -41,6 +41,7 @@ import numpy as np
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.fileio import out_dir
 from exo_gym.linkage.mechanism import R_NAMES, Linkage, check_R, solve_raw
+from exo_gym.tasks import GRASP_CLOSED_DEG, GRASP_OPEN_DEG
 
 #: R -> design units: lengths in mm, (a, b) unitless, c in mm.
 R_SCALE = np.array([1e-3] * 10 + [1.0, 1.0, 1e-3, 1.0, 1.0, 1e-3])
@@ -101,12 +102,10 @@ class Desired:
         return np.column_stack([self.inter, self.dist])
 
 
-#: Closed and open hand of the linkage's gesture [deg] (MCP, PIP, DIP) [OWN]: seed 001's device opens a
-#: hand closed around a small object (its Fig. 26), not a fist; with the fist of ``tasks.OpenClose``
-#: (60, 80, 50 deg) a rigid linkage hung from the hand back would have to pass through the proximal
-#: phalanx to reach the intermediate one. Open posture as in ``tasks.OpenClose``.
-LINKAGE_CLOSED_DEG = (45.0, 60.0, 40.0)
-LINKAGE_OPEN_DEG = (0.0, 5.0, 3.0)
+#: Closed and open hand of the linkage's gesture [deg] (MCP, PIP, DIP): seed 001's grasp gesture
+#: (``exo_gym.tasks.GRASP_CLOSED_DEG``, where the choice is explained).
+LINKAGE_CLOSED_DEG = GRASP_CLOSED_DEG
+LINKAGE_OPEN_DEG = GRASP_OPEN_DEG
 
 
 def desired_from_gesture(subject: str = "TH1", finger: str = "index", gesture: str = "open", n: int = 41,

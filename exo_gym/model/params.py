@@ -282,12 +282,13 @@ class ExoParams:
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Everything the model builder needs."""
+    """Everything the parametric hand (:class:`exo_gym.model.hands.parametric.ParametricHand`) needs: the
+    finger, its muscles and the simulation options. A device brings its own parameters (``ExoParams`` for
+    seed 000's serial device)."""
 
     finger: FingerParams = field(default_factory=FingerParams)
     muscles: tuple[MuscleParams, ...] = field(default_factory=default_muscles)
     muscle_dynamics: MuscleDynamics = field(default_factory=MuscleDynamics)
-    exo: ExoParams | None = field(default_factory=ExoParams)
     #: physics time step [s] [OWN]: 1 kHz keeps the stiff joint limits and strap modes resolved (measured:
     #: the step task blows up at 2 ms), so 1 ms is also the largest step accepted.
     timestep: float = 0.001
@@ -302,17 +303,3 @@ class ModelParams:
         check_range("timestep", self.timestep, 1e-5, 0.001)
         if self.paths is not None and not isinstance(self.paths, PathOffsets):
             raise ParameterError(f"paths={self.paths!r} must be a PathOffsets or None")
-
-    @classmethod
-    def make(
-        cls,
-        subject: str = "TH1",
-        finger: str = "index",
-        stiffness: str | tuple[float, ...] = "high",
-        device: bool = True,
-        **kw: object,
-    ) -> "ModelParams":
-        """Convenience constructor from the env-level kwargs."""
-        fp = FingerParams(subject=subject, finger=finger)
-        exo = ExoParams(stiffness=resolve_stiffness(stiffness)) if device else None
-        return cls(finger=fp, exo=exo, **kw)  # type: ignore[arg-type]

@@ -1,0 +1,186 @@
+"""The device protocol: what a device brings to a hand, and what it declares to every layer above.
+
+A device is a capability set, not a name. Nothing above ``sim`` asks which device it has; it asks the
+device (``env.device``) or the plant's :class:`~exo_gym.sim.Layout`. A device:
+
+* **builds**: ``add_bodies(spec, bodies, hand)``, ``finalize(spec, m1, hand)``, ``add_actuators(spec, m1,
+  hand)``, ``actuator_names``, ``link_joints``; ``bind(sim)`` returns its named accessors on a
+  :class:`~exo_gym.sim.Sim` (a :class:`~exo_gym.sim.DeviceState`); ``build_key()`` identifies the
+  compiled model (the environments cache one compile per key);
+* **declares**: ``options`` (its keyword arguments and defaults; the env accepts exactly these beside the
+  common ones), ``controls`` (the control modes it supports), ``state_blocks`` and ``actuator_blocks`` (its
+  observation blocks), ``reward_terms`` and ``signals`` (extra reward terms and per-step signals the env
+  puts in ``info``; the rollout records them), ``tendon_actuation`` (its actuators are tendons whose
+  tension is limit x activation: what PID's and CMC's allocations need), ``controllers`` (its own entries
+  for controller names, e.g. the linkage's speed PID for ``pid``), ``metrics_file``/``metric_columns``
+  and ``episode_metrics`` (its own per-episode metrics, from rollouts);
+* **runs**: ``attach(env)`` once the env has its Sim; per step ``apply(env, values)`` (device control:
+  write its actuator controls from the action values, return the excitations the effort term counts),
+  ``advance(env, n)`` (the physics steps: plain ``mj_step`` unless the device runs its own inner loop),
+  ``observe(env, s)`` (its observation values: ``s`` is ``qpos + qvel`` as a list), ``effort(env, used)``,
+  ``extra(env)`` (its reward terms and signals); ``reset(env)`` and ``restart(env)`` (after the state was
+  reset because the simulation blew up); ``passive_action(env)`` (what a worn but passive device commands:
+  controller ``none``).
+
+Adding a device is a subclass in one module and one line of registration (``register_device``); see the
+README's "Extending" section and ``tests/test_devices.py`` for a passive spring glove built only this way.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import mujoco
+import numpy as np
+
+from exo_gym.errors import ParameterError
+from exo_gym.sim import DeviceState, ObsBlock
+
+
+class Device:
+    """Base class: a device with no bodies, no actuators and nothing to observe (``none``)."""
+
+    name: ClassVar[str] = "none"
+    description: ClassVar[str] = "no device: the bare hand"
+    #: keyword arguments of this device and their defaults
+    options: ClassVar[dict[str, object]] = {}
+    #: control modes: "device" (the action drives the device, the patient the muscles), "joint" (the
+    #: action drives every actuator)
+    controls: ClassVar[tuple[str, ...]] = ("device", "joint")
+    actuator_names: tuple[str, ...] = ()
+    link_joints: tuple[str, ...] = ()
+    state_blocks: tuple[ObsBlock, ...] = ()
+    actuator_blocks: tuple[ObsBlock, ...] = ()
+    reward_terms: tuple[str, ...] = ()
+    signals: tuple[str, ...] = ()
+    tendon_actuation: ClassVar[bool] = False
+    metrics_file: ClassVar[str | None] = None
+    metric_columns: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, **options):
+        unknown = sorted(set(options) - set(self.options))
+        if unknown:
+            valid = ", ".join(self.options) or "none"
+            raise ParameterError(f"{unknown[0]}={options[unknown[0]]!r} does not apply to device={self.name!r}; "
+                                 f"its options are: {valid}")
+        self.values = {**self.options, **options}
+
+    # ------------------------------------------------------------------ build protocol
+    def build_key(self) -> tuple:
+        return (type(self).__qualname__,)
+
+    def add_bodies(self, spec: mujoco.MjSpec, bodies, hand) -> None:
+        pass
+
+    def finalize(self, spec: mujoco.MjSpec, m1: mujoco.MjModel, hand) -> None:
+        pass
+
+    def add_actuators(self, spec: mujoco.MjSpec, m1: mujoco.MjModel, hand) -> None:
+        pass
+
+    def bind(self, sim) -> DeviceState:
+        return DeviceState(sim)
+
+    # ------------------------------------------------------------------ declarations
+    def action_size(self) -> int:
+        """Action values in device control (at least 1: Gymnasium and SB3 have no empty Box; a device with
+        nothing to drive takes one value and ignores it)."""
+        return max(len(self.actuator_names), 1)
+
+    def controllers(self) -> dict:
+        """This device's own controllers by name (they take precedence over the generic ones)."""
+        return {}
+
+    def check_task(self, task) -> None:
+        """Refuse a task this device cannot do (ParameterError)."""
+
+    # ------------------------------------------------------------------ runtime
+    def attach(self, env) -> None:
+        pass
+
+    def apply(self, env, values: list[float]) -> list[float]:
+        return []
+
+    def advance(self, env, n: int) -> None:
+        mujoco.mj_step(env.sim.model, env.sim.data, nstep=n)
+
+    def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
+        return [], []
+
+    def effort(self, env, used: list[float]) -> float:
+        """Mean squared excitation of the commanded device actuators (0 with none)."""
+        return sum(x * x for x in used) / len(used) if used else 0.0
+
+    def extra(self, env) -> tuple[dict[str, float], dict[str, float]]:
+        """(reward terms, signals) of this step beyond the env's own."""
+        return {}, {}
+
+    def reset(self, env) -> None:
+        pass
+
+    def restart(self, env) -> None:
+        pass
+
+    def passive_action(self, env) -> np.ndarray:
+        """Device control: every device actuator at zero excitation (action -1)."""
+        return -np.ones(env.action_space.shape, dtype=np.float32)
+
+    def episode_metrics(self, env, ro, bare_ro) -> dict[str, float]:  # pragma: no cover - devices with metrics_file
+        raise NotImplementedError
+
+    def format_metrics(self, rows: list[dict]) -> str:
+        """A text summary of ``episode_metrics`` rows (one line per row)."""
+        return "\n".join("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()) for r in rows)
+
+
+DEVICES: dict[str, type[Device]] = {}
+
+
+def register_device(cls: type[Device]) -> type[Device]:
+    """Register a device class under its ``name`` (usable as a class decorator)."""
+    DEVICES[cls.name] = cls
+    return cls
+
+
+register_device(Device)
+
+
+def load_device_class(spec: str) -> type[Device]:
+    """A Device subclass from ``module:Class`` or ``path/file.py:Class``, registered under its ``name``."""
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    mod_name, _, cls_name = spec.rpartition(":")
+    try:
+        if mod_name.endswith(".py"):
+            path = Path(mod_name)
+            if not path.is_file():
+                raise ParameterError(f"device={spec!r}: file {mod_name!r} does not exist")
+            ms = importlib.util.spec_from_file_location(f"exo_gym_user_device_{path.stem}", path)
+            mod = importlib.util.module_from_spec(ms)
+            ms.loader.exec_module(mod)
+        else:
+            mod = importlib.import_module(mod_name)
+    except ImportError as e:
+        raise ParameterError(f"device={spec!r}: cannot import {mod_name!r} ({e})") from None
+    cls = getattr(mod, cls_name, None)
+    if not (isinstance(cls, type) and issubclass(cls, Device)):
+        raise ParameterError(f"device={spec!r}: {cls_name!r} is not an exo_gym.devices.Device subclass in {mod_name!r}")
+    return register_device(cls)
+
+
+def make_device(name, **options) -> Device:
+    """The device ``name`` (a registered name, or ``module:Class`` / ``file.py:Class`` of a Device subclass)
+    with ``options`` (validated: unknown options name the device's valid ones)."""
+    if isinstance(name, Device):
+        if options:
+            raise ParameterError(f"device={name!r} is already built; pass its options to it, not to the env ({', '.join(options)})")
+        return name
+    if isinstance(name, type) and issubclass(name, Device):
+        return name(**options)
+    if isinstance(name, str) and ":" in name:
+        return load_device_class(name)(**options)
+    if not isinstance(name, str) or name not in DEVICES:
+        raise ParameterError(f"device={name!r} is unknown; valid values are {', '.join(map(repr, DEVICES))}")
+    return DEVICES[name](**options)

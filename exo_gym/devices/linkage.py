@@ -1,0 +1,263 @@
+"""``device="linkage"``: seed 001's 1-DOF linkage, synthesised for the hand's subject and finger, driven by a
+cable from a servo (:mod:`exo_gym.linkage`: mechanism, synthesis, MuJoCo build).
+
+Options: ``voltage`` 4.8-6.0 V (the servo's limits), ``coupling_stiffness`` [N/m] / ``coupling_damping``
+[N s/m] (the bushings, :class:`~exo_gym.linkage.build.CouplingParams`), ``thimble`` (default True: the
+distal thimble slides along body 4, seed 001 sec. 4.3; False fixes it at F), ``w_int`` (weight of the
+interaction reward term).
+
+Device control only (1 value in [-1, 1]): the servo speed command omega* = a x omega_0 (positive reels the
+cable in); the servo's own speed loop (:class:`~exo_gym.linkage.build.ServoParams`, seed 001 sec. 4.3) turns
+it into a torque within the SH-0254's torque-speed limits every physics step (``advance``). Its actuator is
+no affine tendon, so CMC and the serial PID's allocation do not apply; its own ``pid`` is
+:class:`~exo_gym.linkage.control.LinkagePID`.
+
+Observation blocks: the mechanism's hinge angles at A (= alpha_2), C, E and alpha_2' [rad, rad/s]; cable
+tension / limit, servo speed / omega_0, servo torque / stall torque. Reward term ``reward_interaction`` =
+-w_int (|F_mid| + |F_dist|) / 10 N; the effort term is (servo torque / stall)^2. Signals: the two bushing
+forces, cable tension, servo torque and speed (recorded by the rollout; ``linkage.csv``'s metrics are
+:mod:`exo_gym.linkage.metrics`).
+
+alpha_2 reference: the synthesised design's alpha_2 is linear in the progress along its gesture (closed
+45/60/40 deg -> open 0/5/3 deg, :data:`exo_gym.tasks.GRASP_CLOSED_DEG`); a reference posture is projected on
+that line.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from exo_gym.devices.base import Device, register_device
+from exo_gym.errors import ParameterError, check_range
+from exo_gym.linkage import metrics as LM
+from exo_gym.linkage.build import CouplingParams, LinkageDevice, LinkageParams, ServoParams, set_mechanism_state
+from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG, designed_linkage
+from exo_gym.sim import DeviceState, ObsBlock
+
+#: Cable slack at the start of the closing gesture [m] [OWN]: the slack the follower keeps (``LinkagePID``);
+#: starting taut put a 10 N reset transient into the cable's peak.
+CLOSE_START_SLACK_M = 0.003
+FORCE_SCALE_N = 10.0
+
+
+class LinkageState(DeviceState):
+    """The linkage's named accessors on a Sim. Its one actuator 'servo' reports the cable tension as its
+    tension and |servo torque| / stall torque as its excitation."""
+
+    def __init__(self, sim, geo: LinkageDevice):
+        self.sim = sim
+        m = sim.model
+        self.geo = geo
+        self.servo = geo.lp.servo
+        self._sv = m.joint("servo").qposadr[0], m.joint("servo").dofadr[0]
+        #: spool travel [m]: (slack end stop, fully wound)
+        self.spool_range = tuple(float(v) for v in m.jnt_range[m.joint("servo").id])
+        self.servo_actuator = int(m.actuator("servo").id)  # index into data.ctrl
+        self._cable_adr = m.sensor_adr[m.sensor("cable_tension").id]
+        self._bush = [m.tendon("bushing_mid").id, m.tendon("bushing_dist").id]
+        thimble = "lk_T" if geo.lp.thimble else "lk_F"
+        self._cuff_sites = [(m.site("lk_E").id, m.site("cuff_mid").id), (m.site(thimble).id, m.site("cuff_dist").id)]
+        self._k = geo.lp.coupling.stiffness_n_m
+        self._b = geo.lp.coupling.damping_n_s_m
+
+    def tensions(self) -> np.ndarray:
+        return np.array([self.cable_tension()])
+
+    def excitations(self) -> np.ndarray:
+        return np.array([abs(self.servo_torque()) / self.servo.stall_torque_nm])
+
+    def max_forces_n(self) -> np.ndarray:
+        return np.array([self.servo.max_tension_n])
+
+    def cable_tension(self) -> float:
+        """Cable tension [N] (the taut cable's limit force; 0 when slack)."""
+        return float(abs(self.sim.data.sensordata[self._cable_adr]))
+
+    def servo_speed(self) -> float:
+        """Servo shaft speed [rad/s], positive reeling in."""
+        return float(self.sim.data.qvel[self._sv[1]] / self.servo.pulley_radius_m)
+
+    def servo_torque(self) -> float:
+        """Servo output torque [N m] applied this step (positive reeling in)."""
+        return float(self.sim.data.ctrl[self.servo_actuator] * self.servo.pulley_radius_m)
+
+    def spool_position(self) -> float:
+        """Wound-in cable length [m] (0: taut with the hand closed)."""
+        return float(self.sim.data.qpos[self._sv[0]])
+
+    def shift_spool(self, dx_m: float) -> None:
+        """Move the spool by ``dx_m`` [m] (negative pays cable out) without simulating: a reset helper."""
+        self.sim.data.qpos[self._sv[0]] += dx_m
+
+    def spool_velocity(self) -> float:
+        """Wire velocity at the spool [m/s] (positive reeling in)."""
+        return float(self.sim.data.qvel[self._sv[1]])
+
+    def interaction_forces(self) -> np.ndarray:
+        """Bushing forces on the phalanges, (2, 3) world frame [N]: intermediate, distal (k (p_exo - p_cuff)
+        plus damping along the line)."""
+        d = self.sim.data
+        out = np.zeros((2, 3))
+        for i, ((a, b), t) in enumerate(zip(self._cuff_sites, self._bush)):
+            dvec = d.site_xpos[a] - d.site_xpos[b]
+            L = np.linalg.norm(dvec)
+            u = dvec / L if L > 1e-12 else np.zeros(3)
+            out[i] = self._k * dvec + self._b * d.ten_velocity[t] * u
+        return out
+
+
+@register_device
+class Linkage(Device):
+    name = "linkage"
+    description = "seed 001: a synthesised 1-DOF linkage pulled by a servo's cable"
+    options = {"voltage": 6.0, "coupling_stiffness": 1500.0, "coupling_damping": 4.0, "thimble": True, "w_int": 0.01}
+    controls = ("device",)
+    actuator_names = ("servo",)
+    link_joints = ("lk_A", "lk_C", "lk_E")
+    state_blocks = (
+        ObsBlock("link_angles", 3, "rad", "the mechanism's hinge angles at A (= alpha_2), C, E"),
+        ObsBlock("alpha2_velocity", 1, "rad/s", "alpha_2'"),
+    )
+    actuator_blocks = (
+        ObsBlock("cable_tension", 1, "1", "cable tension / tension limit"),
+        ObsBlock("servo_speed", 1, "1", "servo speed / no-load speed"),
+        ObsBlock("servo_torque", 1, "1", "servo torque / stall torque"),
+    )
+    reward_terms = ("reward_interaction",)
+    signals = ("interaction_mid_n", "interaction_dist_n", "cable_tension_n", "servo_torque_nm", "servo_speed_rad_s")
+    metrics_file = "linkage.csv"
+    metric_columns = LM.DEVICE_COLUMNS
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        v = self.values
+        self.voltage = check_range("voltage", v["voltage"], 4.8, 6.0)
+        self.servo = ServoParams(voltage=self.voltage)
+        self.coupling = CouplingParams(float(v["coupling_stiffness"]), float(v["coupling_damping"]))  # validates
+        if not isinstance(v["thimble"], (bool, np.bool_)):
+            raise ParameterError(f"thimble={v['thimble']!r} must be True (sliding thimble, seed 001 sec. 4.3) or False (fixed at F)")
+        self.thimble = bool(v["thimble"])
+        self.w_int = check_range("w_int", v["w_int"], 0.0, 1e6)
+        self.geo: LinkageDevice | None = None
+
+    def build_key(self) -> tuple:
+        return ("linkage", float(self.voltage), self.coupling.stiffness_n_m, self.coupling.damping_n_s_m, self.thimble)
+
+    def _geometry(self, finger) -> LinkageDevice:
+        """The build helper for this finger's synthesised design (a ParameterError names the shipped ones)."""
+        if self.geo is None or self.geo.finger != finger:
+            lp = LinkageParams(linkage=designed_linkage(finger.subject, finger.finger), servo=self.servo,
+                               coupling=self.coupling, thimble=self.thimble)
+            self.geo = LinkageDevice(lp, finger)
+        return self.geo
+
+    def add_bodies(self, spec, bodies, hand) -> None:
+        self._geometry(hand.params.finger).add_bodies(spec, bodies, hand)
+
+    def add_actuators(self, spec, m1, hand) -> None:
+        self._geometry(hand.params.finger).add_actuators(spec, m1, hand)
+
+    def bind(self, sim) -> LinkageState:
+        return LinkageState(sim, self._geometry(sim.built.params.finger))
+
+    # ------------------------------------------------------------------ runtime
+    def attach(self, env) -> None:
+        self.geo = self._geometry(env.sim.built.params.finger)
+        self.linkage = self.geo.lp.linkage
+        self.state: LinkageState = env.sim.dev
+        qc, qo = np.radians(LINKAGE_CLOSED_DEG), np.radians(LINKAGE_OPEN_DEG)
+        self._dq, self._qo = qc - qo, qo
+        self._integral = self._cmd = self._omega_at_torque = 0.0
+
+    def is_closing(self, env) -> bool:
+        """The task is the patient's closing gesture (the device follows; the cable starts with slack)."""
+        return getattr(env.task, "gesture", None) == "close"
+
+    def alpha2_reference(self, env, k: int | None = None) -> tuple[float, float]:
+        """alpha_2 and alpha_2' [rad, rad/s] the synthesised design assigns to the reference at step k."""
+        k = env._steps if k is None else k
+        s = float((env.ref_q[k] - self._qo) @ self._dq / (self._dq @ self._dq))
+        sd = float(env.ref_qd[k] @ self._dq / (self._dq @ self._dq))
+        a_open, a_closed = self.linkage.alpha2_range_rad
+        return a_open + (a_closed - a_open) * s, (a_closed - a_open) * sd
+
+    def _servo_force(self, omega_cmd: float, dt: float) -> float:
+        """One step of the servo's speed PID (seed 001 sec. 4.3): spool force [N] within the torque-speed
+        limits, with anti-windup (the integral stops while the output saturates)."""
+        sv = self.servo
+        r = sv.pulley_radius_m
+        v = self.state.spool_velocity()
+        e = omega_cmd * r - v
+        f = sv.kp * e + sv.ki * (self._integral + e * dt)
+        lo, hi = sv.torque_limits(v / r)
+        self._omega_at_torque = v / r
+        fc = min(max(f, lo / r), hi / r)
+        if fc == f:
+            self._integral += e * dt
+        return fc
+
+    def apply(self, env, values: list[float]) -> list[float]:
+        self._cmd = float(values[0])
+        return []
+
+    def advance(self, env, n: int) -> None:
+        m, d = env.sim.model, env.sim.data
+        omega = self._cmd * self.servo.no_load_speed_rad_s
+        ia, dt = self.state.servo_actuator, m.opt.timestep
+        for _ in range(n):
+            d.ctrl[ia] = self._servo_force(omega, dt)
+            mujoco.mj_step(m, d)
+
+    def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
+        st, sv = self.state, self.servo
+        a = env.sim.exo_angles().tolist() + [float(env.sim.exo_velocities()[0])]
+        return a, [st.cable_tension() / sv.max_tension_n, st.servo_speed() / sv.no_load_speed_rad_s,
+                   st.servo_torque() / sv.stall_torque_nm]
+
+    def effort(self, env, used: list[float]) -> float:
+        return (self.state.servo_torque() / self.servo.stall_torque_nm) ** 2
+
+    def extra(self, env) -> tuple[dict[str, float], dict[str, float]]:
+        st = self.state
+        F = np.linalg.norm(st.interaction_forces(), axis=1)
+        fm, fd = float(F[0]), float(F[1])
+        sig = {"interaction_mid_n": fm, "interaction_dist_n": fd, "cable_tension_n": st.cable_tension(),
+               "servo_torque_nm": st.servo_torque(), "servo_speed_rad_s": st.servo_speed(),
+               "alpha2_rad": float(env.sim.exo_angles()[0]), "servo_speed_at_torque_rad_s": self._omega_at_torque}
+        return {"reward_interaction": -self.w_int * (fm + fd) / FORCE_SCALE_N}, sig
+
+    def reset(self, env) -> None:
+        m, d = env.sim.model, env.sim.data
+        set_mechanism_state(m, d, self.geo, self.alpha2_reference(env, 0)[0])
+        if self.is_closing(env):  # the patient drives: start with the follower's slack, not a taut cable
+            self.state.shift_spool(-CLOSE_START_SLACK_M)
+        mujoco.mj_forward(m, d)
+        self._integral = self._cmd = 0.0
+
+    def restart(self, env) -> None:
+        """The chain assembled at the reference (the finger is at rest)."""
+        m, d = env.sim.model, env.sim.data
+        set_mechanism_state(m, d, self.geo, self.alpha2_reference(env)[0])
+        mujoco.mj_forward(m, d)
+
+    def passive_action(self, env) -> np.ndarray:
+        """Pay the cable out at full speed until the spool is within 1 mm of its slack end stop, then hold the
+        servo still (speed 0)."""
+        if self.state.spool_position() > self.state.spool_range[0] + 0.001:
+            return -np.ones(1, dtype=np.float32)
+        return np.zeros(1, dtype=np.float32)
+
+    def controllers(self) -> dict:
+        from exo_gym.linkage.control import LinkagePID
+
+        return {"pid": LinkagePID}
+
+    def episode_metrics(self, env, ro, bare_ro) -> dict[str, float]:
+        fp = env.sim.built.params.finger
+        return LM.episode_summary(ro, bare_ro, fp, self.servo, gesture=getattr(env.task, "gesture", ""))
+
+    def format_metrics(self, rows: list[dict]) -> str:
+        return LM.format_device_rows(rows)

@@ -1,0 +1,66 @@
+"""``device="serial"``: seed 000's serial exoskeleton (three exo links, springs k1..k4, exotendons TFD, TFP, TE).
+
+Geometry: :mod:`exo_gym.model.serial` and :class:`~exo_gym.model.params.ExoParams` (drawn in the README).
+Option ``stiffness``: 'high' (seed 000's 800/900/1000/1100 N/m, default), 'low' (250/275/500/600 N/m) or
+four values k1..k4 [N/m]. Device control: 3 values -> TFD, TFP, TE excitations u = (a + 1) / 2 (tension =
+38.2 N x u after a 20 ms lag). Observation blocks: the exo link angles and velocities (relative to their
+phalanges) and the exotendon tensions / limit. Its actuators are tendons with tension = limit x activation,
+so PID and CMC allocate joint torques to them (``tendon_actuation``).
+"""
+
+from __future__ import annotations
+
+from exo_gym.devices.base import Device, register_device
+from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, ExoParams, resolve_stiffness
+from exo_gym.model.serial import SerialBuild
+from exo_gym.sim import ObsBlock
+
+
+@register_device
+class SerialDevice(Device):
+    name = "serial"
+    description = "seed 000: exo links on springs k1..k4, exotendons TFD, TFP, TE"
+    options = {"stiffness": "high"}
+    actuator_names = EXOTENDONS
+    link_joints = EXO_JOINTS
+    state_blocks = (
+        ObsBlock("q_exo", 3, "rad", "exo link angles relative to their phalanges (proximal, middle, distal)"),
+        ObsBlock("qd_exo", 3, "rad/s", "exo link angular velocities"),
+    )
+    actuator_blocks = (ObsBlock("tension", 3, "1", "exotendon tensions TFD, TFP, TE / tension limit (0..1)"),)
+    tendon_actuation = True
+
+    def __init__(self, **options):
+        super().__init__(**options)
+        s = self.values["stiffness"]
+        self.stiffness = resolve_stiffness(s if isinstance(s, str) else tuple(s))
+        self._build = SerialBuild(ExoParams(stiffness=tuple(self.stiffness)))
+
+    def build_key(self) -> tuple:
+        return ("serial", tuple(self.stiffness))
+
+    def add_bodies(self, spec, bodies, hand) -> None:
+        self._build.add_bodies(spec, bodies, hand)
+
+    def finalize(self, spec, m1, hand) -> None:
+        self._build.finalize(spec, m1, hand)
+
+    def add_actuators(self, spec, m1, hand) -> None:
+        self._build.add_actuators(spec, m1, hand)
+
+    # ------------------------------------------------------------------ runtime
+    def attach(self, env) -> None:
+        i, nq = env.sim.idx, env.sim.model.nq
+        self._state = [int(a) for a in i.qpos_exo] + [nq + int(a) for a in i.dof_exo]
+        lim = env.sim.max_force_n[env.layout.device_slice]
+        self._act = i.act_exo
+        self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, lim)]
+
+    def apply(self, env, values: list[float]) -> list[float]:
+        used = [0.5 * x + 0.5 for x in values]
+        env.sim.data.ctrl[self._act] = used
+        return used
+
+    def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
+        fa = env.sim.data.actuator_force.tolist()
+        return [s[i] for i in self._state], [fa[i] * k for i, k in self._tension_scale]
