@@ -23,9 +23,11 @@ DEFAULT_ENTRY_POINT = "exo_gym.env:ExoEnv"
 NAMESPACE = "exo_gym/"
 
 
-def _read_specs() -> dict[str, dict]:
+def read_specs(folder=None) -> dict[str, dict]:
+    """The specs of every ``*.yaml`` in ``folder`` (default: the installed ``exo_gym.envs``), by id."""
     specs: dict[str, dict] = {}
-    files = sorted((f for f in resources.files("exo_gym.envs").iterdir() if f.name.endswith(".yaml")), key=lambda f: f.name)
+    root = resources.files("exo_gym.envs") if folder is None else folder
+    files = sorted((f for f in root.iterdir() if f.name.endswith(".yaml")), key=lambda f: f.name)
     for f in files:
         doc = yaml.safe_load(f.read_text()) or {}
         env_id = doc.get("id")
@@ -40,7 +42,7 @@ def _read_specs() -> dict[str, dict]:
     return specs
 
 
-SPECS = _read_specs()
+SPECS = read_specs()
 #: id -> the env keyword defaults of that id
 ENV_SPECS: dict[str, dict] = {k: v["kwargs"] for k, v in SPECS.items()}
 DESCRIPTIONS = {k: v["description"] for k, v in SPECS.items()}

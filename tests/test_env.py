@@ -242,18 +242,55 @@ def test_bad_actions(action, needle):
         env.step(action)
 
 
-def test_envs_yaml_mirror_the_registry():
+def test_the_registry_is_the_envs_folder(tmp_path):
+    """Every envs/*.yaml is a registered id with exactly its kwargs; a new file is a new id; a bad one is refused."""
     import pathlib
+    import shutil
 
     import yaml
+
+    from exo_gym.registry import read_specs
 
     folder = pathlib.Path(__file__).resolve().parents[1] / "envs"
     files = {p.stem: yaml.safe_load(p.read_text()) for p in folder.glob("*.yaml")}
     assert set(files) == {i.split("/")[1] for i in ENV_IDS}
     for env_id, kw in ENV_SPECS.items():
         spec = files[env_id.split("/")[1]]
-        assert spec["id"] == env_id and spec["kwargs"] == kw
+        assert spec["id"] == env_id and spec["kwargs"] == kw == gym.spec(env_id).kwargs
     assert exo_gym.ENV_SPECS is ENV_SPECS
+    shutil.copytree(folder, tmp_path / "envs")
+    new = {"id": "exo_gym/GloveSinusoid-v0", "description": "d", "kwargs": {"task": "sinusoid", "control": "device", "device": "none"}}
+    (tmp_path / "envs" / "GloveSinusoid-v0.yaml").write_text(yaml.safe_dump(new))
+    specs = read_specs(tmp_path / "envs")
+    assert set(specs) == set(ENV_SPECS) | {"exo_gym/GloveSinusoid-v0"}
+    (tmp_path / "envs" / "Wrong-v0.yaml").write_text(yaml.safe_dump(new))
+    with pytest.raises(RuntimeError, match="Wrong-v0.yaml"):
+        read_specs(tmp_path / "envs")
+
+
+def test_pyproject_lists_every_package():
+    """pyproject lists the packages by hand (envs/ ships as exo_gym.envs): none may be forgotten."""
+    import pathlib
+    import tomllib
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "exo_gym").rglob("__init__.py")} | {"exo_gym.envs"}
+    assert listed == found
+
+
+@pytest.mark.slow
+def test_a_built_wheel_ships_the_env_files(tmp_path):
+    import pathlib
+    import subprocess
+    import sys
+    import zipfile
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(root)],
+                   check=True, capture_output=True)
+    names = zipfile.ZipFile(next(tmp_path.glob("*.whl"))).namelist()
+    assert {f"exo_gym/envs/{p.name}" for p in (root / "envs").glob("*.yaml")} <= set(names)
 
 
 def test_numeric_strings_are_converted_not_kept():

@@ -70,10 +70,11 @@ import gymnasium as gym  # noqa: E402
 import exo_gym  # noqa: E402,F401
 from exo_gym.controllers import make_controller  # noqa: E402
 from exo_gym.linkage import metrics as LM  # noqa: E402
+from exo_gym.rollout import rollout  # noqa: E402
 
 
 def _check_servo_limits(env, rec):
-    sv = env.unwrapped.servo
+    sv = env.unwrapped.device.servo
     tau, w = rec.servo_torque_nm, rec.servo_speed_rad_s
     assert np.all(np.abs(tau) <= sv.stall_torque_nm * (1 + 1e-9))
     assert np.all(np.abs(w) <= sv.no_load_speed_rad_s * 1.01)
@@ -85,10 +86,16 @@ def _check_servo_limits(env, rec):
     assert np.all(tau[drive] <= sv.stall_torque_nm * (1 - w[drive] / sv.no_load_speed_rad_s) + 0.06 * sv.stall_torque_nm)
 
 
+def run_episode(env, controller: str, seed: int = 0):
+    """A rollout with the env's own controller for ``controller`` and the linkage's signals (zeros on the bare hand)."""
+    ro = rollout(env, make_controller(controller, env.unwrapped), seed=seed)
+    return ro, (LM.device_record(ro) if ro.signals else LM.DeviceRecord.empty(ro.n))
+
+
 @pytest.mark.parametrize("env_id", ["exo_gym/LinkageOpen-v0", "exo_gym/LinkageClose-v0"])
 def test_pid_episode_stays_within_servo_limits(env_id):
     env = gym.make(env_id)
-    ro, rec = LM.run_episode(env, make_controller("pid"), seed=0)
+    ro, rec = run_episode(env, "pid")
     assert not ro.unstable and ro.n == env.unwrapped._n_steps
     _check_servo_limits(env, rec)
 
@@ -108,7 +115,7 @@ def test_bang_bang_commands_stay_within_servo_limits():
         assert not info["unstable"]
     rec = LM.DeviceRecord(np.zeros((300, 2)), np.array(recs["T"]), np.array(recs["tau"]), np.array(recs["w"]))
     _check_servo_limits(env, rec)
-    sv = env.unwrapped.servo
+    sv = env.unwrapped.device.servo
     # the torque of the last physics step against the torque-speed line at the speed it was computed for
     for tau, w in zip(recs["tau"], recs["w_tau"]):
         lo, hi = sv.torque_limits(w)
@@ -118,9 +125,8 @@ def test_bang_bang_commands_stay_within_servo_limits():
 
 
 def test_the_device_opens_the_resistant_hand_and_the_bare_finger_does_not():
-    pid = make_controller("pid")
-    ro_dev, rec = LM.run_episode(gym.make("exo_gym/LinkageOpen-v0"), pid, seed=0)
-    ro_bare, rec0 = LM.run_episode(gym.make("exo_gym/LinkageOpen-v0", device=False), pid, seed=0)
+    ro_dev, rec = run_episode(gym.make("exo_gym/LinkageOpen-v0"), "pid")
+    ro_bare, rec0 = run_episode(gym.make("exo_gym/LinkageOpen-v0", device="none"), "none")
     opened = np.degrees(ro_dev.q[0] - ro_dev.q[-1])
     assert opened[0] > 35 and opened[1] > 30  # MCP and PIP open by most of the 45 / 55 deg gesture
     assert np.degrees(np.abs(ro_bare.q[-1] - ro_bare.q_ref[-1])).min() > 10  # passive, no device: stays shut
@@ -132,8 +138,8 @@ def test_transparency_of_the_closing_gesture():
     """The patient closes; the device follows with a slack cable. The dorsal phalanx points deviate from the
     device-free gesture by millimetres (seed 001's prototypes: 5-8 mm max), and the cable stays slack."""
     env_dev = gym.make("exo_gym/LinkageClose-v0")
-    ro_dev, rec = LM.run_episode(env_dev, make_controller("pid"), seed=0)
-    ro_free, _ = LM.run_episode(gym.make("exo_gym/LinkageClose-v0", device=False), make_controller("pid"), seed=0)
+    ro_dev, rec = run_episode(env_dev, "pid")
+    ro_free, _ = run_episode(gym.make("exo_gym/LinkageClose-v0", device="none"), "none")
     fp = env_dev.unwrapped.sim.built.params.finger
     tr = LM.transparency_mm(ro_dev.q, ro_free.q, fp.lengths, fp.radii)
     assert 0.1 < tr["mean_mm"] < 10.0 and tr["max_mm"] < 20.0
@@ -154,7 +160,7 @@ def test_transparency_metric_on_an_analytic_shift():
 
 
 @pytest.mark.parametrize("kwargs, needle", [
-    ({"gesture": "wave"}, "gesture='wave'"), ({"device": "yes"}, "device='yes'"), ({"voltage": 7.2}, "voltage=7.2"),
+    ({"task": "wave"}, "task='wave'"), ({"device": "yes"}, "device='yes'"), ({"voltage": 7.2}, "voltage=7.2"),
     ({"coupling_stiffness": 0.0}, "stiffness_n_m=0.0"), ({"subject": "TH3"}, "subject='TH3'"),
 ])
 def test_bad_linkage_env_kwargs(kwargs, needle):
@@ -169,8 +175,8 @@ def test_cmc_refuses_the_linkage_env():
     from exo_gym.errors import ParameterError
 
     env = gym.make("exo_gym/LinkageOpen-v0")
-    with pytest.raises(ParameterError, match="does not apply"):
-        LM.run_episode(env, make_controller("cmc"))
+    with pytest.raises(ParameterError, match="controller='cmc' allocates joint torques to tendon actuators; device='linkage'"):
+        run_episode(env, "cmc")
 
 
 def test_evaluate_runs_pid_on_the_linkage_env(tmp_path):
@@ -233,8 +239,8 @@ def test_linkage_env_recovery_range_and_instability_flag():
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--stiffness", "high", "--out", "OUT"], "does not accept"),
-    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--controller", "cmc", "--out", "OUT"], "does not apply"),
+    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--stiffness", "high", "--out", "OUT"], "does not apply to device='linkage'"),
+    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--controller", "cmc", "--out", "OUT"], "tendon actuators"),
     (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
     (["linkage-check", "--subject", "TH2", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
 ])
@@ -250,9 +256,8 @@ def test_linkage_cli_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
 
 
 def test_sliding_thimble_unloads_the_distal_phalanx_on_closing():
-    pid = make_controller("pid")
-    _, slide = LM.run_episode(gym.make("exo_gym/LinkageClose-v0"), pid, seed=0)
-    _, fixed = LM.run_episode(gym.make("exo_gym/LinkageClose-v0", thimble=False), pid, seed=0)
+    _, slide = run_episode(gym.make("exo_gym/LinkageClose-v0"), "pid")
+    _, fixed = run_episode(gym.make("exo_gym/LinkageClose-v0", thimble=False), "pid")
     rms = lambda r: float(np.sqrt(np.mean(r.interaction_n[:, 1] ** 2)))  # noqa: E731
     assert rms(slide) < 0.6 * rms(fixed)
     env = gym.make("exo_gym/LinkageClose-v0").unwrapped
@@ -276,8 +281,8 @@ def test_view_logs_the_linkage_bodies(tmp_path):
 
 
 def test_bare_finger_env_needs_no_design():
-    env = gym.make("exo_gym/LinkageClose-v0", device=False, finger="middle")
-    ro, rec = LM.run_episode(env, make_controller("pid"), seed=0)
+    env = gym.make("exo_gym/LinkageClose-v0", device="none", finger="middle")
+    ro, rec = run_episode(env, "none")
     assert not ro.unstable and np.all(rec.interaction_n == 0)
     from exo_gym.errors import ParameterError
 

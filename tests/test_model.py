@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from exo_gym.errors import ParameterError
-from exo_gym.model.build import build_model, moment_arm_table
+from exo_gym.devices.serial import SerialDevice
+from exo_gym.model.build import build_model
+from exo_gym.model.hands.parametric import moment_arm_table
 from exo_gym.model.params import (
     ACTUATORS,
     FINGERS,
@@ -37,13 +39,13 @@ KETCHUM_MM = {("FDP", "mcp"): 10.1, ("FDP", "pip"): 9.8, ("FDP", "dip"): 6.5, ("
 
 @pytest.fixture(scope="module")
 def sim() -> Sim:
-    return Sim(build_model())
+    return Sim(build_model(device=SerialDevice()))
 
 
 @pytest.mark.parametrize("subject", ["TH1", "TH2"])
 @pytest.mark.parametrize("stiffness", ["high", "low"])
 def test_compiles_for_subjects_and_spring_sets(subject, stiffness):
-    bm = build_model(ModelParams.make(subject=subject, stiffness=stiffness))
+    bm = build_model(ModelParams(finger=FingerParams(subject=subject)), SerialDevice(stiffness=stiffness))
     m = bm.model
     assert tuple(m.actuator(i).name for i in range(m.nu)) == ACTUATORS
     assert m.nq == 6 and m.nv == 6
@@ -57,8 +59,8 @@ def test_compiles_for_subjects_and_spring_sets(subject, stiffness):
 @pytest.mark.parametrize("finger", [f for f in FINGERS if f != "thumb"])
 def test_other_fingers_compile_and_scale(finger):
     fp = FingerParams(subject="TH2", finger=finger)
-    bm = build_model(ModelParams(finger=fp))
-    tab = moment_arm_table(ModelParams(finger=fp, exo=None), angles_deg=((45,), (45,), (40,)))
+    bm = build_model(ModelParams(finger=fp), SerialDevice())
+    tab = moment_arm_table(ModelParams(finger=fp), angles_deg=((45,), (45,), (40,)))
     # moment arms scale with finger length (seed 000 normalisation)
     assert tab["FDP"]["mcp"][0] == pytest.approx(10.1 * fp.scale, rel=0.1)
     assert bm.model.nu == 7
@@ -66,7 +68,7 @@ def test_other_fingers_compile_and_scale(finger):
 
 def test_masses_from_geometry_and_density():
     fp = FingerParams()
-    bm = build_model(ModelParams(finger=fp, exo=None))
+    bm = build_model(ModelParams(finger=fp))
     m = bm.model
     for seg, (l, r) in zip(("proximal", "middle", "distal"), zip(fp.lengths, fp.radii)):
         assert m.body_mass[m.body(seg).id] == pytest.approx(1160.0 * math.pi * r * r * l)
@@ -131,7 +133,7 @@ def test_flexor_moment_arms_grow_with_flexion():
 
 
 def test_passive_equilibrium_is_finite_and_settles():
-    bm = build_model()
+    bm = build_model(device=SerialDevice())
     s = Sim(bm)
     s.reset(np.radians([60.0, 20.0, 50.0]))  # start away from rest
     s.set_excitations(np.zeros(s.model.nu))
@@ -151,7 +153,7 @@ def test_passive_equilibrium_is_finite_and_settles():
 
 def test_joint_reaction_force_sensor_matches_statics():
     """At rest: sensor force on the child's subtree = -(weight + tendon pull), computed independently."""
-    bm = build_model()
+    bm = build_model(device=SerialDevice())
     s = Sim(bm)
     s.reset()
     u = np.zeros(7)
@@ -173,7 +175,7 @@ def test_joint_reaction_force_sensor_matches_statics():
 
 
 def test_joint_limit_reaction_rises_steeply():
-    bm = build_model(ModelParams(gravity=False, exo=None))
+    bm = build_model(ModelParams(gravity=False))
     m = bm.model
     jid = m.joint("dip").id
     hi = m.jnt_range[jid, 1]
@@ -225,7 +227,7 @@ def test_exo_tension_limit_from_servo():
     exo = ExoParams()
     # Savox SH-0254: 3.9 kg cm at 6 V over a 10 mm pulley
     assert exo.max_tension_n == pytest.approx(3.9 * 9.80665 / 100 / 0.010)
-    bm = build_model()
+    bm = build_model(device=SerialDevice())
     s = Sim(bm)
     assert s.max_force_n[4:] == pytest.approx([exo.max_tension_n] * 3)
     assert s.max_force_n[:4] == pytest.approx([197.3, 162.5, 48.8, 47.3])

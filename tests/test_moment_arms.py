@@ -28,7 +28,8 @@ from exo_gym.fidelity.optimize import (
     optimize_muscle,
     targets_from_fits,
 )
-from exo_gym.model.build import WRAP_MARGIN_MM, build_model, clearance_lower_bounds
+from exo_gym.model.build import build_model
+from exo_gym.model.hands.parametric import WRAP_MARGIN_MM, clearance_lower_bounds
 from exo_gym.model.params import JOINTS, ModelParams
 from exo_gym.model.paths import PathOffsets, load_path_offsets
 
@@ -129,7 +130,7 @@ def test_fast_path_equals_rebuilt_model_and_finite_differences(muscle):
     prob = PathProblem(muscle, {}, ModelParams())
     x = _random_offsets(prob, 1)
     th = np.array([-5.0, 20.0, 55.0, 75.0])
-    params = replace(ModelParams(exo=None), paths=prob.offsets(x))
+    params = replace(ModelParams(), paths=prob.offsets(x))
     bm = build_model(params)
     m, d = bm.model, mujoco.MjData(bm.model)
     tid = m.tendon(muscle).id
@@ -239,15 +240,15 @@ def test_bad_path_files_give_clear_errors(tmp_path, doc, what):
 ])
 def test_builder_rejects_paths_that_slip_off_their_cylinder_or_change_the_muscle_role(muscle, element, vals, what):
     with pytest.raises(ParameterError) as e:
-        build_model(ModelParams(exo=None, paths=PathOffsets(((muscle, element, vals),))))
+        build_model(ModelParams(paths=PathOffsets(((muscle, element, vals),))))
     assert what in str(e.value) and f"muscle_paths[{muscle}]" in str(e.value)
 
 
 def test_builder_rejects_a_cylinder_too_thin_or_over_its_side_site():
     with pytest.raises(ParameterError, match="radius"):
-        build_model(ModelParams(exo=None, paths=PathOffsets((("EIP", "wrap_dip", (0.0, 0.0, -1.7)),))))
+        build_model(ModelParams(paths=PathOffsets((("EIP", "wrap_dip", (0.0, 0.0, -1.7)),))))
     with pytest.raises(ParameterError, match="side site"):
-        build_model(ModelParams(exo=None, paths=PathOffsets((("EIP", "wrap_dip", (0.0, 3.0, 0.0)),))))
+        build_model(ModelParams(paths=PathOffsets((("EIP", "wrap_dip", (0.0, 3.0, 0.0)),))))
 
 
 def test_cli_optimize_writes_a_path_file_every_env_accepts(tmp_path, capsys):
@@ -290,7 +291,7 @@ def test_an_interrupted_optimisation_keeps_the_finished_muscles(tmp_path, monkey
 # ---- review additions: frames, reach of the path file, CLI options -----------------------------------------
 def test_wrap_clearances_match_a_world_frame_computation_from_mujoco_kinematics():
     """The parent-frame geometry of ``wrap_clearances`` == distances from MuJoCo's own site/geom positions."""
-    from exo_gym.model.build import CLEARANCE_GRID
+    from exo_gym.model.hands.parametric import CLEARANCE_GRID
 
     params = ModelParams()
     bodies = ["hand", "proximal", "middle", "distal"]
@@ -298,7 +299,7 @@ def test_wrap_clearances_match_a_world_frame_computation_from_mujoco_kinematics(
         prob = PathProblem(mus, {}, params)
         x = _random_offsets(prob, 5, 0.5)
         fast = prob.clearances(x).reshape(-1, CLEARANCE_GRID, 4)
-        m = build_model(replace(params, exo=None, paths=prob.offsets(x))).model
+        m = build_model(replace(params, paths=prob.offsets(x))).model
         d = mujoco.MjData(m)
         for ji in range(prob.mp.insertion):
             j = JOINTS[ji]
@@ -349,9 +350,9 @@ def test_every_registered_environment_and_controller_runs_on_the_shipped_optimis
         env = gym.make(env_id, muscle_paths=path)
         obs, _ = env.reset(seed=0)
         assert env.unwrapped.sim.built.params.paths == offsets
-        linkage = getattr(env.unwrapped, "device_kind", "") == "linkage"  # CMC is for the serial device only
-        for name in ("pid",) if linkage else ("pid", "cmc"):
-            ctrl = make_controller(name)
+        # CMC's allocation needs tendon actuators (not the linkage's servo)
+        for name in ("pid", "cmc") if env.unwrapped.device.tendon_actuation else ("pid",):
+            ctrl = make_controller(name, env.unwrapped)
             ctrl.reset(env.unwrapped)
             for _ in range(3):
                 obs, *_ = env.step(ctrl.act(obs, env.unwrapped))

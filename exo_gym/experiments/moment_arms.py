@@ -43,7 +43,7 @@ def _shown(path: str | Path) -> str:
 
 
 def _params(subject: str, finger: str) -> ModelParams:
-    return ModelParams(finger=FingerParams(subject=subject, finger=finger), exo=None)
+    return ModelParams(finger=FingerParams(subject=subject, finger=finger))
 
 
 def fit(data: str | Path, out: str | Path, subject: str = "TH1", finger: str = "index", degree: int = 2) -> dict:

@@ -34,7 +34,8 @@ from threadpoolctl import threadpool_limits
 
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.fidelity.moment_data import CROSSES, Fit, panel_grid
-from exo_gym.model.build import build_model, clearance_lower_bounds, wrap_clearances
+from exo_gym.model.build import build_model
+from exo_gym.model.hands.parametric import clearance_lower_bounds, wrap_clearances
 from exo_gym.model.params import JOINTS, ModelParams
 from exo_gym.model.paths import COORDS, MIN_WRAP_RADIUS_M, PathOffsets, path_elements
 
@@ -81,7 +82,7 @@ class PathProblem:
     def __init__(self, muscle: str, targets: dict[str, Target], params: ModelParams | None = None,
                  epsilon_mm: float = 2.0, free: list[tuple[str, str]] | None = None):
         params = params or ModelParams()
-        self.params = replace(params, exo=None)  # moment arms are the muscle's; the device is not needed
+        self.params = replace(params)  # moment arms are the muscle's; the device is not needed
         mp = {m.name: m for m in self.params.muscles}.get(muscle)
         if mp is None:
             raise ParameterError(f"muscle={muscle!r} is unknown; valid values are {', '.join(CROSSES)}")
@@ -332,7 +333,7 @@ def plot_paths(before: ModelParams, after: ModelParams, muscles, path, q_deg=(30
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 3.6), sharex=True, sharey=True)
     for ax, params, title in zip(axes, (before, after), ("initial model", "optimised model")):
-        bm = build_model(replace(params, exo=None))
+        bm = build_model(replace(params))
         m, d = bm.model, mujoco.MjData(bm.model)
         d.qpos[:] = np.radians(q_deg)
         mujoco.mj_fwdPosition(m, d)

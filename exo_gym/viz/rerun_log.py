@@ -8,8 +8,9 @@ recovery levels share one timeline (``time``, seconds):
 * ``.../world/tendons/<name>``: the tendon, exotendon and spring paths as ``LineStrips3D`` (columns,
   one strip per step);
 * ``.../angles/<joint>/{actual,reference}`` [deg], ``.../jrf/<joint>`` [N], ``.../tension/<actuator>``
-  [N], ``.../excitation/<actuator>``, ``.../activation/<actuator>``, ``.../exo_angle/<link>`` [deg],
-  ``.../reserve/<joint>`` [N m].
+  [N], ``.../excitation/<actuator>``, ``.../activation/<actuator>``, ``.../exo_angle/<link joint>`` [deg]
+  (the device's ``layout.link_joints``), ``.../reserve/<joint>`` [N m], ``.../signals/<name>`` (the device's
+  declared signals, e.g. the linkage's bushing forces [N]).
 
 All data are sent with ``send_columns`` after the rollout, so logging costs a few column builds per
 entity rather than a call per step (``exo-gym bench`` measures the overhead). A default blueprint opens
@@ -23,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from exo_gym.model.build import SEGMENTS
+from exo_gym.model.hands.parametric import SEGMENTS
 from exo_gym.model.params import JOINTS
 
 BODY_NAMES = SEGMENTS + tuple(f"exo_{s}" for s in SEGMENTS)
@@ -162,9 +163,12 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim) -> None:
         series[f"angles/{jn}/actual"] = np.degrees(ro.q[:, j])
         series[f"angles/{jn}/reference"] = np.degrees(ro.q_ref[:, j])
         series[f"jrf/{jn}"] = np.linalg.norm(ro.jrf[:, j], axis=1)
-        series[f"exo_angle/{('proximal', 'middle', 'distal')[j]}"] = np.degrees(ro.q_exo[:, j])
         if ro.reserve is not None:
             series[f"reserve/{jn}"] = ro.reserve[:, j]
+    for k, ln in enumerate(sim.layout.link_joints):  # the device's link joints (serial: exo_prox, exo_mid, exo_dist)
+        series[f"exo_angle/{ln}"] = np.degrees(ro.q_exo[:, k])
+    for name, vals in ro.signals.items():  # the device's declared signals (linkage: bushing forces, cable, servo)
+        series[f"signals/{name}"] = vals
     for a, an in enumerate(tuple(ro.actuators)[: ro.tension.shape[1]]):
         series[f"tension/{an}"] = ro.tension[:, a]
         series[f"excitation/{an}"] = ro.excitation[:, a]

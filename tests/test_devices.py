@@ -1,0 +1,211 @@
+"""The plant as hand x device x task: every combination that can run runs, the rest is one clear error; a
+third device built only through the protocol; capabilities instead of names; the layering."""
+
+from __future__ import annotations
+
+import ast
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+
+import exo_gym  # noqa: F401
+from exo_gym.controllers import make_controller
+from exo_gym.devices import DEVICES, make_device
+from exo_gym.errors import ParameterError
+from exo_gym.rollout import rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+GLOVE = str(ROOT / "tests" / "glove_device.py") + ":DorsalSpringGlove"
+
+
+@pytest.mark.parametrize("env_id, device, control", [
+    ("exo_gym/Sinusoid-v0", "none", "device"), ("exo_gym/SinusoidJoint-v0", "none", "joint"),
+    ("exo_gym/OpenClose-v0", "linkage", "device"), ("exo_gym/LinkageOpen-v0", "serial", "device"),
+    ("exo_gym/StepHold-v0", "linkage", "device"),
+])
+def test_every_device_runs_every_task_it_can(env_id, device, control):
+    """Each (task, device) pair runs a whole episode from a finite state under ``none`` and the passive patient."""
+    env = gym.make(env_id, device=device, recovery=0.5)
+    base = env.unwrapped
+    assert base.control == control and base.device.name == device
+    ro = rollout(env, make_controller("none", base), seed=0)
+    assert ro.n == base._n_steps and not ro.unstable
+    assert np.all(np.isfinite(ro.q)) and ro.tension.shape[1] == len(base.layout.actuators)
+    # the observation blocks tile the observation exactly
+    sl = base.observation_structure
+    assert sum(s.stop - s.start for s in sl.values()) == base.observation_space.shape[0]
+    assert list(sl)[:2] == ["q", "qd"] and list(sl)[-1] == "recovery"
+
+
+def test_bare_hand_patient_alone_equals_the_worn_but_unused_nothing():
+    """device='none' in device control: one ignored action value; any action gives the same episode, and the
+    patient alone follows the sinusoid (recovery 1; measured 7.5 / 10.4 / 6.1 deg RMS over the first 2 s)."""
+    qs = []
+    for a in (-1.0, 1.0):  # a fresh env each (the patient's solver warm-starts from its last episode)
+        env = gym.make("exo_gym/Sinusoid-v0", device="none", recovery=1.0).unwrapped
+        assert env.action_space.shape == (1,)
+        env.reset(seed=0)
+        q = []
+        for _ in range(200):
+            env.step(np.array([a], dtype=np.float32))
+            q.append(env.sim.joint_angles())
+        qs.append(np.array(q))
+    np.testing.assert_array_equal(qs[0], qs[1])
+    err = np.degrees(np.sqrt(np.mean((qs[0] - env.ref_q[1:201]) ** 2, axis=0)))
+    assert np.all(err < 15.0), err
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"env_id": "exo_gym/SinusoidJoint-v0", "device": "linkage"}, "control='joint' cannot run with device='linkage'"),
+    ({"env_id": "exo_gym/Sinusoid-v0", "device": "wings"}, "device='wings' is unknown"),
+    ({"env_id": "exo_gym/Sinusoid-v0", "device": "linkage", "stiffness": "low"}, "stiffness='low' does not apply to device='linkage'"),
+    ({"env_id": "exo_gym/LinkageOpen-v0", "device": "serial", "voltage": 5.0}, "voltage=5.0 does not apply to device='serial'"),
+    ({"env_id": "exo_gym/Sinusoid-v0", "hand": "robotic"}, "hand='robotic' is unknown"),
+])
+def test_impossible_combinations_are_one_clear_error(kwargs, needle):
+    env_id = kwargs.pop("env_id")
+    with pytest.raises(ParameterError, match=needle.replace("(", r"\(").replace(")", r"\)")):
+        gym.make(env_id, **kwargs)
+
+
+@pytest.mark.parametrize("name, env_id, device", [("pid", "exo_gym/Sinusoid-v0", "none"), ("cmc", "exo_gym/LinkageOpen-v0", "linkage"),
+                                                  ("cmc", "exo_gym/Sinusoid-v0", "none")])
+def test_controllers_refuse_by_capability(name, env_id, device):
+    """PID's and CMC's allocations need tendon actuators: a device without them is refused, naming it."""
+    env = gym.make(env_id, device=device).unwrapped
+    with pytest.raises(ParameterError, match=f"controller='{name}'.*device='{device}'"):
+        make_controller(name, env).reset(env)
+
+
+def test_device_brings_its_own_controller_and_joint_control_of_the_bare_hand():
+    from exo_gym.controllers.pid import PIDController
+    from exo_gym.linkage.control import LinkagePID
+
+    lk = gym.make("exo_gym/LinkageOpen-v0").unwrapped
+    assert isinstance(make_controller("pid", lk), LinkagePID)
+    assert isinstance(make_controller("pid", gym.make("exo_gym/Sinusoid-v0").unwrapped), PIDController)
+    # joint control of the bare hand: the PID allocates over the four muscles alone and tracks at recovery 1
+    env = gym.make("exo_gym/SinusoidJoint-v0", device="none", recovery=1.0)
+    assert env.action_space.shape == (4,)
+    ro = rollout(env, make_controller("pid", env.unwrapped), seed=0)
+    assert not ro.unstable and np.degrees(np.sqrt(np.mean((ro.q - ro.q_ref) ** 2))) < 10.0
+
+
+# ---------------------------------------------------------------- a device built only through the protocol
+def _glove_env(**kw):
+    return gym.make("exo_gym/Sinusoid-v0", device=GLOVE, **kw).unwrapped
+
+
+def test_glove_bands_assist_extension():
+    """With the finger flexed, the glove's bands add an extension (negative) passive torque at MCP and PIP
+    that the bare hand does not have; with the finger straight they are slack."""
+    glove, bare = _glove_env(), gym.make("exo_gym/Sinusoid-v0", device="none").unwrapped
+    assert "glove" in DEVICES and glove.device.name == "glove" and glove.layout.device_actuators == ()
+    out = []
+    for env, q in ((glove, (0.8, 0.9, 0.6)), (bare, (0.8, 0.9, 0.6)), (glove, (0.0, 0.0, 0.0)), (bare, (0.0, 0.0, 0.0))):
+        env.reset(seed=0)
+        env.sim.reset(np.array(q), np.zeros(3))
+        out.append(env.sim.data.qfrc_passive[env.sim.idx.dof_fin].copy())
+    extra_flexed, extra_straight = out[0] - out[1], out[2] - out[3]
+    assert extra_flexed[0] < -1e-3 and extra_flexed[1] < -1e-3, extra_flexed
+    np.testing.assert_allclose(extra_straight, 0.0, atol=1e-12)
+    # the tension is the band's Hooke law on its stretch (a read-back of the model, not a copy of the code)
+    glove.sim.reset(np.array((0.8, 0.9, 0.6)), np.zeros(3))
+    m, d = glove.sim.model, glove.sim.data
+    t = m.tendon("glove_mid").id
+    stretch = d.ten_length[t] - m.tendon_lengthspring[t, 1]
+    assert stretch > 0 and abs(glove.sim.tendon_tensions()[t] - 50.0 * stretch) < 1e-9
+
+
+def test_glove_runs_under_evaluate_controller_none(tmp_path):
+    """The CLI loads the device from its file and evaluates the patient wearing it."""
+    out = tmp_path / "glove"
+    r = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--controller", "none", "--recovery", "0.5",
+                        "--device", GLOVE, "--out", str(out), "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    rows = list(csv.DictReader(open(out / "metrics.csv")))
+    assert [row["joint"] for row in rows] == ["mcp", "pip", "dip"] and all(float(row["rmse_deg"]) < 30 for row in rows)
+    acts = [row["actuator"] for row in csv.DictReader(open(out / "actuators.csv"))]
+    assert acts == ["FDP", "FDS", "EDC", "EIP"]
+    bad = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--controller", "pid", "--device", GLOVE, "--out",
+                          str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "device='glove'" in bad.stderr
+
+
+def test_device_class_and_loader_errors():
+    with pytest.raises(ParameterError, match="does not exist"):
+        make_device("nowhere/dev.py:Thing")
+    with pytest.raises(ParameterError, match="is not an exo_gym.devices.Device subclass"):
+        make_device("exo_gym.tasks:Sinusoid")
+
+
+# ---------------------------------------------------------------- layering and the one layout map
+LOWER = {"exo_gym/sim.py", "exo_gym/static_opt.py", "exo_gym/metrics.py", "exo_gym/rollout.py", "exo_gym/patient.py"}
+HIGHER = ("exo_gym.env", "exo_gym.devices", "exo_gym.experiments", "exo_gym.cli", "exo_gym.viz", "exo_gym.registry")
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            out.add(node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out
+
+
+def test_lower_floors_import_nothing_from_higher_ones():
+    files = [ROOT / f for f in LOWER] + sorted((ROOT / "exo_gym" / "controllers").glob("*.py")) + sorted((ROOT / "exo_gym" / "model").rglob("*.py"))
+    for f in files:
+        bad = [m for m in _imports(f) if m.startswith(HIGHER)]
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
+    # the model floor imports no sim either, and the linkage's metrics are pure (no env, no rollout runs)
+    for f in sorted((ROOT / "exo_gym" / "model").rglob("*.py")):
+        assert "exo_gym.sim" not in _imports(f), f
+    lm = (ROOT / "exo_gym" / "linkage" / "metrics.py").read_text()
+    assert "gymnasium" not in lm and "rollout(" not in lm
+
+
+def test_no_code_above_sim_asks_for_a_device_by_name_or_slices_actuators_by_hand():
+    """No device-name comparisons or id prefixes in controllers, rollout, metrics, experiments, cli; no
+    hand-written [:4] / [4:] actuator slices outside sim."""
+    paths = [ROOT / "exo_gym" / f for f in ("rollout.py", "metrics.py", "cli.py", "env.py", "patient.py")]
+    paths += sorted((ROOT / "exo_gym" / "controllers").glob("*.py")) + sorted((ROOT / "exo_gym" / "experiments").glob("*.py"))
+    for p in paths:
+        src = p.read_text()
+        if p.name == "moment_arms.py":  # the fidelity report's top-4 path offsets, not actuators
+            src = src.replace("x - r.x0))[:4]", "")
+        for needle in ('== "linkage"', "== 'linkage'", '== "serial"', '!= "serial"', '!= "linkage"', "device_kind",
+                       "startswith(\"exo_gym/Linkage", "has_device", "device.name ==",
+                       "[:4]", "[4:]", "hasattr(env"):
+            assert needle not in src, f"{p.relative_to(ROOT)} contains {needle}"
+
+
+def test_layout_names_every_actuator_and_matches_the_model():
+    for env_id in exo_gym.ENV_SPECS:
+        env = gym.make(env_id).unwrapped
+        lay, m = env.layout, env.sim.model
+        assert lay.actuators == tuple(m.actuator(i).name for i in range(m.nu))
+        assert len(env.sim.max_force_n) == len(lay.actuators) == len(env.sim.actuator_tensions()) == len(env.sim.excitations())
+        assert lay.obs_size == env.observation_space.shape[0]
+        assert env.reward_terms[:3] == ("reward_tracking", "reward_effort", "reward_jrf")
+        _, _, _, _, info = env.step(env.action_space.sample() * 0)
+        assert set(env.reward_terms) | set(env.signal_names) <= set(info)
+
+
+def test_the_serial_device_builds_the_same_model_as_its_parts():
+    """build_model(hand, device) composes; the serial device through the env equals the protocol by hand."""
+    from exo_gym.devices.serial import SerialDevice
+    from exo_gym.model.build import build_model
+
+    a = build_model(None, SerialDevice()).model
+    b = gym.make("exo_gym/Sinusoid-v0").unwrapped.sim.model
+    for f in ("body_mass", "jnt_stiffness", "tendon_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert mujoco.mj_sizeModel(a) == mujoco.mj_sizeModel(b)
