@@ -165,9 +165,17 @@ def test_lower_floors_import_nothing_from_higher_ones():
     for f in files:
         bad = [m for m in _imports(f) if m.startswith(HIGHER)]
         assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
-    # the model floor imports no sim either, and the linkage's metrics are pure (no env, no rollout runs)
-    for f in sorted((ROOT / "exo_gym" / "model").rglob("*.py")):
-        assert "exo_gym.sim" not in _imports(f), f
+    # the model floor (with seed 001's model-level code) imports no sim, patient, controller or rollout either
+    model_floor = sorted((ROOT / "exo_gym" / "model").rglob("*.py")) + [
+        ROOT / "exo_gym" / "linkage" / f"{n}.py" for n in ("mechanism", "synthesis", "kinematics", "build", "check")]
+    above_model = HIGHER + ("exo_gym.sim", "exo_gym.patient", "exo_gym.controllers", "exo_gym.rollout", "exo_gym.linkage.metrics",
+                            "exo_gym.linkage.control")
+    for f in model_floor:
+        bad = [m for m in _imports(f) if m.startswith(above_model)]
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
+    for f in (ROOT / "exo_gym" / "linkage" / "metrics.py", ROOT / "exo_gym" / "linkage" / "control.py"):
+        bad = [m for m in _imports(f) if m.startswith(HIGHER)]
+        assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
     lm = (ROOT / "exo_gym" / "linkage" / "metrics.py").read_text()
     assert "gymnasium" not in lm and "rollout(" not in lm
 

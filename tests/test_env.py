@@ -286,11 +286,23 @@ def test_a_built_wheel_ships_the_env_files(tmp_path):
     import sys
     import zipfile
 
+    import shutil
+
     root = pathlib.Path(__file__).resolve().parents[1]
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(root)],
+    src = tmp_path / "src"  # build from a copy: setuptools writes build/ and *.egg-info next to the sources
+    shutil.copytree(root, src, ignore=shutil.ignore_patterns(".venv", ".git", "runs", "build", "*.egg-info", "__pycache__", "tests"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
                    check=True, capture_output=True)
-    names = zipfile.ZipFile(next(tmp_path.glob("*.whl"))).namelist()
+    wheel = next(tmp_path.glob("*.whl"))
+    names = zipfile.ZipFile(wheel).namelist()
     assert {f"exo_gym/envs/{p.name}" for p in (root / "envs").glob("*.yaml")} <= set(names)
+    # installed (not editable) elsewhere, the package registers every id from its own copy of the files
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"), str(wheel)],
+                   check=True, capture_output=True)
+    code = "import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path,
+                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}).stdout.splitlines()
+    assert out[0].startswith(str(tmp_path / "site")) and eval(out[1]) == sorted(ENV_SPECS)
 
 
 def test_numeric_strings_are_converted_not_kept():

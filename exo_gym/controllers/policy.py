@@ -91,7 +91,7 @@ class PolicyController:
         if tuple(act_shape) != tuple(env.action_space.shape):
             raise ParameterError(
                 f"controller={str(self.zip)!r} outputs actions of shape {act_shape}, but the env takes "
-                f"{env.action_space.shape} (device control has 3, joint control 7)"
+                f"{env.action_space.shape}: it was trained with another device or control mode"
             )
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
