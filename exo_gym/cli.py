@@ -70,6 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--eval-freq", type=int, default=None, help="steps between evaluations")
     t.add_argument("--checkpoint-freq", type=int, default=None, help="steps between checkpoints")
     t.add_argument("--muscle-paths", default=None, help="train on a model with these muscle paths (`exo-gym optimize-moment-arms`)")
+    t.add_argument("--device", default=None, help="train with another device than the env id's (serial, linkage, none, module:Class)")
     t.add_argument("--no-progress", action="store_true")
 
     w = sub.add_parser("sweep", help="a grid of controllers x recoveries x env kwargs x seeds, in parallel")
@@ -298,7 +299,7 @@ def cmd_train(args) -> int:
         recovery=args.recovery, recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
         config=args.config, out=args.out, resume=args.resume, eval_freq=args.eval_freq,
         checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress,
-        command="exo-gym " + " ".join(sys.argv[1:]), muscle_paths=args.muscle_paths,
+        command="exo-gym " + " ".join(sys.argv[1:]), muscle_paths=args.muscle_paths, device=args.device,
     )
     print(f"run folder: {run}  (evaluate it with: exo-gym evaluate --controller {run})")
     return 0

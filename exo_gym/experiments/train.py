@@ -121,6 +121,7 @@ def train(
     torch_threads: int = 1,
     command: str | None = None,
     muscle_paths: str | Path | None = None,
+    device: str | None = None,
 ) -> Path:
     """Train (or resume) an agent; returns the run directory."""
     import torch
@@ -159,6 +160,8 @@ def train(
             env_kwargs.pop("recovery", None)
         if muscle_paths is not None:  # absolute, so --resume and evaluation work from any folder
             env_kwargs["muscle_paths"] = str(Path(muscle_paths).resolve())
+        if device is not None:  # another device than the env id's (evaluate the agent with the same --device)
+            env_kwargs["device"] = device
         ts = int(timesteps if timesteps is not None else hp.pop("n_timesteps", 100_000))
         hp.pop("n_timesteps", None)
         ne = int(n_envs if n_envs is not None else hp.pop("n_envs", 1))
