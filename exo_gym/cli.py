@@ -201,13 +201,17 @@ def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[st
             out.append(name)
         except ParameterError:
             pass
-    env.close()
     cfg = SHIPPED_AGENT / "config.yaml"
     if cfg.is_file():
         import yaml
 
         if (yaml.safe_load(cfg.read_text()) or {}).get("env") == env_id:
-            out.append(str(SHIPPED_AGENT))
+            try:  # trained on this id, but maybe not with the device or spaces asked for now
+                make_controller(str(SHIPPED_AGENT), env).reset(env)
+                out.append(str(SHIPPED_AGENT))
+            except ParameterError:
+                pass
+    env.close()
     return tuple(out + ["none"])
 
 

@@ -78,7 +78,7 @@ def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOff
         _CACHE.move_to_end(key)
         return _CACHE[key]
     params = ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths)
-    b = _CACHE[key] = build_model(make_hand(hand, params), device)
+    b = _CACHE[key] = build_model(make_hand(hand, params), device.copy())
     if len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return b
@@ -90,9 +90,10 @@ def built_model(subject: str = "TH1", finger: str = "index", device: str | Devic
     the env)."""
     check_choice("subject", subject, SUBJECTS)
     check_choice("finger", finger, FINGERS)
-    dev = make_device(device, **device_options)
+    dev = device if isinstance(device, Device) and not device_options else make_device(device, **device_options)
+    # the cache builds with a copy, so it holds no env's device; the Sim binds this one
     b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), dev)
-    return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy())
+    return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
 
 
 @dataclass(frozen=True)

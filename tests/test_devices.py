@@ -217,3 +217,51 @@ def test_the_serial_device_builds_the_same_model_as_its_parts():
     for f in ("body_mass", "jnt_stiffness", "tendon_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref"):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     assert mujoco.mj_sizeModel(a) == mujoco.mj_sizeModel(b)
+
+
+def test_a_device_object_is_copied_per_env():
+    """Two envs made from one Device object (e.g. make_vec's sub-envs) each get their own copy: stepping them
+    side by side equals stepping each alone."""
+    dev = make_device("linkage")
+    venv = gym.make_vec("exo_gym/LinkageOpen-v0", num_envs=2, vectorization_mode="sync", device=dev)
+    a, b = (e.unwrapped for e in venv.envs)
+    assert a.device is not b.device and a.device is not dev and a.sim.dev is not b.sim.dev
+    solo = gym.make("exo_gym/LinkageOpen-v0").unwrapped
+    venv.reset(seed=[0, 0])
+    solo.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        act = rng.uniform(-1, 1, size=(2, 1)).astype(np.float32)
+        obs, *_ = venv.step(act)
+        o1, *_ = solo.step(act[0])
+        np.testing.assert_array_equal(obs[0], o1)
+
+
+def test_device_build_key_holds_its_options_and_names_are_unique():
+    from exo_gym.devices import Device, register_device
+
+    class Bump(Device):
+        name = "bump_test"
+        options = {"k": 1.0}
+
+        def add_bodies(self, spec, bodies, hand):
+            s = bodies[1].add_site(name="bump", pos=[float(self.values["k"]) * 1e-3, 0, 0])
+            del s
+
+    register_device(Bump)
+    xs = [gym.make("exo_gym/Sinusoid-v0", device="bump_test", k=k).unwrapped.sim for k in (1.0, 5.0)]
+    assert [float(s.model.site_pos[s.model.site("bump").id][0]) for s in xs] == [1e-3, 5e-3]
+    with pytest.raises(TypeError, match="must set its own `name`"):
+        type("Nameless", (Device,), {})
+    with pytest.raises(ParameterError, match="'serial' is taken"):
+        register_device(type("Other", (Device,), {"name": "serial"}))
+
+
+def test_default_controllers_ask_the_env():
+    from exo_gym.cli import SHIPPED_AGENT, default_controllers
+
+    assert default_controllers("exo_gym/LinkageOpen-v0") == ("pid", "none")
+    assert default_controllers("exo_gym/Sinusoid-v0", {"device": "none"}) == ("none",)  # the agent needs the serial's spaces
+    full = default_controllers("exo_gym/Sinusoid-v0")
+    assert full[:2] == ("pid", "cmc") and full[-1] == "none"
+    assert (str(SHIPPED_AGENT) in full) == (SHIPPED_AGENT / "config.yaml").is_file()

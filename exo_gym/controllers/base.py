@@ -87,7 +87,7 @@ def require_tendon_actuation(name: str, env) -> None:
     an allocation over moment arms needs): in device control, a device without ``tendon_actuation``."""
     dev = env.device
     if env.control == "device" and not (dev.tendon_actuation and dev.actuator_names):
-        ok = [c for c, f in CONTROLLERS.items() if c != name] + list(env.controller_entries())
+        ok = ["none"] + list(env.controller_entries())  # the generic allocators (pid, cmc) all need this capability
         raise ParameterError(
             f"controller={name!r} allocates joint torques to tendon actuators; device={dev.name!r} in control='device' has "
             f"{'none' if not dev.actuator_names else 'actuators of another kind (' + ', '.join(dev.actuator_names) + ')'}; "

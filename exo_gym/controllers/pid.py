@@ -39,14 +39,14 @@ class PIDController:
         self.kp, self.ki, self.kd = kp, ki, kd
         self.i_limit = i_limit
         self.lam = lam
-        self._integral = np.zeros(3)
+        self._integral = np.zeros(0)
         self._lsq = WarmBoxLsq()
 
     def reset(self, env) -> None:
         require_tendon_actuation(self.name, env)
         self.env = env
-        self._integral[:] = 0.0
         lay = env.layout
+        self._integral = np.zeros(len(lay.joints))
         self._dev, self._nm = lay.device_slice, lay.n_muscles
         self._dt = env.control_dt
         self._tmax = env.sim.max_force_n

@@ -57,17 +57,31 @@ class Device:
     metrics_file: ClassVar[str | None] = None
     metric_columns: ClassVar[tuple[str, ...]] = ()
 
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if "name" not in cls.__dict__:
+            raise TypeError(f"{cls.__qualname__} must set its own `name` (the device= value that selects it)")
+
     def __init__(self, **options):
         unknown = sorted(set(options) - set(self.options))
         if unknown:
-            valid = ", ".join(self.options) or "none"
-            raise ParameterError(f"{unknown[0]}={options[unknown[0]]!r} does not apply to device={self.name!r}; "
-                                 f"its options are: {valid}")
+            key, valid = unknown[0], ", ".join(self.options) or "none"
+            owners = [n for n, c in DEVICES.items() if key in c.options]
+            if owners:
+                raise ParameterError(f"{key}={options[key]!r} does not apply to device={self.name!r} (it is an option of "
+                                     f"{', '.join(f'device={n!r}' for n in owners)}); the options of {self.name!r}: {valid}")
+            raise ParameterError(f"{key}={options[key]!r} is neither an env keyword nor an option of device={self.name!r} "
+                                 f"(its options: {valid}); see `exo-gym envs`")
         self.values = {**self.options, **options}
+
+    def copy(self) -> "Device":
+        """A fresh device with the same options (a device holds per-env state once attached)."""
+        return type(self)(**{k: v for k, v in self.values.items() if k in self.options})
 
     # ------------------------------------------------------------------ build protocol
     def build_key(self) -> tuple:
-        return (type(self).__qualname__,)
+        """What makes two compiled models equal: the class and every option, unless a device says less."""
+        return (type(self).__module__, type(self).__qualname__, tuple(sorted((k, repr(v)) for k, v in self.values.items())))
 
     def add_bodies(self, spec: mujoco.MjSpec, bodies, hand) -> None:
         pass
@@ -96,10 +110,16 @@ class Device:
 
     # ------------------------------------------------------------------ runtime
     def attach(self, env) -> None:
-        pass
+        self._act = env.sim.idx.act_exo
 
     def apply(self, env, values: list[float]) -> list[float]:
-        return []
+        """Device control: action a -> excitation u = (a + 1) / 2 of each device actuator, in order (none:
+        the one ignored value)."""
+        if not self.actuator_names:
+            return []
+        used = [0.5 * x + 0.5 for x in values]
+        env.sim.data.ctrl[self._act] = used
+        return used
 
     def advance(self, env, n: int) -> None:
         mujoco.mj_step(env.sim.model, env.sim.data, nstep=n)
@@ -125,6 +145,10 @@ class Device:
         """Device control: every device actuator at zero excitation (action -1)."""
         return -np.ones(env.action_space.shape, dtype=np.float32)
 
+    def interaction_forces_n(self, sim) -> np.ndarray:
+        """Magnitudes of the forces the device exerts on the phalanges now [N] (empty: none)."""
+        return np.zeros(0)
+
     def episode_metrics(self, env, ro, bare_ro) -> dict[str, float]:  # pragma: no cover - devices with metrics_file
         raise NotImplementedError
 
@@ -137,7 +161,12 @@ DEVICES: dict[str, type[Device]] = {}
 
 
 def register_device(cls: type[Device]) -> type[Device]:
-    """Register a device class under its ``name`` (usable as a class decorator)."""
+    """Register a device class under its ``name`` (usable as a class decorator); another class may not take a
+    name already registered."""
+    old = DEVICES.get(cls.name)
+    if old is not None and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
+        raise ParameterError(f"device name {cls.name!r} is taken by {old.__module__}.{old.__qualname__}; give "
+                             f"{cls.__qualname__} another `name`")
     DEVICES[cls.name] = cls
     return cls
 
@@ -176,7 +205,7 @@ def make_device(name, **options) -> Device:
     if isinstance(name, Device):
         if options:
             raise ParameterError(f"device={name!r} is already built; pass its options to it, not to the env ({', '.join(options)})")
-        return name
+        return name.copy()  # each env gets its own: a device keeps per-env state once attached
     if isinstance(name, type) and issubclass(name, Device):
         return name(**options)
     if isinstance(name, str) and ":" in name:

@@ -127,7 +127,8 @@ class Linkage(Device):
         ObsBlock("servo_torque", 1, "1", "servo torque / stall torque"),
     )
     reward_terms = ("reward_interaction",)
-    signals = ("interaction_mid_n", "interaction_dist_n", "cable_tension_n", "servo_torque_nm", "servo_speed_rad_s")
+    signals = ("interaction_mid_n", "interaction_dist_n", "cable_tension_n", "servo_torque_nm", "servo_speed_rad_s", "alpha2_rad",
+               "servo_speed_at_torque_rad_s")
     metrics_file = "linkage.csv"
     metric_columns = LM.DEVICE_COLUMNS
 
@@ -249,6 +250,10 @@ class Linkage(Device):
         if self.state.spool_position() > self.state.spool_range[0] + 0.001:
             return -np.ones(1, dtype=np.float32)
         return np.zeros(1, dtype=np.float32)
+
+    def interaction_forces_n(self, sim) -> np.ndarray:
+        """|bushing force| at the intermediate and the distal phalanx [N]."""
+        return np.linalg.norm(self.state.interaction_forces(), axis=1)
 
     def controllers(self) -> dict:
         from exo_gym.linkage.control import LinkagePID

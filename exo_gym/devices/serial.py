@@ -10,6 +10,8 @@ so PID and CMC allocate joint torques to them (``tendon_actuation``).
 
 from __future__ import annotations
 
+import numpy as np
+
 from exo_gym.devices.base import Device, register_device
 from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, ExoParams, resolve_stiffness
 from exo_gym.model.serial import SerialBuild
@@ -50,16 +52,16 @@ class SerialDevice(Device):
 
     # ------------------------------------------------------------------ runtime
     def attach(self, env) -> None:
+        super().attach(env)
         i, nq = env.sim.idx, env.sim.model.nq
         self._state = [int(a) for a in i.qpos_exo] + [nq + int(a) for a in i.dof_exo]
         lim = env.sim.max_force_n[env.layout.device_slice]
-        self._act = i.act_exo
         self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, lim)]
+        self._straps = [env.sim.model.tendon(n).id for n in ("k2", "k3", "k4")]
 
-    def apply(self, env, values: list[float]) -> list[float]:
-        used = [0.5 * x + 0.5 for x in values]
-        env.sim.data.ctrl[self._act] = used
-        return used
+    def interaction_forces_n(self, sim) -> np.ndarray:
+        """Tensions of the strap springs k2, k3, k4 [N] (what carries the device's load to the phalanges)."""
+        return sim.tendon_tensions()[self._straps]
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         fa = env.sim.data.actuator_force.tolist()

@@ -54,23 +54,13 @@ def _env(device: str, gesture: str, subject: str, finger: str) -> ExoEnv:
     return ExoEnv(task=gesture, control="device", device=device, subject=subject, finger=finger, **GESTURES[gesture])
 
 
-def _run_serial(env, ctrl, seed):
-    sim = env.sim
-    straps = [sim.model.tendon(n).id for n in ("k2", "k3", "k4")]
+def _run(env, ctrl, seed):
+    """One episode: the rollout, the largest device-on-phalanx force per step (the device's
+    ``interaction_forces_n``: serial straps k2-k4, linkage bushings; 0 without a device), the device
+    actuators' tensions and their limits."""
     F: list[float] = []
-    ro = rollout(env, ctrl, seed=seed, on_step=lambda s: F.append(float(np.max(s.tendon_tensions()[straps]))))
-    return ro, np.array(F), ro.tension[:, env.layout.device_slice], np.asarray(env.max_tension_n, dtype=float)  # per exotendon
-
-
-def _run_linkage(env, ctrl, seed):
-    ro = rollout(env, ctrl, seed=seed)
-    rec = LM.device_record(ro)
-    return ro, rec.interaction_n.max(axis=1) if rec.interaction_n.size else np.zeros(0), rec.cable_tension_n, float(env.device.servo.max_tension_n)
-
-
-def _run_bare(env, seed):
-    ro = rollout(env, make_controller("none", env), seed=seed)
-    return ro, np.zeros(ro.n), np.zeros(ro.n), 1.0  # no device: no interaction, no effort
+    ro = rollout(env, ctrl, seed=seed, on_step=lambda s: F.append(float(np.max(env.device.interaction_forces_n(s), initial=0.0))))
+    return ro, np.array(F), ro.tension[:, env.layout.device_slice], np.asarray(env.max_tension_n, dtype=float)
 
 
 def _row(device, gesture, cname, ro, F, ten, limit, q_bare, fp) -> dict:
@@ -108,16 +98,14 @@ def compare_devices(subject: str = "TH1", finger: str = "index", seed: int = 0, 
     rows = []
     for g in gestures:
         bare = _env("none", g, subject, finger)
-        ro_b, F_b, ten_b, lim_b = _run_bare(bare, seed)
+        ro_b, F_b, ten_b, lim_b = _run(bare, make_controller("none", bare), seed)
         fp = bare.sim.built.params.finger
         rows.append(_row("bare", g, "-", ro_b, F_b, ten_b, lim_b, ro_b.q, fp))
         for c in controllers:
-            env = _env("serial", g, subject, finger)
-            ro, F, ten, lim = _run_serial(env, make_controller(c, env), seed)
-            rows.append(_row("serial", g, c, ro, F, ten, lim, ro_b.q, fp))
-            env = _env("linkage", g, subject, finger)
-            ro, F, ten, lim = _run_linkage(env, make_controller(c, env), seed)
-            rows.append(_row("linkage", g, c, ro, F, ten, lim, ro_b.q, fp))
+            for device in ("serial", "linkage"):
+                env = _env(device, g, subject, finger)
+                ro, F, ten, lim = _run(env, make_controller(c, env), seed)
+                rows.append(_row(device, g, c, ro, F, ten, lim, ro_b.q, fp))
     if out is not None:
         outp = out_dir(out)
         with open(outp / "compare_devices.csv", "w", newline="") as f:

@@ -47,13 +47,14 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
         "steady_state_error_deg": M.steady_state_error_deg(ro.t, ro.q, ro.q_ref, window_s=0.5),
         "jrf_peak_n": M.force_peak_n(ro.jrf),
         "jrf_rms_n": M.force_rms_n(ro.jrf),
-        # one device link per finger joint (serial: the exo links; linkage: hinges A, C, E); nan without links
-        "exo_rms_deg": np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))) if ro.q_exo.shape[1] == 3 else np.full(3, np.nan),
     }
-    res = ro.reserve if ro.reserve is not None else np.zeros((ro.n, 3))
-    out["reserve_rms_nm"] = np.sqrt(np.mean(res[:, :3] ** 2, axis=0))
-    out["reserve_peak_nm"] = np.abs(res[:, :3]).max(axis=0)
-    out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, 3:] ** 2, axis=0)) if res.shape[1] == 6 else np.full(3, np.nan)
+    nj = ro.q.shape[1]
+    # one device link per finger joint (serial: the exo links; linkage: hinges A, C, E); nan otherwise (none)
+    out["exo_rms_deg"] = np.degrees(np.sqrt(np.mean(ro.q_exo**2, axis=0))) if ro.q_exo.shape[1] == nj else np.full(nj, np.nan)
+    res = ro.reserve if ro.reserve is not None else np.zeros((ro.n, nj))  # finger joints, then the device's links
+    out["reserve_rms_nm"] = np.sqrt(np.mean(res[:, :nj] ** 2, axis=0))
+    out["reserve_peak_nm"] = np.abs(res[:, :nj]).max(axis=0)
+    out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, nj:] ** 2, axis=0)) if res.shape[1] == 2 * nj else np.full(nj, np.nan)
     if ro.is_step:
         out.update(step_response_metrics(ro))
     else:
@@ -98,6 +99,7 @@ class EvalResult:
     device: list[dict] = field(default_factory=list)  # the device's own metrics per (controller, recovery), if any
     device_file: str | None = None  # where they were written (e.g. linkage.csv)
     device_text: str = ""  # the device's own summary of them (its ``format_metrics``)
+    muscles: tuple[str, ...] = ()  # the env's muscles (the rest of ``actuators`` are the device's)
 
 
 def csv_row(row: dict) -> dict:
@@ -152,6 +154,7 @@ def evaluate(
     for c in ctrls:
         c.reset(probe.unwrapped)  # a controller that cannot drive this env says so now
     dev = probe.unwrapped.device
+    muscles = probe.unwrapped.layout.muscles
     probe.close()
     dev_file = dev.metrics_file
     # the same episode on the bare hand, for device metrics that compare against it
@@ -172,7 +175,7 @@ def evaluate(
         from tqdm import tqdm
 
         bar = tqdm(total=len(cells) * episodes, desc="evaluate", unit="ep", file=sys.stderr, leave=False)
-    res = EvalResult([], [], {}, device_file=dev_file)
+    res = EvalResult([], [], {}, device_file=dev_file, muscles=muscles)
     try:
         for ctrl, r in cells:
             env = make_env(env_id, recovery=r, **kw)

@@ -87,8 +87,8 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
             if not rows:
                 continue
             rr.append(r)
-            mus.append(sum(rows[a] for a in ("FDP", "FDS", "EDC", "EIP")))
-            exo.append(sum(v for a, v in rows.items() if a not in ("FDP", "FDS", "EDC", "EIP")))  # exotendons or cable
+            mus.append(sum(v for a, v in rows.items() if a in res.muscles))
+            exo.append(sum(v for a, v in rows.items() if a not in res.muscles))  # the device's: exotendons or cable
         col = plt.cm.tab10(ci)
         ax.plot(rr, mus, "o-", color=col, label=f"{c}: finger muscles")
         ax.plot(rr, exo, "s--", color=col, label=f"{c}: exotendons")
