@@ -146,7 +146,7 @@ class Device:
         return -np.ones(env.action_space.shape, dtype=np.float32)
 
     def interaction_forces_n(self, sim) -> np.ndarray:
-        """Magnitudes of the forces the device exerts on the phalanges now [N] (empty: none)."""
+        """The forces the device exerts on the phalanges now, one per attachment [N] (empty: none)."""
         return np.zeros(0)
 
     def episode_metrics(self, env, ro, bare_ro) -> dict[str, float]:  # pragma: no cover - devices with metrics_file

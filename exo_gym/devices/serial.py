@@ -60,7 +60,8 @@ class SerialDevice(Device):
         self._straps = [env.sim.model.tendon(n).id for n in ("k2", "k3", "k4")]
 
     def interaction_forces_n(self, sim) -> np.ndarray:
-        """Tensions of the strap springs k2, k3, k4 [N] (what carries the device's load to the phalanges)."""
+        """Tensions of the strap springs k2, k3, k4 [N] (what carries the device's load to the phalanges; signed:
+        a strap shorter than its rest length pushes)."""
         return sim.tendon_tensions()[self._straps]
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:

@@ -59,7 +59,12 @@ def _run(env, ctrl, seed):
     ``interaction_forces_n``: serial straps k2-k4, linkage bushings; 0 without a device), the device
     actuators' tensions and their limits."""
     F: list[float] = []
-    ro = rollout(env, ctrl, seed=seed, on_step=lambda s: F.append(float(np.max(env.device.interaction_forces_n(s), initial=0.0))))
+
+    def on_step(sim):
+        f = env.device.interaction_forces_n(sim)
+        F.append(float(np.max(f)) if f.size else 0.0)
+
+    ro = rollout(env, ctrl, seed=seed, on_step=on_step)
     return ro, np.array(F), ro.tension[:, env.layout.device_slice], np.asarray(env.max_tension_n, dtype=float)
 
 
