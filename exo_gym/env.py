@@ -51,8 +51,8 @@ from exo_gym.devices import Device, make_device
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
-from exo_gym.model.hands import make_hand
-from exo_gym.model.params import FINGERS, SUBJECTS, FingerParams, ModelParams
+from exo_gym.model.hands import hand_from_options
+from exo_gym.model.params import FINGERS, SUBJECTS
 from exo_gym.model.paths import PathOffsets, resolve_path_offsets
 from exo_gym.patient import PATIENTS
 from exo_gym.sim import ObsBlock, Sim
@@ -71,28 +71,28 @@ _CACHE: OrderedDict[tuple, BuiltModel] = OrderedDict()
 _CACHE_SIZE = 32
 
 
-def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, device: Device) -> BuiltModel:
-    """The compiled model, built once per (hand, subject, finger, timestep, paths, device.build_key())."""
-    key = (hand, subject, finger, timestep, paths, device.build_key())
+def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None,
+           device: Device) -> BuiltModel:
+    """The compiled model, built once per (hand, subject, finger, timestep, paths, muscles, device.build_key())."""
+    key = (hand, subject, finger, timestep, paths, muscles, device.build_key())
     if key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
-    params = ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths)
-    b = _CACHE[key] = build_model(make_hand(hand, params), device.copy())
+    b = _CACHE[key] = build_model(hand_from_options(hand, subject, finger, timestep, paths, muscles), device.copy())
     if len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return b
 
 
 def built_model(subject: str = "TH1", finger: str = "index", device: str | Device = "serial", timestep: float = 0.001,
-                muscle_paths=None, hand: str = "parametric", **device_options) -> BuiltModel:
+                muscle_paths=None, hand: str = "parametric", muscles: str | None = None, **device_options) -> BuiltModel:
     """A fresh copy of the (cached) compiled model of this hand wearing this device (``muscle_paths``: see
     the env)."""
     check_choice("subject", subject, SUBJECTS)
     check_choice("finger", finger, FINGERS)
     dev = device if isinstance(device, Device) and not device_options else make_device(device, **device_options)
     # the cache builds with a copy, so it holds no env's device; the Sim binds this one
-    b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), dev)
+    b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), muscles, dev)
     return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
 
 
@@ -154,6 +154,7 @@ class ExoEnv(gym.Env):
         control: str = "device",
         device: str | Device = "serial",
         hand: str = "parametric",
+        muscles: str | None = None,
         recovery: float = 0.15,
         recovery_range: tuple[float, float] | None = None,
         weakness: float = 0.0,
@@ -196,7 +197,7 @@ class ExoEnv(gym.Env):
                   check_range("w_jrf", w_jrf, 0.0, 1e6))
         self.control_dt = control_dt
         self.n_substeps = n_sub
-        self.sim = Sim(built_model(subject, finger, dev, timestep, muscle_paths, hand))
+        self.sim = Sim(built_model(subject, finger, dev, timestep, muscle_paths, hand, muscles))
         self._patient_kind = patient
         self.patient = PATIENTS[patient](self.sim, self.impairment)
         self.render_mode = render_mode

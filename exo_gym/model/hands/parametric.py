@@ -360,8 +360,17 @@ class ParametricHand:
     joints = JOINTS
     muscles = MUSCLES
 
+    @classmethod
+    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "ParametricHand":
+        """The hand from the environment's keywords."""
+        from exo_gym.model.params import FingerParams
+
+        if muscles not in (None, "extrinsic"):
+            raise ParameterError(f"muscles={muscles!r} is not available on hand='parametric' (it has the four extrinsic "
+                                 "muscles); valid: 'extrinsic' (or hand='mobl' for 'all')")
+        return cls(ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths))
+
     def __init__(self, params: ModelParams | None = None):
-        self.params = params or ModelParams()
         if not isinstance(self.params, ModelParams):
             raise ParameterError(f"hand params={self.params!r} must be an exo_gym.model.params.ModelParams")
 

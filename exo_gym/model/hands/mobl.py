@@ -1,0 +1,420 @@
+"""``hand="mobl"``: the index finger of MoBL-ARMS (Holzbaur et al. 2005, as seed 000 used it), isolated from
+MyoHand (``myo_sim``'s ``myohand_r``, the MuJoCo port of the MoBL-ARMS hand by the MyoSuite authors).
+
+The model is loaded from the installed ``myo-sim`` package at build time (once per process) and edited
+with ``MjSpec``; none of its files are copied here.
+
+Isolation (what is kept and what goes)
+--------------------------------------
+* joints: the index finger's ``mcp2_flexion_r``, ``pm2_flexion_r``, ``md2_flexion_r``, renamed ``mcp``,
+  ``pip``, ``dip``; every other joint is deleted, so its body is welded to its parent at MyoHand's zero
+  posture (the wrist neutral, the index MCP unabducted);
+* muscles: ``FDP2_r``, ``FDS2_r``, ``EDC2_r``, ``EIP_r`` and, with ``muscles="all"`` (default), the index
+  finger's intrinsics ``RI2_r``, ``LU_RB2_r``, ``UI_UB2_r``, renamed FDP, FDS, EDC, EIP, RI, LU, UI (actuators
+  and their tendons); MyoHand's muscle parameters (F0, force-length-velocity, activation) are kept;
+* every other tendon and actuator, MyoHand's equalities, keyframes, sensors, contact pairs and excludes are
+  deleted; so are the bodies no kept tendon passes (the other fingers, the thumb, ...), every mesh and
+  collision geom, and every site no kept tendon uses. The forearm and carpal bodies that hold the kept
+  tendons' origins and wrapping surfaces stay, welded; ``compiler.fusestatic`` fuses them into the world.
+
+The finger is then placed in the frame of :mod:`exo_gym.model.hands.parametric` by one rigid motion of the
+whole tree: the MCP centre at the origin, the proximal phalanx along +x (towards the PIP centre), the MCP
+flexion axis along +y (MoBL's axes are not parallel: the PIP's is 12 deg off), dorsal +z. A rigid motion
+changes no moment arm: ``tests/test_mobl.py`` checks them against MyoHand's own to 1e-9 m.
+
+What is ours, not MyoHand's (each with its source)
+--------------------------------------------------
+* the subject's size (``scale=True``, default): each phalanx's contents (the next joint's position, its
+  sites and wrapping surfaces) scale with the ratio of the subject's phalanx length (seed 001 Tables 1-2) to
+  MoBL's; the metacarpal's contents with the proximal phalanx's ratio (MoBL's MCP wrapping surfaces sit on
+  the metacarpal). The muscles' length ranges shift by the change of path length at the zero posture, so
+  their force-length curves keep MoBL's shape about that posture;
+* joint ranges (seed 001 / Hume et al. 1990 via :class:`~exo_gym.model.params.FingerParams`: MCP -30..90,
+  PIP 0..110, DIP -10..80 deg; MyoHand's are 0..90) and the passive joint properties (stiffness, damping,
+  joint-limit impedance, armature) of the parametric hand, from the same ``FingerParams``;
+* segment masses and inertias: solid cylinders of the subject's phalanx length and radius at the hand's
+  density (Winter, after Dempster), as the parametric hand. MyoHand's 2-20 g with 1e-4 kg m^2 (an inertia
+  floor for conditioning, radius of gyration ~10 cm) would make the finger sluggish.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from exo_gym.errors import ParameterError, check_choice
+from exo_gym.model.hands.parametric import SEGMENTS, rest_qpos
+from exo_gym.model.params import JOINTS, FingerParams
+
+#: MyoHand names of the index finger's joints, bodies, muscles (seed 000's four, then the intrinsics).
+MOBL_JOINTS = ("mcp2_flexion_r", "pm2_flexion_r", "md2_flexion_r")
+MOBL_BODIES = ("secondmc_r", "2proxph_r", "midph2_r", "distph2_r")
+MOBL_MUSCLES = {"FDP": "FDP2_r", "FDS": "FDS2_r", "EDC": "EDC2_r", "EIP": "EIP_r", "RI": "RI2_r", "LU": "LU_RB2_r", "UI": "UI_UB2_r"}
+EXTRINSIC = ("FDS", "FDP", "EDC", "EIP")  # MyoHand's actuator order (the compiled model keeps it)
+INTRINSIC = ("RI", "LU", "UI")
+MUSCLE_SETS = {"all": EXTRINSIC + INTRINSIC, "extrinsic": EXTRINSIC}
+MYO_SIM_PIN = "myo-sim==0.2.3"
+
+
+@dataclass(frozen=True)
+class MoblParams:
+    """What the MoBL hand is built from. ``finger`` gives the subject's phalanx lengths and radii (scaling,
+    masses) and the passive joint properties; ``muscles`` 'all' (with the intrinsics) or 'extrinsic'."""
+
+    finger: FingerParams = field(default_factory=FingerParams)
+    muscles: str = "all"
+    scale: bool = True
+    timestep: float = 0.001
+    gravity: bool = True
+    paths: None = None  # muscle-path offsets are a parametric-hand feature (exo_gym.model.paths)
+
+    def __post_init__(self) -> None:
+        check_choice("muscles", self.muscles, tuple(MUSCLE_SETS))
+        if self.finger.finger != "index":
+            raise ParameterError(f"finger={self.finger.finger!r} is not available on hand='mobl'; valid: 'index' (MyoHand's "
+                                 "middle/ring/little fingers have no EIP and other intrinsic names; not isolated yet)")
+        if self.paths is not None:  # pragma: no cover - the dataclass field is fixed to None
+            raise ParameterError("muscle_paths is not supported on hand='mobl'")
+
+
+@functools.lru_cache(maxsize=1)
+def _myohand_model() -> mujoco.MjModel:
+    """MyoHand compiled (the names and wrap objects the isolation reads)."""
+    return _myohand().copy().compile()
+
+
+@functools.lru_cache(maxsize=1)
+def _myohand() -> mujoco.MjSpec:
+    """MyoHand's spec, loaded once per process (callers take ``.copy()``)."""
+    try:
+        import myo_sim
+    except ImportError:
+        raise ParameterError(f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
+                             f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)") from None
+    import warnings
+
+    with warnings.catch_warnings():  # myo_sim warns about attaching with an empty prefix
+        warnings.simplefilter("ignore")
+        try:
+            return myo_sim.load_spec("myohand_r")
+        except Exception as e:  # pragma: no cover - a broken install
+            raise ParameterError(f"hand='mobl': myo_sim could not load 'myohand_r' ({e}); reinstall {MYO_SIM_PIN}") from None
+
+
+def _quat_of(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def isolated_spec(muscles: tuple[str, ...], canonical: bool = True) -> mujoco.MjSpec:
+    """MyoHand reduced to the index finger and ``muscles`` (see the module docstring), at MoBL's size, in
+    the parametric hand's frame if ``canonical``; names still MyoHand's. A fresh copy of a cached spec."""
+    return _isolated(tuple(muscles), bool(canonical)).copy()
+
+
+@functools.lru_cache(maxsize=4)
+def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
+    spec = _myohand().copy()
+    mf = _myohand_model()
+    keep_act = {MOBL_MUSCLES[m] for m in muscles}
+    kept_tendons = {int(mf.actuator(a).trnid[0]) for a in keep_act}
+    used_sites, used_geoms = set(), set()
+    for t in kept_tendons:
+        for w in range(mf.tendon_adr[t], mf.tendon_adr[t] + mf.tendon_num[t]):
+            ty, oid = int(mf.wrap_type[w]), int(mf.wrap_objid[w])
+            if ty == int(mujoco.mjtWrap.mjWRAP_SITE):
+                used_sites.add(mf.site(oid).name)
+            elif ty in (int(mujoco.mjtWrap.mjWRAP_SPHERE), int(mujoco.mjtWrap.mjWRAP_CYLINDER)):
+                used_geoms.add(mf.geom(oid).name)
+                side = int(mf.wrap_prm[w])
+                if side >= 0:
+                    used_sites.add(mf.site(side).name)
+    hosts = {mf.site_bodyid[mf.site(s).id] for s in used_sites} | {mf.geom_bodyid[mf.geom(g).id] for g in used_geoms}
+    hosts |= {mf.body(b).id for b in MOBL_BODIES}
+    keep_bodies = set()
+    for b in hosts:
+        while b > 0:
+            keep_bodies.add(mf.body(int(b)).name)
+            b = mf.body_parentid[b]
+    # whole subtrees first (one delete each), then the elements left in the kept bodies (each delete costs ms)
+    def prune_bodies(body) -> None:
+        for child in list(body.bodies):
+            if child.name in keep_bodies:
+                prune_bodies(child)
+            else:
+                spec.delete(child)
+
+    prune_bodies(spec.worldbody)
+    for a in list(spec.actuators):
+        if a.name not in keep_act:
+            spec.delete(a)
+    keep_t_names = {mf.tendon(t).name for t in kept_tendons}
+    for t in list(spec.tendons):
+        if t.name not in keep_t_names:
+            spec.delete(t)
+    for kind in ("equalities", "keys", "sensors", "pairs", "excludes", "meshes"):
+        for e in list(getattr(spec, kind)):
+            spec.delete(e)
+    for j in list(spec.joints):
+        if j.name not in MOBL_JOINTS:
+            spec.delete(j)
+    for e in list(spec.sites):
+        if e.name not in used_sites:
+            spec.delete(e)
+    for e in list(spec.geoms):
+        if e.name not in used_geoms:
+            spec.delete(e)
+    for e in list(spec.cameras) + list(spec.lights):
+        spec.delete(e)
+    m0 = spec.compile()
+    if canonical:
+        _to_canonical(spec, m0)
+    return spec
+
+
+def _frame(pos, mat) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(pos, dtype=float).copy(), np.asarray(mat, dtype=float).reshape(3, 3).copy()
+
+
+def _axes(x: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Rotation with first axis ``x`` and second axis ``a`` made orthogonal to it (columns)."""
+    x = x / np.linalg.norm(x)
+    y = a - (a @ x) * x
+    y /= np.linalg.norm(y)
+    return np.column_stack([x, y, np.cross(x, y)])
+
+
+def _to_canonical(spec: mujoco.MjSpec, m0: mujoco.MjModel) -> None:
+    """Place the isolated finger in the parametric hand's frame, and give the metacarpal and each phalanx the
+    parametric hand's body frame: origin at its joint centre (the metacarpal's at the MCP centre), x along the
+    bone (to the next joint centre; the distal phalanx continues the middle's), y along its flexion axis
+    (orthogonalised), z dorsal. Only frames change: every site, wrapping surface and joint keeps its place in
+    the world, so the moment arms are MyoHand's."""
+    d0 = mujoco.MjData(m0)
+    mujoco.mj_kinematics(m0, d0)
+    ids = [m0.body(n).id for n in MOBL_BODIES]
+    j_ids = [m0.joint(n).id for n in MOBL_JOINTS]
+    o = d0.xpos[ids[1]].copy()  # the MCP centre
+    Rw = _axes(d0.xpos[ids[2]] - o, d0.xmat[ids[1]].reshape(3, 3) @ m0.jnt_axis[j_ids[0]])
+
+    def canon(b):  # world frame of body b (compiled m0) in the canonical frame
+        p, M = _frame(d0.xpos[b], d0.xmat[b])
+        return Rw.T @ (p - o), Rw.T @ M
+
+    for root in spec.worldbody.bodies:  # one rigid motion of every tree: p_c = Rw^T (p_w - o)
+        root.pos = (Rw.T @ (np.asarray(root.pos, dtype=float) - o)).tolist()
+        q = np.zeros(4)
+        mujoco.mju_mulQuat(q, _quat_of(Rw.T), np.asarray(root.quat, dtype=float))
+        root.quat = q.tolist()
+    C = {b: canon(b) for b in ids + [int(m0.body_parentid[ids[0]])]}
+    axes_w = [C[ids[i + 1]][1] @ m0.jnt_axis[j_ids[i]] for i in range(3)]
+    W = {ids[0]: (C[ids[1]][0], np.eye(3)), ids[1]: (C[ids[1]][0], np.eye(3))}
+    W[ids[2]] = (C[ids[2]][0], _axes(C[ids[3]][0] - C[ids[2]][0], axes_w[1]))
+    W[ids[3]] = (C[ids[3]][0], _axes(W[ids[2]][1][:, 0], axes_w[2]))
+    for k, b in enumerate(ids):
+        body = spec.body(MOBL_BODIES[k])
+        (pc, Mc), (pw, Mw) = C[b], W[b]
+        parent = int(m0.body_parentid[b])
+        pp, Mp = W.get(parent, C[parent])
+        body.pos = (Mp.T @ (pw - pp)).tolist()
+        body.quat = _quat_of(Mp.T @ Mw).tolist()
+
+        def move(pos_local, mat_local):  # an element's pose in body b: old frame -> new frame
+            world_p = pc + Mc @ pos_local
+            world_M = Mc @ mat_local
+            return Mw.T @ (world_p - pw), Mw.T @ world_M
+
+        for e in body.sites:
+            i = m0.site(e.name).id
+            p, M = move(m0.site_pos[i], _mat(m0.site_quat[i]))
+            e.pos, e.quat = p.tolist(), _quat_of(M).tolist()
+            e.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+        for e in body.geoms:
+            i = m0.geom(e.name).id
+            p, M = move(m0.geom_pos[i], _mat(m0.geom_quat[i]))
+            e.pos, e.quat = p.tolist(), _quat_of(M).tolist()
+            e.alt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+            e.fromto = [math.nan] * 6
+            e.size = m0.geom_size[i].tolist()
+        for e in body.joints:
+            i = m0.joint(e.name).id
+            p, _ = move(m0.jnt_pos[i], np.eye(3))
+            e.pos = p.tolist()
+            e.axis = (Mw.T @ (Mc @ m0.jnt_axis[i])).tolist()
+
+
+def _mat(quat) -> np.ndarray:
+    M = np.zeros(9)
+    mujoco.mju_quat2Mat(M, np.asarray(quat, dtype=float))
+    return M.reshape(3, 3)
+
+
+@functools.lru_cache(maxsize=4)
+def _reference(muscles: tuple[str, ...]) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[float, float, float]]:
+    """MoBL's own size: path length of each muscle at the zero posture, its actuator length range, and the
+    phalanx lengths [m] (proximal and middle: joint to joint; distal: DIP to the farthest kept site)."""
+    spec = isolated_spec(muscles)
+    m = spec.compile()
+    d = mujoco.MjData(m)
+    mujoco.mj_fwdPosition(m, d)
+    L = {k: float(d.ten_length[m.actuator(MOBL_MUSCLES[k]).trnid[0]]) for k in muscles}
+    lr = {k: tuple(float(v) for v in m.actuator_lengthrange[m.actuator(MOBL_MUSCLES[k]).id]) for k in muscles}
+    b = [m.body(n).id for n in MOBL_BODIES[1:]]
+    l1 = float(np.linalg.norm(m.body_pos[b[1]]))
+    l2 = float(np.linalg.norm(m.body_pos[b[2]]))
+    return L, lr, (l1, l2, _distal_length())
+
+
+@functools.lru_cache(maxsize=1)
+def _distal_length() -> float:
+    """MoBL's distal phalanx length [m]: from the DIP centre to the tip of its bone mesh, along the middle
+    phalanx's direction (the finger straight)."""
+    mf = _myohand_model()
+    d = mujoco.MjData(mf)
+    mujoco.mj_kinematics(mf, d)
+    mid, dist = mf.body(MOBL_BODIES[2]).id, mf.body(MOBL_BODIES[3]).id
+    axis = d.xpos[dist] - d.xpos[mid]
+    axis /= np.linalg.norm(axis)
+    g = mf.geom("2distph_r").id
+    mesh = int(mf.geom_dataid[g])
+    v = mf.mesh_vert[mf.mesh_vertadr[mesh]: mf.mesh_vertadr[mesh] + mf.mesh_vertnum[mesh]]
+    world = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
+    return float(np.max((world - d.xpos[dist]) @ axis))
+
+
+class MoblHand:
+    """The MoBL-ARMS index finger (module docstring): the hand protocol of
+    :func:`exo_gym.model.build.build_model`."""
+
+    name = "mobl"
+    joints = JOINTS
+
+    @classmethod
+    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "MoblHand":
+        if paths is not None:
+            raise ParameterError("muscle_paths is not supported on hand='mobl' yet (its paths are MoBL-ARMS's); valid: None")
+        return cls(MoblParams(finger=FingerParams(subject=subject, finger=finger), muscles=muscles or "all", timestep=timestep))
+
+    def __init__(self, params: MoblParams | None = None):
+        self.params = params or MoblParams()
+        if not isinstance(self.params, MoblParams):
+            raise ParameterError(f"hand params={self.params!r} must be an exo_gym.model.hands.mobl.MoblParams")
+        self.muscles = MUSCLE_SETS[self.params.muscles]
+
+    def segment_scales(self) -> tuple[float, float, float]:
+        """Subject / MoBL length of the proximal, middle, distal phalanx (1, 1, 1 without ``scale``)."""
+        if not self.params.scale:
+            return (1.0, 1.0, 1.0)
+        ref = _reference(self.muscles)[2]
+        return tuple(float(s / r) for s, r in zip(self.params.finger.lengths, ref))
+
+    def make_spec(self) -> tuple[mujoco.MjSpec, list]:
+        p, fp = self.params, self.params.finger
+        spec = isolated_spec(self.muscles)
+        spec.modelname = f"exo_gym_mobl_{fp.subject}_{fp.finger}"
+        spec.compiler.degree = False
+        spec.compiler.autolimits = True
+        spec.compiler.fusestatic = True
+        spec.option.timestep = p.timestep
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        spec.option.gravity = [0, 0, -9.81 if p.gravity else 0.0]
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        names = dict(zip(MOBL_BODIES, ("hand",) + SEGMENTS))
+        bodies = [spec.body(b) for b in MOBL_BODIES]
+        for b in bodies:
+            b.name = names[b.name]
+            b.childclass = "main"  # what a device adds here gets MuJoCo's defaults, not MyoHand's finger class
+        for old, new in zip(MOBL_JOINTS, JOINTS):
+            spec.joint(old).name = new
+        for k in self.muscles:
+            a = spec.actuator(MOBL_MUSCLES[k])
+            spec.tendon(a.target).name = k
+            a.name, a.target = k, k
+        # the subject's size: each phalanx's contents with its own ratio, the metacarpal's with the proximal's
+        s = self.segment_scales()
+        for i, (body, k) in enumerate(zip(bodies, (s[0],) + s)):
+            if k == 1.0:
+                continue
+            for e in list(body.sites) + list(body.geoms):  # every body's origin is its joint centre (the hand's: MCP)
+                e.pos = (k * np.asarray(e.pos)).tolist()
+            for g in body.geoms:
+                g.size = (np.asarray(g.size) * k).tolist()
+            if i > 0:
+                for c in body.bodies:
+                    c.pos = (np.asarray(c.pos) * k).tolist()
+        # passive properties, ranges, masses (FingerParams: the same numbers and sources as the parametric hand)
+        masses = fp.masses()
+        for i, (seg, jn) in enumerate(zip(SEGMENTS, JOINTS)):
+            j = spec.joint(jn)
+            lo, hi = fp.rom_deg[i]
+            j.range = [math.radians(lo), math.radians(hi)]
+            j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+            j.stiffness = [fp.stiffness[i], 0.0, 0.0]
+            j.springref = math.radians(fp.rest_deg[i])
+            j.damping = [fp.damping[i], 0.0, 0.0]
+            j.armature = fp.armature
+            j.frictionloss = 0.0
+            b = spec.body(seg)
+            axis = self._bone_axis(spec, i)
+            b.explicitinertial = True
+            b.mass = masses[i]
+            b.ipos = (axis * fp.lengths[i] / 2).tolist()
+            R = np.column_stack(_frame_from_x(axis))
+            b.iquat = _quat_of(R).tolist()
+            r, ln = fp.radii[i], fp.lengths[i]
+            iyy = masses[i] * (3 * r * r + ln * ln) / 12.0
+            b.inertia = [0.5 * masses[i] * r * r, iyy, iyy]
+            b.fullinertia = [math.nan] * 6
+            site = b.add_site(name=f"{jn}_jc", pos=[0.0, 0.0, 0.0])
+            site.size = [0.0015, 0, 0]
+            site.rgba = [1, 0, 0, 1]
+            g = b.add_geom(name=f"{seg}_bone", type=mujoco.mjtGeom.mjGEOM_CAPSULE)
+            g.fromto = [0.0, 0.0, 0.0] + (axis * ln).tolist()
+            g.size = [r, 0, 0]
+            g.contype = g.conaffinity = 0
+            g.density = 0.0
+            g.rgba = [0.9, 0.75, 0.65, 1]
+        for j in JOINTS:
+            spec.add_sensor(name=f"jrf_{j}", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{j}_jc")
+        cam = spec.worldbody.add_camera(name="side", pos=[0.04 * fp.scale, -0.28 * fp.scale, -0.01])
+        cam.quat = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
+        light = spec.worldbody.add_light(name="key", pos=[0.05, -0.3, 0.3])
+        light.dir = [0, 1, -1]
+        return spec, bodies
+
+    @staticmethod
+    def _bone_axis(spec: mujoco.MjSpec, i: int) -> np.ndarray:
+        """Unit direction of phalanx i in its body frame: +x (``_to_canonical``)."""
+        del spec, i
+        return np.array([1.0, 0.0, 0.0])
+
+    def limit_solref(self, m1: mujoco.MjModel, joint: str) -> tuple[list[float], list[float]]:
+        fp = self.params.finger
+        iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(joint).id]])
+        return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
+
+    def finalize(self, spec: mujoco.MjSpec, m1: mujoco.MjModel) -> None:
+        for jn in JOINTS:
+            spec.joint(jn).solref_limit, spec.joint(jn).solimp_limit = self.limit_solref(m1, jn)
+        if self.params.scale:  # shift each muscle's length range by its path's change at the zero posture
+            L0, lr0, _ = _reference(self.muscles)
+            d = mujoco.MjData(m1)
+            mujoco.mj_fwdPosition(m1, d)
+            for k in self.muscles:
+                dL = float(d.ten_length[m1.tendon(k).id]) - L0[k]
+                spec.actuator(k).lengthrange = [lr0[k][0] + dL, lr0[k][1] + dL]
+
+    def rest_qpos(self, model: mujoco.MjModel) -> np.ndarray:
+        return rest_qpos(model, self.params)
+
+
+def _frame_from_x(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An orthonormal frame whose first axis is ``x`` and whose second is as close to +y as possible."""
+    y = np.array([0.0, 1.0, 0.0]) - x[1] * x
+    y /= np.linalg.norm(y)
+    return x, y, np.cross(x, y)
