@@ -19,14 +19,14 @@ import mujoco
 import numpy as np
 
 
-def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary") -> dict:
+def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary", hand: str = "parametric") -> dict:
     import gymnasium as gym
 
     import exo_gym  # noqa: F401
 
     # a long sinusoid so the timed loop never hits the end of an episode
     dur = steps * 0.01 + 1.0
-    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, patient=patient, task_kwargs={"duration_s": dur}).unwrapped
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, patient=patient, hand=hand, task_kwargs={"duration_s": dur}).unwrapped
     env.reset(seed=0)
     nsub = env.n_substeps
     action = np.zeros(3, dtype=np.float32)
@@ -55,6 +55,7 @@ def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary") -
     other = us["env"] - us["physics"] - us["patient"]
     return {
         "patient": patient,
+        "hand": hand,
         "control_steps": steps,
         "substeps": nsub,
         "raw_mj_step_us_per_control_step": us["raw"],
@@ -179,6 +180,7 @@ def run_bench(steps: int = 2000) -> dict:
                     "mujoco": mujoco.__version__, "cpus": __import__("os").cpu_count()},
         "env": bench_env(steps=steps),
         "env_passive_patient": bench_env(steps=steps, patient="passive"),
+        "env_mobl_hand": bench_env(steps=steps, hand="mobl"),
         "cmc": bench_cmc(),
         "training": bench_training(),
         "logging": bench_logging(),
@@ -220,6 +222,12 @@ def format_report(rep: dict) -> str:
     lines.append(
         f"  same env, patient='passive' (reflex only): step {p['env_step_us']:.1f} us, physics {p['env_physics_us']:.1f} us,"
         f" everything else {p['env_overhead_us']:.1f} us -> overhead {100 * p['env_overhead_ratio_vs_physics']:.1f} % of physics"
+    )
+    h = rep["env_mobl_hand"]
+    lines.append(
+        f"  same env, hand='mobl' (MoBL-ARMS finger, 7 muscles): step {h['env_step_us']:.1f} us ({h['env_step_us'] / e['env_step_us']:.2f}x the"
+        f" parametric hand's), physics {h['env_physics_us']:.1f} us ({h['env_physics_us'] / e['env_physics_us']:.2f}x), patient"
+        f" {h['patient_model_us']:.1f} us ({h['patient_model_us'] / e['patient_model_us']:.2f}x)"
     )
     return "\n".join(lines)
 

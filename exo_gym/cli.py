@@ -30,6 +30,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
     e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--hand", default=None, help="the hand: parametric (default) or mobl (MoBL-ARMS index finger from myo-sim)")
+    e.add_argument("--muscles", default=None, help="hand='mobl': all (with the intrinsics RI, LU, UI; default) or extrinsic")
     e.add_argument("--device", default=None, help="the device worn: serial, linkage, none, or module:Class / file.py:Class "
                    "(a Device subclass; default: the env's)")
     e.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
@@ -44,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--controller", action="append", help="controller (repeatable; default: pid)")
     v.add_argument("--recovery", action="append", type=float, help="recovery level (repeatable; default: 0.15)")
     v.add_argument("--seed", type=int, default=0)
+    v.add_argument("--hand", default=None, help="the hand: parametric (default) or mobl (MoBL-ARMS index finger from myo-sim)")
+    v.add_argument("--muscles", default=None, help="hand='mobl': all (with the intrinsics RI, LU, UI; default) or extrinsic")
     v.add_argument("--device", default=None, help="the device worn: serial, linkage, none, or module:Class / file.py:Class "
                    "(a Device subclass; default: the env's)")
     v.add_argument("--stiffness", default=None, help="exo spring set: high, low, or k1,k2,k3,k4 in N/m")
@@ -142,8 +146,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def _env_kwargs(args) -> dict:
     kw: dict = {}
-    if getattr(args, "device", None) is not None:
-        kw["device"] = args.device
+    for key in ("device", "hand", "muscles"):
+        if getattr(args, key, None) is not None:
+            kw[key] = getattr(args, key)
     if args.stiffness is not None:
         s = args.stiffness
         if "," in s:
@@ -175,7 +180,11 @@ def cmd_envs() -> int:
     print("\nKeyword arguments of every environment (defaults):")
     for k, v in env_kwargs().items():
         print(f"  {k} = {v!r}")
+    from exo_gym.model.hands import HANDS
+    from exo_gym.model.hands.mobl import MUSCLE_SETS
+
     print(f"\ntask: {', '.join(TASKS)}")
+    print(f"hand: {', '.join(HANDS)} (muscles on hand='mobl': {', '.join(MUSCLE_SETS)})")
     print("\nDevices (device=...), their control modes and their own keyword arguments (defaults):")
     for name, cls in DEVICES.items():
         opts = ", ".join(f"{k}={v!r}" for k, v in cls.options.items()) or "-"

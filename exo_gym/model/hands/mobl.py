@@ -39,8 +39,12 @@ What is ours, not MyoHand's (each with its source)
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
+import os
+import sys
+import warnings
 from dataclasses import dataclass, field
 
 import mujoco
@@ -81,10 +85,32 @@ class MoblParams:
             raise ParameterError("muscle_paths is not supported on hand='mobl'")
 
 
+@contextlib.contextmanager
+def _quiet():
+    """Silence myo_sim's warning about attaching with an empty prefix: a Python warning and, from MuJoCo's C
+    side, a line on the terminal (file descriptors 1 and 2), which does not belong in the CLI's output. Errors
+raised inside still propagate (as exceptions)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    try:
+        with open(os.devnull, "w") as null, warnings.catch_warnings():
+            os.dup2(null.fileno(), 1)
+            os.dup2(null.fileno(), 2)
+            warnings.simplefilter("ignore")
+            yield
+    finally:
+        for fd, old in zip((1, 2), saved):
+            os.dup2(old, fd)
+            os.close(old)
+
+
 @functools.lru_cache(maxsize=1)
 def _myohand_model() -> mujoco.MjModel:
     """MyoHand compiled (the names and wrap objects the isolation reads)."""
-    return _myohand().copy().compile()
+    spec = _myohand().copy()
+    with _quiet():
+        return spec.compile()
 
 
 @functools.lru_cache(maxsize=1)
@@ -97,8 +123,7 @@ def _myohand() -> mujoco.MjSpec:
                              f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)") from None
     import warnings
 
-    with warnings.catch_warnings():  # myo_sim warns about attaching with an empty prefix
-        warnings.simplefilter("ignore")
+    with _quiet():
         try:
             return myo_sim.load_spec("myohand_r")
         except Exception as e:  # pragma: no cover - a broken install
@@ -171,7 +196,8 @@ def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
             spec.delete(e)
     for e in list(spec.cameras) + list(spec.lights):
         spec.delete(e)
-    m0 = spec.compile()
+    with _quiet():
+        m0 = spec.compile()
     if canonical:
         _to_canonical(spec, m0)
     return spec
@@ -418,3 +444,76 @@ def _frame_from_x(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     y = np.array([0.0, 1.0, 0.0]) - x[1] * x
     y /= np.linalg.norm(y)
     return x, y, np.cross(x, y)
+
+
+@dataclass(frozen=True)
+class ArmDefect:
+    """A moment arm that jumps (a tendon slipping off or across a wrapping surface) or that changes sign."""
+
+    muscle: str
+    joint: str
+    angle_deg: float
+    kind: str  # "jump" or "sign"
+    arm_before_mm: float
+    arm_after_mm: float
+
+
+def arm_defects(model: mujoco.MjModel, muscles, rom_deg, max_step_mm_per_deg: float = 0.25) -> list[ArmDefect]:
+    """Scan each muscle's moment arm at each finger joint on a 1-degree grid over ``rom_deg`` (the other
+    joints at 0): report steps larger than ``max_step_mm_per_deg`` (the parametric hand's path check bound,
+    :data:`exo_gym.model.hands.parametric.MAX_ARM_STEP_MM_PER_DEG`) and sign changes away from zero (|arm|
+    > 0.5 mm on both sides). The wrap-validity check of the parametric hand, for any hand."""
+    d = mujoco.MjData(model)
+    J = np.zeros((model.ntendon, model.nv))
+    out = []
+    for ji, jn in enumerate(JOINTS):
+        lo, hi = rom_deg[ji]
+        angles = np.arange(lo, hi + 0.5, 1.0)
+        adr, dof = model.joint(jn).qposadr[0], model.joint(jn).dofadr[0]
+        arms = np.zeros((len(angles), len(muscles)))
+        for i, a in enumerate(angles):
+            d.qpos[:] = 0.0
+            d.qpos[adr] = math.radians(a)
+            mujoco.mj_fwdPosition(model, d)
+            mujoco.mju_sparse2dense(J, d.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
+            arms[i] = [-J[model.tendon(k).id, dof] * 1e3 for k in muscles]
+        for n, k in enumerate(muscles):
+            a = arms[:, n]
+            step = np.abs(np.diff(a))
+            for i in np.flatnonzero(step > max_step_mm_per_deg):
+                out.append(ArmDefect(k, jn, float(angles[i]), "jump", float(a[i]), float(a[i + 1])))
+            big = np.abs(a) > 0.5
+            sgn = np.sign(a)
+            idx = np.flatnonzero(big)
+            for i0, i1 in zip(idx[:-1], idx[1:]):
+                if sgn[i0] != sgn[i1]:
+                    out.append(ArmDefect(k, jn, float(angles[i1]), "sign", float(a[i0]), float(a[i1])))
+    return out
+
+
+def moment_arm_table(hand: MoblHand | None = None, angles_deg=((0, 45, 90), (0, 45, 90), (0, 45, 80))) -> dict:
+    """Moment arms [mm] (flexion positive) of each muscle at the given angles of each joint, the other joints
+    at 0 deg, from MuJoCo's tendon Jacobian (``python -m exo_gym.model.hands.mobl`` prints it)."""
+    from exo_gym.model.build import build_model  # the builder composes hands: imported where used
+
+    hand = hand or MoblHand()
+    m = build_model(hand, None).model
+    d = mujoco.MjData(m)
+    J = np.zeros((m.ntendon, m.nv))
+    out: dict[str, dict[str, list[float]]] = {k: {} for k in hand.muscles}
+    for ji, jn in enumerate(JOINTS):
+        for k in hand.muscles:
+            out[k][jn] = []
+        for a in angles_deg[ji]:
+            d.qpos[:] = 0.0
+            d.qpos[m.joint(jn).qposadr[0]] = math.radians(a)
+            mujoco.mj_fwdPosition(m, d)
+            mujoco.mju_sparse2dense(J, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+            for k in hand.muscles:
+                out[k][jn].append(float(-J[m.tendon(k).id, m.joint(jn).dofadr[0]] * 1e3))
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover - documentation helper
+    for mus, row in moment_arm_table().items():
+        print(mus, "  ".join(f"{j}: " + " / ".join(f"{v:5.1f}" for v in vals) for j, vals in row.items()))

@@ -371,6 +371,7 @@ class ParametricHand:
         return cls(ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths))
 
     def __init__(self, params: ModelParams | None = None):
+        self.params = params or ModelParams()
         if not isinstance(self.params, ModelParams):
             raise ParameterError(f"hand params={self.params!r} must be an exo_gym.model.params.ModelParams")
 
