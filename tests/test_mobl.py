@@ -37,15 +37,21 @@ def native():
     return hand, build_model(hand, None).model
 
 
-def test_isolation_keeps_myohands_moment_arms(native):
+@pytest.mark.parametrize("finger, muscles", [("index", ("FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI")),
+                                             ("middle", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
+                                             ("ring", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
+                                             ("little", ("FDS", "FDP", "EDC", "EDM", "RI", "LU", "UI"))])
+def test_isolation_keeps_myohands_moment_arms(finger, muscles):
     """Isolated, welded, pruned, fused and re-framed: every kept muscle's moment arm at every finger joint
-    equals MyoHand's own at the same joint angles (within MyoHand's 0-90 deg) to 1e-9 m."""
-    hand, m = native
+    equals MyoHand's own at the same joint angles (within MyoHand's 0-90 deg) to 1e-9 m, for every finger."""
+    hand = M.MoblHand(M.MoblParams(finger=FingerParams(finger=finger), scale=False))
+    m = build_model(hand, None).model
+    assert hand.muscles == muscles
     full = M._myohand_model()
-    t_full = [full.tendon(int(full.actuator(M.MOBL_MUSCLES[k]).trnid[0])).name for k in hand.muscles]
+    t_full = [full.tendon(int(full.actuator(v).trnid[0])).name for v in hand._mobl.values()]
     for q in np.random.default_rng(0).uniform(0.0, np.pi / 2, size=(25, 3)):
-        np.testing.assert_allclose(_arms(m, JOINTS, hand.muscles, q), _arms(full, M.MOBL_JOINTS, t_full, q), atol=1e-9)
-    assert m.nbody == 4 and m.njnt == 3 and m.nu == 7  # world (the fused forearm and metacarpal) + 3 phalanges
+        np.testing.assert_allclose(_arms(m, JOINTS, hand.muscles, q), _arms(full, hand.names.joints, t_full, q), atol=1e-9)
+    assert m.nbody == 4 and m.njnt == 3 and m.nu == len(muscles)  # world (the fused forearm and metacarpal) + 3 phalanges
 
 
 def test_frames_are_the_parametric_hands(native):
@@ -89,7 +95,8 @@ def test_muscle_sets_and_bad_input():
     ext = gym.make("exo_gym/SinusoidJoint-v0", hand="mobl", muscles="extrinsic").unwrapped
     assert ext.layout.muscles == ("FDS", "FDP", "EDC", "EIP") and ext.action_space.shape == (7,)  # + TFD, TFP, TE
     for kw, needle in (({"hand": "mobl", "muscles": "some"}, "muscles='some'"), ({"hand": "parametric", "muscles": "all"}, "muscles='all' is not available"),
-                       ({"hand": "mobl", "finger": "ring"}, "finger='ring' is not available on hand='mobl'"),
+                       ({"hand": "mobl", "finger": "thumb"}, "finger='thumb'"),
+                       ({"hand": "mobl", "finger": "ring", "device": "linkage"}, "no synthesised design"),
                        ({"hand": "mobl", "muscle_paths": "configs/muscle_paths/ketchum1978.yaml"}, "muscle_paths is not supported")):
         with pytest.raises(ParameterError, match=needle):
             gym.make("exo_gym/Sinusoid-v0", **kw)

@@ -1,17 +1,19 @@
-"""``hand="mobl"``: the index finger of MoBL-ARMS (Holzbaur et al. 2005, as seed 000 used it), isolated from
-MyoHand (``myo_sim``'s ``myohand_r``, the MuJoCo port of the MoBL-ARMS hand by the MyoSuite authors).
+"""``hand="mobl"``: a finger of MoBL-ARMS (Holzbaur et al. 2005; seed 000 used its index finger), isolated from
+MyoHand (``myo_sim``'s ``myohand_r``, the MuJoCo port of the MoBL-ARMS hand by the MyoSuite authors). Index
+(default), middle, ring or little finger (``finger=``): the same per-finger names (:func:`finger_names`); the
+index has EIP, the little finger EDM, the middle and ring fingers no extensor of their own.
 
 The model is loaded from the installed ``myo-sim`` package at build time (once per process) and edited
 with ``MjSpec``; none of its files are copied here.
 
 Isolation (what is kept and what goes)
 --------------------------------------
-* joints: the index finger's ``mcp2_flexion_r``, ``pm2_flexion_r``, ``md2_flexion_r``, renamed ``mcp``,
-  ``pip``, ``dip``; every other joint is deleted, so its body is welded to its parent at MyoHand's zero
+* joints: the finger's flexion joints (index: ``mcp2_flexion_r``, ``pm2_flexion_r``, ``md2_flexion_r``), renamed
+  ``mcp``, ``pip``, ``dip``; every other joint is deleted, so its body is welded to its parent at MyoHand's zero
   posture (the wrist neutral, the index MCP unabducted);
-* muscles: ``FDP2_r``, ``FDS2_r``, ``EDC2_r``, ``EIP_r`` and, with ``muscles="all"`` (default), the index
-  finger's intrinsics ``RI2_r``, ``LU_RB2_r``, ``UI_UB2_r``, renamed FDP, FDS, EDC, EIP, RI, LU, UI (actuators
-  and their tendons); MyoHand's muscle parameters (F0, force-length-velocity, activation) are kept;
+* muscles (index): ``FDP2_r``, ``FDS2_r``, ``EDC2_r``, ``EIP_r`` and, with ``muscles="all"`` (default), the
+  intrinsics ``RI2_r``, ``LU_RB2_r``, ``UI_UB2_r``, renamed FDP, FDS, EDC, EIP, RI, LU, UI (actuators and their
+  tendons); MyoHand's muscle parameters (F0, force-length-velocity, activation) are kept;
 * every other tendon and actuator, MyoHand's equalities, keyframes, sensors, contact pairs and excludes are
   deleted; so are the bodies no kept tendon passes (the other fingers, the thumb, ...), every mesh and
   collision geom, and every site no kept tendon uses. The forearm and carpal bodies that hold the kept
@@ -54,14 +56,45 @@ from exo_gym.errors import ParameterError, check_choice
 from exo_gym.model.hands.parametric import SEGMENTS, rest_qpos
 from exo_gym.model.params import JOINTS, FingerParams
 
-#: MyoHand names of the index finger's joints, bodies, muscles (seed 000's four, then the intrinsics).
-MOBL_JOINTS = ("mcp2_flexion_r", "pm2_flexion_r", "md2_flexion_r")
-MOBL_BODIES = ("secondmc_r", "2proxph_r", "midph2_r", "distph2_r")
-MOBL_MUSCLES = {"FDP": "FDP2_r", "FDS": "FDS2_r", "EDC": "EDC2_r", "EIP": "EIP_r", "RI": "RI2_r", "LU": "LU_RB2_r", "UI": "UI_UB2_r"}
-EXTRINSIC = ("FDS", "FDP", "EDC", "EIP")  # MyoHand's actuator order (the compiled model keeps it)
-INTRINSIC = ("RI", "LU", "UI")
-MUSCLE_SETS = {"all": EXTRINSIC + INTRINSIC, "extrinsic": EXTRINSIC}
+MUSCLE_SETS = ("all", "extrinsic")
 MYO_SIM_PIN = "myo-sim==0.2.3"
+_DIGIT = {"index": 2, "middle": 3, "ring": 4, "little": 5}
+_MC = {2: "secondmc_r", 3: "thirdmc_r", 4: "fourthmc_r", 5: "fifthmc_r"}
+
+
+@dataclass(frozen=True)
+class FingerNames:
+    """MyoHand's names for one finger: flexion joints, bodies (metacarpal, phalanges), the distal bone mesh,
+    and its muscles by plain name, in MyoHand's actuator order (the compiled model keeps it): FDS, FDP, EDC,
+    the finger's own extensor (EIP on the index, EDM on the little finger, none on the middle and ring), then
+    the intrinsics RI, LU, UI (MyoHand's RI<n>, LU_RB<n>, UI_UB<n>)."""
+
+    joints: tuple[str, str, str]
+    bodies: tuple[str, str, str, str]
+    distal_mesh: str
+    extrinsic: dict[str, str]
+    intrinsic: dict[str, str]
+
+    def muscles(self, which: str) -> dict[str, str]:
+        return {**self.extrinsic, **(self.intrinsic if which == "all" else {})}
+
+
+def finger_names(finger: str) -> FingerNames:
+    n = _DIGIT[finger]
+    own = {"index": {"EIP": "EIP_r"}, "little": {"EDM": "EDM_r"}}.get(finger, {})
+    return FingerNames(
+        joints=(f"mcp{n}_flexion_r", f"pm{n}_flexion_r", f"md{n}_flexion_r"),
+        bodies=(_MC[n], f"{n}proxph_r", f"midph{n}_r", f"distph{n}_r"),
+        distal_mesh="5distph" if n == 5 else f"{n}distph_r",
+        extrinsic={"FDS": f"FDS{n}_r", "FDP": f"FDP{n}_r", "EDC": f"EDC{n}_r", **own},
+        intrinsic={"RI": f"RI{n}_r", "LU": f"LU_RB{n}_r", "UI": f"UI_UB{n}_r"},
+    )
+
+
+#: The index finger's names (the default).
+INDEX = finger_names("index")
+MOBL_JOINTS, MOBL_BODIES = INDEX.joints, INDEX.bodies
+MOBL_MUSCLES = INDEX.muscles("all")
 
 
 @dataclass(frozen=True)
@@ -77,10 +110,7 @@ class MoblParams:
     paths: None = None  # muscle-path offsets are a parametric-hand feature (exo_gym.model.paths)
 
     def __post_init__(self) -> None:
-        check_choice("muscles", self.muscles, tuple(MUSCLE_SETS))
-        if self.finger.finger != "index":
-            raise ParameterError(f"finger={self.finger.finger!r} is not available on hand='mobl'; valid: 'index' (MyoHand's "
-                                 "middle/ring/little fingers have no EIP and other intrinsic names; not isolated yet)")
+        check_choice("muscles", self.muscles, MUSCLE_SETS)
         if self.paths is not None:  # pragma: no cover - the dataclass field is fixed to None
             raise ParameterError("muscle_paths is not supported on hand='mobl'")
 
@@ -136,17 +166,18 @@ def _quat_of(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def isolated_spec(muscles: tuple[str, ...], canonical: bool = True) -> mujoco.MjSpec:
-    """MyoHand reduced to the index finger and ``muscles`` (see the module docstring), at MoBL's size, in
+def isolated_spec(finger: str = "index", muscles: str = "all", canonical: bool = True) -> mujoco.MjSpec:
+    """MyoHand reduced to one finger and its ``muscles`` set (see the module docstring), at MoBL's size, in
     the parametric hand's frame if ``canonical``; names still MyoHand's. A fresh copy of a cached spec."""
-    return _isolated(tuple(muscles), bool(canonical)).copy()
+    return _isolated(finger, muscles, bool(canonical)).copy()
 
 
-@functools.lru_cache(maxsize=4)
-def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
+@functools.lru_cache(maxsize=8)
+def _isolated(finger: str, muscles: str, canonical: bool) -> mujoco.MjSpec:
+    names = finger_names(finger)
     spec = _myohand().copy()
     mf = _myohand_model()
-    keep_act = {MOBL_MUSCLES[m] for m in muscles}
+    keep_act = set(names.muscles(muscles).values())
     kept_tendons = {int(mf.actuator(a).trnid[0]) for a in keep_act}
     used_sites, used_geoms = set(), set()
     for t in kept_tendons:
@@ -160,7 +191,7 @@ def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
                 if side >= 0:
                     used_sites.add(mf.site(side).name)
     hosts = {mf.site_bodyid[mf.site(s).id] for s in used_sites} | {mf.geom_bodyid[mf.geom(g).id] for g in used_geoms}
-    hosts |= {mf.body(b).id for b in MOBL_BODIES}
+    hosts |= {mf.body(b).id for b in names.bodies}
     keep_bodies = set()
     for b in hosts:
         while b > 0:
@@ -186,7 +217,7 @@ def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
         for e in list(getattr(spec, kind)):
             spec.delete(e)
     for j in list(spec.joints):
-        if j.name not in MOBL_JOINTS:
+        if j.name not in names.joints:
             spec.delete(j)
     for e in list(spec.sites):
         if e.name not in used_sites:
@@ -199,7 +230,7 @@ def _isolated(muscles: tuple[str, ...], canonical: bool) -> mujoco.MjSpec:
     with _quiet():
         m0 = spec.compile()
     if canonical:
-        _to_canonical(spec, m0)
+        _to_canonical(spec, m0, names)
     return spec
 
 
@@ -215,7 +246,7 @@ def _axes(x: np.ndarray, a: np.ndarray) -> np.ndarray:
     return np.column_stack([x, y, np.cross(x, y)])
 
 
-def _to_canonical(spec: mujoco.MjSpec, m0: mujoco.MjModel) -> None:
+def _to_canonical(spec: mujoco.MjSpec, m0: mujoco.MjModel, names: FingerNames) -> None:
     """Place the isolated finger in the parametric hand's frame, and give the metacarpal and each phalanx the
     parametric hand's body frame: origin at its joint centre (the metacarpal's at the MCP centre), x along the
     bone (to the next joint centre; the distal phalanx continues the middle's), y along its flexion axis
@@ -223,8 +254,8 @@ def _to_canonical(spec: mujoco.MjSpec, m0: mujoco.MjModel) -> None:
     the world, so the moment arms are MyoHand's."""
     d0 = mujoco.MjData(m0)
     mujoco.mj_kinematics(m0, d0)
-    ids = [m0.body(n).id for n in MOBL_BODIES]
-    j_ids = [m0.joint(n).id for n in MOBL_JOINTS]
+    ids = [m0.body(n).id for n in names.bodies]
+    j_ids = [m0.joint(n).id for n in names.joints]
     o = d0.xpos[ids[1]].copy()  # the MCP centre
     Rw = _axes(d0.xpos[ids[2]] - o, d0.xmat[ids[1]].reshape(3, 3) @ m0.jnt_axis[j_ids[0]])
 
@@ -243,7 +274,7 @@ def _to_canonical(spec: mujoco.MjSpec, m0: mujoco.MjModel) -> None:
     W[ids[2]] = (C[ids[2]][0], _axes(C[ids[3]][0] - C[ids[2]][0], axes_w[1]))
     W[ids[3]] = (C[ids[3]][0], _axes(W[ids[2]][1][:, 0], axes_w[2]))
     for k, b in enumerate(ids):
-        body = spec.body(MOBL_BODIES[k])
+        body = spec.body(names.bodies[k])
         (pc, Mc), (pw, Mw) = C[b], W[b]
         parent = int(m0.body_parentid[b])
         pp, Mp = W.get(parent, C[parent])
@@ -280,33 +311,36 @@ def _mat(quat) -> np.ndarray:
     return M.reshape(3, 3)
 
 
-@functools.lru_cache(maxsize=4)
-def _reference(muscles: tuple[str, ...]) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[float, float, float]]:
+@functools.lru_cache(maxsize=8)
+def _reference(finger: str, muscles: str) -> tuple[dict[str, float], dict[str, tuple[float, float]], tuple[float, float, float]]:
     """MoBL's own size: path length of each muscle at the zero posture, its actuator length range, and the
     phalanx lengths [m] (proximal and middle: joint to joint; distal: DIP to the farthest kept site)."""
-    spec = isolated_spec(muscles)
+    names = finger_names(finger)
+    mus = names.muscles(muscles)
+    spec = isolated_spec(finger, muscles)
     m = spec.compile()
     d = mujoco.MjData(m)
     mujoco.mj_fwdPosition(m, d)
-    L = {k: float(d.ten_length[m.actuator(MOBL_MUSCLES[k]).trnid[0]]) for k in muscles}
-    lr = {k: tuple(float(v) for v in m.actuator_lengthrange[m.actuator(MOBL_MUSCLES[k]).id]) for k in muscles}
-    b = [m.body(n).id for n in MOBL_BODIES[1:]]
+    L = {k: float(d.ten_length[m.actuator(v).trnid[0]]) for k, v in mus.items()}
+    lr = {k: tuple(float(x) for x in m.actuator_lengthrange[m.actuator(v).id]) for k, v in mus.items()}
+    b = [m.body(n).id for n in names.bodies[1:]]
     l1 = float(np.linalg.norm(m.body_pos[b[1]]))
     l2 = float(np.linalg.norm(m.body_pos[b[2]]))
-    return L, lr, (l1, l2, _distal_length())
+    return L, lr, (l1, l2, _distal_length(finger))
 
 
-@functools.lru_cache(maxsize=1)
-def _distal_length() -> float:
+@functools.lru_cache(maxsize=4)
+def _distal_length(finger: str) -> float:
     """MoBL's distal phalanx length [m]: from the DIP centre to the tip of its bone mesh, along the middle
     phalanx's direction (the finger straight)."""
     mf = _myohand_model()
     d = mujoco.MjData(mf)
     mujoco.mj_kinematics(mf, d)
-    mid, dist = mf.body(MOBL_BODIES[2]).id, mf.body(MOBL_BODIES[3]).id
+    names = finger_names(finger)
+    mid, dist = mf.body(names.bodies[2]).id, mf.body(names.bodies[3]).id
     axis = d.xpos[dist] - d.xpos[mid]
     axis /= np.linalg.norm(axis)
-    g = mf.geom("2distph_r").id
+    g = mf.geom(names.distal_mesh).id
     mesh = int(mf.geom_dataid[g])
     v = mf.mesh_vert[mf.mesh_vertadr[mesh]: mf.mesh_vertadr[mesh] + mf.mesh_vertnum[mesh]]
     world = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
@@ -330,18 +364,20 @@ class MoblHand:
         self.params = params or MoblParams()
         if not isinstance(self.params, MoblParams):
             raise ParameterError(f"hand params={self.params!r} must be an exo_gym.model.hands.mobl.MoblParams")
-        self.muscles = MUSCLE_SETS[self.params.muscles]
+        self.names = finger_names(self.params.finger.finger)
+        self._mobl = self.names.muscles(self.params.muscles)  # plain name -> MyoHand's
+        self.muscles = tuple(self._mobl)
 
     def segment_scales(self) -> tuple[float, float, float]:
         """Subject / MoBL length of the proximal, middle, distal phalanx (1, 1, 1 without ``scale``)."""
         if not self.params.scale:
             return (1.0, 1.0, 1.0)
-        ref = _reference(self.muscles)[2]
+        ref = _reference(self.params.finger.finger, self.params.muscles)[2]
         return tuple(float(s / r) for s, r in zip(self.params.finger.lengths, ref))
 
     def make_spec(self) -> tuple[mujoco.MjSpec, list]:
         p, fp = self.params, self.params.finger
-        spec = isolated_spec(self.muscles)
+        spec = isolated_spec(fp.finger, p.muscles)
         spec.modelname = f"exo_gym_mobl_{fp.subject}_{fp.finger}"
         spec.compiler.degree = False
         spec.compiler.autolimits = True
@@ -350,15 +386,15 @@ class MoblHand:
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         spec.option.gravity = [0, 0, -9.81 if p.gravity else 0.0]
         spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
-        names = dict(zip(MOBL_BODIES, ("hand",) + SEGMENTS))
-        bodies = [spec.body(b) for b in MOBL_BODIES]
+        names = dict(zip(self.names.bodies, ("hand",) + SEGMENTS))
+        bodies = [spec.body(b) for b in self.names.bodies]
         for b in bodies:
             b.name = names[b.name]
             b.childclass = "main"  # what a device adds here gets MuJoCo's defaults, not MyoHand's finger class
-        for old, new in zip(MOBL_JOINTS, JOINTS):
+        for old, new in zip(self.names.joints, JOINTS):
             spec.joint(old).name = new
         for k in self.muscles:
-            a = spec.actuator(MOBL_MUSCLES[k])
+            a = spec.actuator(self._mobl[k])
             spec.tendon(a.target).name = k
             a.name, a.target = k, k
         # the subject's size: each phalanx's contents with its own ratio, the metacarpal's with the proximal's
@@ -428,7 +464,7 @@ class MoblHand:
         for jn in JOINTS:
             spec.joint(jn).solref_limit, spec.joint(jn).solimp_limit = self.limit_solref(m1, jn)
         if self.params.scale:  # shift each muscle's length range by its path's change at the zero posture
-            L0, lr0, _ = _reference(self.muscles)
+            L0, lr0, _ = _reference(self.params.finger.finger, self.params.muscles)
             d = mujoco.MjData(m1)
             mujoco.mj_fwdPosition(m1, d)
             for k in self.muscles:
