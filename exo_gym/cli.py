@@ -181,10 +181,9 @@ def cmd_envs() -> int:
     for k, v in env_kwargs().items():
         print(f"  {k} = {v!r}")
     from exo_gym.model.hands import HANDS
-    from exo_gym.model.hands.mobl import MUSCLE_SETS
 
     print(f"\ntask: {', '.join(TASKS)}")
-    print(f"hand: {', '.join(HANDS)} (muscles on hand='mobl': {', '.join(MUSCLE_SETS)})")
+    print("hand: " + ", ".join(f"{n} (muscles: {', '.join(c.muscle_sets)})" for n, c in HANDS.items()))
     print("\nDevices (device=...), their control modes and their own keyword arguments (defaults):")
     for name, cls in DEVICES.items():
         opts = ", ".join(f"{k}={v!r}" for k, v in cls.options.items()) or "-"
@@ -215,11 +214,11 @@ def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[st
         import yaml
 
         if (yaml.safe_load(cfg.read_text()) or {}).get("env") == env_id:
-            try:  # trained on this id, but maybe not with the device or spaces asked for now
-                make_controller(str(SHIPPED_AGENT), env).reset(env)
+            from exo_gym.controllers.policy import agent_spaces
+
+            # trained on this id, but maybe not with the device (the spaces) asked for now
+            if agent_spaces(SHIPPED_AGENT) == (env.observation_space.shape, env.action_space.shape):
                 out.append(str(SHIPPED_AGENT))
-            except ParameterError:
-                pass
     env.close()
     return tuple(out + ["none"])
 

@@ -47,7 +47,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from exo_gym.devices import Device, make_device
+from exo_gym.devices import Device, make_device, mean_square
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
@@ -367,7 +367,7 @@ class ExoEnv(gym.Env):
         ) / 3.0
         w_track, w_eff, w_jrf = self.w
         r_track = -w_track * e2 / TRACK_SCALE_RAD**2
-        effort = self.device.effort(self, used) if self._is_device else sum(x * x for x in used) / len(used)
+        effort = self.device.effort(self, used) if self._is_device else mean_square(used)
         r_eff = -w_eff * effort
         r_jrf = -w_jrf * jrf_mean / JRF_SCALE_N
         info = {

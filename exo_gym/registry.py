@@ -30,10 +30,14 @@ def read_specs(folder=None) -> dict[str, dict]:
     files = sorted((f for f in root.iterdir() if f.name.endswith(".yaml")), key=lambda f: f.name)
     for f in files:
         doc = yaml.safe_load(f.read_text()) or {}
+        if not isinstance(doc, dict):
+            raise RuntimeError(f"envs/{f.name}: must be a mapping with id, description and kwargs, not {type(doc).__name__}")
         env_id = doc.get("id")
         if not isinstance(env_id, str) or not env_id.startswith(NAMESPACE) or f.name != env_id[len(NAMESPACE):] + ".yaml":
             raise RuntimeError(f"envs/{f.name}: id={env_id!r} must be 'exo_gym/<file name without .yaml>'")
         kw = doc.get("kwargs") or {}
+        if not isinstance(kw, dict):
+            raise RuntimeError(f"envs/{f.name}: kwargs must be a mapping of env keywords, not {type(kw).__name__}")
         missing = [k for k in ("task", "control", "device") if k not in kw]
         if missing:
             raise RuntimeError(f"envs/{f.name}: kwargs must set {', '.join(missing)}")
@@ -81,9 +85,3 @@ def env_kwargs() -> dict[str, object]:
     sig = inspect.signature(ExoEnv.__init__)
     return {k: p.default for k, p in sig.parameters.items() if k != "self" and p.kind != p.VAR_KEYWORD}
 
-
-def device_options() -> dict[str, dict[str, object]]:
-    """Each device's own keyword arguments (defaults)."""
-    from exo_gym.devices import DEVICES
-
-    return {name: dict(cls.options) for name, cls in DEVICES.items()}

@@ -39,7 +39,7 @@ class DorsalSpringGlove(Device):
             for i in range(n + 2):
                 band.wrap_site(f"glove_ring{i}")
             band.stiffness = [float(self.values["band_stiffness"]), 0.0, 0.0]
-            band.damping = [0.05, 0.0, 0.0]
+            band.damping = [0.05, 0.0, 0.0]  # [OWN] N s/m: ~1e-3 of the stiffness, damps the band, not the motion
 
     def finalize(self, spec, m1, hand) -> None:
         """Each band is slack below its length with the finger straight (it only pulls once flexed)."""

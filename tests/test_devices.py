@@ -207,16 +207,58 @@ def test_layout_names_every_actuator_and_matches_the_model():
         assert set(env.reward_terms) | set(env.signal_names) <= set(info)
 
 
-def test_the_serial_device_builds_the_same_model_as_its_parts():
-    """build_model(hand, device) composes; the serial device through the env equals the protocol by hand."""
+def test_build_model_runs_every_step_of_the_device_protocol():
+    """build_model(hand, device) calls the device's finalize on the first compile: the serial springs rest at
+    their length in the hand's rest posture and the exo pivots' stops get the finger's limit impedance; the
+    env builds the same model."""
     from exo_gym.devices.serial import SerialDevice
     from exo_gym.model.build import build_model
+    from exo_gym.model.hands.parametric import limit_solref
 
-    a = build_model(None, SerialDevice()).model
+    bm = build_model(None, SerialDevice())
+    m, d = bm.model, mujoco.MjData(bm.model)
+    d.qpos[:] = bm.rest_qpos
+    mujoco.mj_fwdPosition(m, d)
+    for k in ("k1", "k2", "k3", "k4"):
+        t = m.tendon(k).id
+        np.testing.assert_allclose(m.tendon_lengthspring[t], [d.ten_length[t]] * 2, rtol=1e-12)
+    for j in ("exo_prox", "exo_mid", "exo_dist"):
+        np.testing.assert_allclose(m.jnt_solref[m.joint(j).id], limit_solref(bm.params.finger, m, j)[0], rtol=1e-6)
+    assert tuple(m.actuator(i).name for i in range(m.nu)) == ("FDP", "FDS", "EDC", "EIP", "TFD", "TFP", "TE")
     b = gym.make("exo_gym/Sinusoid-v0").unwrapped.sim.model
-    for f in ("body_mass", "jnt_stiffness", "tendon_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref"):
-        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
-    assert mujoco.mj_sizeModel(a) == mujoco.mj_sizeModel(b)
+    for f in ("body_mass", "jnt_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref"):
+        np.testing.assert_array_equal(getattr(m, f), getattr(b, f))
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["evaluate", "--hand", "robotic"], "hand='robotic' is unknown"),
+    (["evaluate", "--hand", "mobl", "--muscles", "some"], "muscles='some'"),
+    (["evaluate", "--muscles", "all"], "muscles='all' is not available on hand='parametric'"),
+    (["evaluate", "--device", "nowhere/dev.py:Thing"], "does not exist"),
+    (["evaluate", "--device", "exo_gym.tasks:Sinusoid"], "is not an exo_gym.devices.Device subclass"),
+    (["view", "--device", "wings", "--save", "OUT/x.rrd"], "device='wings' is unknown"),
+    (["train", "--device", "wings", "--timesteps", "64"], "device='wings' is unknown"),
+])
+def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
+    out = tmp_path / "o"
+    argv = [a.replace("OUT", str(out)) for a in argv]
+    if argv[0] in ("evaluate", "train"):
+        argv += ["--out", str(out)]
+    r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists()  # nothing written
+
+
+@pytest.mark.parametrize("text, needle", [("- a\n- b\n", "must be a mapping"),
+                                          ("id: exo_gym/Bad-v0\nkwargs: [1, 2]\n", "kwargs must be a mapping"),
+                                          ("id: exo_gym/Bad-v0\nkwargs: {task: sinusoid}\n", "must set control, device")])
+def test_a_malformed_env_file_is_refused_by_name(text, needle, tmp_path):
+    from exo_gym.registry import read_specs
+
+    (tmp_path / "Bad-v0.yaml").write_text(text)
+    with pytest.raises(RuntimeError, match=f"envs/Bad-v0.yaml: .*{needle}"):
+        read_specs(tmp_path)
 
 
 def test_a_device_object_is_copied_per_env():

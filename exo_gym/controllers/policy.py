@@ -49,6 +49,19 @@ def _resolve(path: Path) -> tuple[Path, Path | None]:
     raise ParameterError(f"controller={str(path)!r} is neither a known controller name nor a model .zip / run folder")
 
 
+def agent_spaces(path: str | Path) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """(observation shape, action shape) of a saved agent, read from its zip's metadata (no torch, no load)."""
+    import json
+
+    z, _ = _resolve(Path(path))
+    try:
+        with zipfile.ZipFile(z) as f:
+            data = json.loads(f.read("data"))
+        return tuple(data["observation_space"]["_shape"]), tuple(data["action_space"]["_shape"])
+    except (zipfile.BadZipFile, KeyError, OSError, ValueError, TypeError) as e:
+        raise ParameterError(f"controller={str(z)!r}: its spaces cannot be read from the zip ({e})") from None
+
+
 def _algo_of(zip_path: Path) -> str:
     """The SB3 class stored in the zip's metadata (``data`` holds the policy class path)."""
     try:

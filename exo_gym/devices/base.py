@@ -129,7 +129,7 @@ class Device:
 
     def effort(self, env, used: list[float]) -> float:
         """Mean squared excitation of the commanded device actuators (0 with none)."""
-        return sum(x * x for x in used) / len(used) if used else 0.0
+        return mean_square(used)
 
     def extra(self, env) -> tuple[dict[str, float], dict[str, float]]:
         """(reward terms, signals) of this step beyond the env's own."""
@@ -155,6 +155,11 @@ class Device:
     def format_metrics(self, rows: list[dict]) -> str:
         """A text summary of ``episode_metrics`` rows (one line per row)."""
         return "\n".join("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()) for r in rows)
+
+
+def mean_square(used: list[float]) -> float:
+    """Mean of the squared excitations (0 for none): the effort term over the commanded actuators."""
+    return sum(x * x for x in used) / len(used) if used else 0.0
 
 
 DEVICES: dict[str, type[Device]] = {}

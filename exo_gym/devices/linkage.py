@@ -40,6 +40,7 @@ from exo_gym.sim import DeviceState, ObsBlock
 #: Cable slack at the start of the closing gesture [m] [OWN]: the slack the follower keeps (``LinkagePID``);
 #: starting taut put a 10 N reset transient into the cable's peak.
 CLOSE_START_SLACK_M = 0.003
+#: Force normalising the interaction reward term [N] [OWN]: the same 10 N scale as the env's JRF term.
 FORCE_SCALE_N = 10.0
 
 
@@ -169,6 +170,8 @@ class Linkage(Device):
         self.geo = self._geometry(env.sim.built.params.finger)
         self.linkage = self.geo.lp.linkage
         self.state: LinkageState = env.sim.dev
+        i, nq = env.sim.idx, env.sim.model.nq
+        self._obs_idx = [int(a) for a in i.qpos_exo] + [nq + int(i.dof_exo[0])]  # hinges A, C, E; alpha_2'
         qc, qo = np.radians(LINKAGE_CLOSED_DEG), np.radians(LINKAGE_OPEN_DEG)
         self._dq, self._qo = qc - qo, qo
         self._integral = self._cmd = self._omega_at_torque = 0.0
@@ -214,8 +217,7 @@ class Linkage(Device):
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         st, sv = self.state, self.servo
-        a = env.sim.exo_angles().tolist() + [float(env.sim.exo_velocities()[0])]
-        return a, [st.cable_tension() / sv.max_tension_n, st.servo_speed() / sv.no_load_speed_rad_s,
+        return [s[i] for i in self._obs_idx], [st.cable_tension() / sv.max_tension_n, st.servo_speed() / sv.no_load_speed_rad_s,
                    st.servo_torque() / sv.stall_torque_nm]
 
     def effort(self, env, used: list[float]) -> float:
@@ -227,7 +229,7 @@ class Linkage(Device):
         fm, fd = float(F[0]), float(F[1])
         sig = {"interaction_mid_n": fm, "interaction_dist_n": fd, "cable_tension_n": st.cable_tension(),
                "servo_torque_nm": st.servo_torque(), "servo_speed_rad_s": st.servo_speed(),
-               "alpha2_rad": float(env.sim.exo_angles()[0]), "servo_speed_at_torque_rad_s": self._omega_at_torque}
+               "alpha2_rad": float(env.sim.data.qpos[self._obs_idx[0]]), "servo_speed_at_torque_rad_s": self._omega_at_torque}
         return {"reward_interaction": -self.w_int * (fm + fd) / FORCE_SCALE_N}, sig
 
     def reset(self, env) -> None:

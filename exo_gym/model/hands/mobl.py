@@ -53,7 +53,10 @@ import mujoco
 import numpy as np
 
 from exo_gym.errors import ParameterError, check_choice
-from exo_gym.model.hands.parametric import SEGMENTS, rest_qpos
+from exo_gym.model.hands.parametric import (
+    MAX_ARM_STEP_MM_PER_DEG, SEGMENTS, add_sensors_and_view, limit_solref, rest_qpos, set_cylinder_inertia, set_options,
+    sweep_moment_arms,
+)
 from exo_gym.model.params import JOINTS, FingerParams
 
 MUSCLE_SETS = ("all", "extrinsic")
@@ -91,10 +94,6 @@ def finger_names(finger: str) -> FingerNames:
     )
 
 
-#: The index finger's names (the default).
-INDEX = finger_names("index")
-MOBL_JOINTS, MOBL_BODIES = INDEX.joints, INDEX.bodies
-MOBL_MUSCLES = INDEX.muscles("all")
 
 
 @dataclass(frozen=True)
@@ -111,8 +110,6 @@ class MoblParams:
 
     def __post_init__(self) -> None:
         check_choice("muscles", self.muscles, MUSCLE_SETS)
-        if self.paths is not None:  # pragma: no cover - the dataclass field is fixed to None
-            raise ParameterError("muscle_paths is not supported on hand='mobl'")
 
 
 @contextlib.contextmanager
@@ -166,14 +163,14 @@ def _quat_of(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def isolated_spec(finger: str = "index", muscles: str = "all", canonical: bool = True) -> mujoco.MjSpec:
+def isolated_spec(finger: str = "index", muscles: str = "all") -> mujoco.MjSpec:
     """MyoHand reduced to one finger and its ``muscles`` set (see the module docstring), at MoBL's size, in
-    the parametric hand's frame if ``canonical``; names still MyoHand's. A fresh copy of a cached spec."""
-    return _isolated(finger, muscles, bool(canonical)).copy()
+    the parametric hand's frames; names still MyoHand's. A fresh copy of a cached spec."""
+    return _isolated(finger, muscles).copy()
 
 
 @functools.lru_cache(maxsize=8)
-def _isolated(finger: str, muscles: str, canonical: bool) -> mujoco.MjSpec:
+def _isolated(finger: str, muscles: str) -> mujoco.MjSpec:
     names = finger_names(finger)
     spec = _myohand().copy()
     mf = _myohand_model()
@@ -229,8 +226,7 @@ def _isolated(finger: str, muscles: str, canonical: bool) -> mujoco.MjSpec:
         spec.delete(e)
     with _quiet():
         m0 = spec.compile()
-    if canonical:
-        _to_canonical(spec, m0, names)
+    _to_canonical(spec, m0, names)
     return spec
 
 
@@ -353,6 +349,7 @@ class MoblHand:
 
     name = "mobl"
     joints = JOINTS
+    muscle_sets = MUSCLE_SETS
 
     @classmethod
     def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "MoblHand":
@@ -379,13 +376,8 @@ class MoblHand:
         p, fp = self.params, self.params.finger
         spec = isolated_spec(fp.finger, p.muscles)
         spec.modelname = f"exo_gym_mobl_{fp.subject}_{fp.finger}"
-        spec.compiler.degree = False
-        spec.compiler.autolimits = True
-        spec.compiler.fusestatic = True
-        spec.option.timestep = p.timestep
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        spec.option.gravity = [0, 0, -9.81 if p.gravity else 0.0]
-        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        set_options(spec, p)
+        spec.compiler.fusestatic = True  # the welded forearm and metacarpal into the world
         names = dict(zip(self.names.bodies, ("hand",) + SEGMENTS))
         bodies = [spec.body(b) for b in self.names.bodies]
         for b in bodies:
@@ -421,44 +413,25 @@ class MoblHand:
             j.damping = [fp.damping[i], 0.0, 0.0]
             j.armature = fp.armature
             j.frictionloss = 0.0
-            b = spec.body(seg)
-            axis = self._bone_axis(spec, i)
-            b.explicitinertial = True
-            b.mass = masses[i]
-            b.ipos = (axis * fp.lengths[i] / 2).tolist()
-            R = np.column_stack(_frame_from_x(axis))
-            b.iquat = _quat_of(R).tolist()
+            b = spec.body(seg)  # its frame has x along the bone (_to_canonical)
             r, ln = fp.radii[i], fp.lengths[i]
-            iyy = masses[i] * (3 * r * r + ln * ln) / 12.0
-            b.inertia = [0.5 * masses[i] * r * r, iyy, iyy]
-            b.fullinertia = [math.nan] * 6
+            set_cylinder_inertia(b, masses[i], ln, r)
+            b.iquat = [1.0, 0.0, 0.0, 0.0]
+            b.fullinertia = [math.nan] * 6  # MyoHand's full inertia off: the principal moments above apply
             site = b.add_site(name=f"{jn}_jc", pos=[0.0, 0.0, 0.0])
             site.size = [0.0015, 0, 0]
             site.rgba = [1, 0, 0, 1]
             g = b.add_geom(name=f"{seg}_bone", type=mujoco.mjtGeom.mjGEOM_CAPSULE)
-            g.fromto = [0.0, 0.0, 0.0] + (axis * ln).tolist()
+            g.fromto = [0.0, 0.0, 0.0, ln, 0.0, 0.0]
             g.size = [r, 0, 0]
             g.contype = g.conaffinity = 0
             g.density = 0.0
             g.rgba = [0.9, 0.75, 0.65, 1]
-        for j in JOINTS:
-            spec.add_sensor(name=f"jrf_{j}", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{j}_jc")
-        cam = spec.worldbody.add_camera(name="side", pos=[0.04 * fp.scale, -0.28 * fp.scale, -0.01])
-        cam.quat = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
-        light = spec.worldbody.add_light(name="key", pos=[0.05, -0.3, 0.3])
-        light.dir = [0, 1, -1]
+        add_sensors_and_view(spec, fp.scale)
         return spec, bodies
 
-    @staticmethod
-    def _bone_axis(spec: mujoco.MjSpec, i: int) -> np.ndarray:
-        """Unit direction of phalanx i in its body frame: +x (``_to_canonical``)."""
-        del spec, i
-        return np.array([1.0, 0.0, 0.0])
-
     def limit_solref(self, m1: mujoco.MjModel, joint: str) -> tuple[list[float], list[float]]:
-        fp = self.params.finger
-        iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(joint).id]])
-        return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
+        return limit_solref(self.params.finger, m1, joint)
 
     def finalize(self, spec: mujoco.MjSpec, m1: mujoco.MjModel) -> None:
         for jn in JOINTS:
@@ -475,11 +448,9 @@ class MoblHand:
         return rest_qpos(model, self.params)
 
 
-def _frame_from_x(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """An orthonormal frame whose first axis is ``x`` and whose second is as close to +y as possible."""
-    y = np.array([0.0, 1.0, 0.0]) - x[1] * x
-    y /= np.linalg.norm(y)
-    return x, y, np.cross(x, y)
+#: Smallest |moment arm| counted in a sign change [mm] [OWN]: a tendon that does not cross a joint reads ~1e-12
+#: mm; 0.5 mm is 5-10 % of the finger's arms, so only a real flexor/extensor reversal counts.
+SIGN_FLOOR_MM = 0.5
 
 
 @dataclass(frozen=True)
@@ -494,35 +465,24 @@ class ArmDefect:
     arm_after_mm: float
 
 
-def arm_defects(model: mujoco.MjModel, muscles, rom_deg, max_step_mm_per_deg: float = 0.25) -> list[ArmDefect]:
+def arm_defects(model: mujoco.MjModel, muscles, rom_deg, max_step_mm_per_deg: float = MAX_ARM_STEP_MM_PER_DEG) -> list[ArmDefect]:
     """Scan each muscle's moment arm at each finger joint on a 1-degree grid over ``rom_deg`` (the other
-    joints at 0): report steps larger than ``max_step_mm_per_deg`` (the parametric hand's path check bound,
-    :data:`exo_gym.model.hands.parametric.MAX_ARM_STEP_MM_PER_DEG`) and sign changes away from zero (|arm|
-    > 0.5 mm on both sides). The wrap-validity check of the parametric hand, for any hand."""
+    joints at 0): report steps larger than ``max_step_mm_per_deg`` (the parametric hand's path check bound)
+    and sign changes between arms larger than ``SIGN_FLOOR_MM`` on both sides. The wrap-validity check of the
+    parametric hand (:func:`~exo_gym.model.hands.parametric.check_paths`), for any hand."""
     d = mujoco.MjData(model)
-    J = np.zeros((model.ntendon, model.nv))
     out = []
     for ji, jn in enumerate(JOINTS):
         lo, hi = rom_deg[ji]
         angles = np.arange(lo, hi + 0.5, 1.0)
-        adr, dof = model.joint(jn).qposadr[0], model.joint(jn).dofadr[0]
-        arms = np.zeros((len(angles), len(muscles)))
-        for i, a in enumerate(angles):
-            d.qpos[:] = 0.0
-            d.qpos[adr] = math.radians(a)
-            mujoco.mj_fwdPosition(model, d)
-            mujoco.mju_sparse2dense(J, d.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
-            arms[i] = [-J[model.tendon(k).id, dof] * 1e3 for k in muscles]
+        arms = sweep_moment_arms(model, muscles, jn, angles, d)
         for n, k in enumerate(muscles):
             a = arms[:, n]
-            step = np.abs(np.diff(a))
-            for i in np.flatnonzero(step > max_step_mm_per_deg):
+            for i in np.flatnonzero(np.abs(np.diff(a)) > max_step_mm_per_deg):
                 out.append(ArmDefect(k, jn, float(angles[i]), "jump", float(a[i]), float(a[i + 1])))
-            big = np.abs(a) > 0.5
-            sgn = np.sign(a)
-            idx = np.flatnonzero(big)
+            idx = np.flatnonzero(np.abs(a) > SIGN_FLOOR_MM)
             for i0, i1 in zip(idx[:-1], idx[1:]):
-                if sgn[i0] != sgn[i1]:
+                if np.sign(a[i0]) != np.sign(a[i1]):
                     out.append(ArmDefect(k, jn, float(angles[i1]), "sign", float(a[i0]), float(a[i1])))
     return out
 
@@ -534,20 +494,8 @@ def moment_arm_table(hand: MoblHand | None = None, angles_deg=((0, 45, 90), (0, 
 
     hand = hand or MoblHand()
     m = build_model(hand, None).model
-    d = mujoco.MjData(m)
-    J = np.zeros((m.ntendon, m.nv))
-    out: dict[str, dict[str, list[float]]] = {k: {} for k in hand.muscles}
-    for ji, jn in enumerate(JOINTS):
-        for k in hand.muscles:
-            out[k][jn] = []
-        for a in angles_deg[ji]:
-            d.qpos[:] = 0.0
-            d.qpos[m.joint(jn).qposadr[0]] = math.radians(a)
-            mujoco.mj_fwdPosition(m, d)
-            mujoco.mju_sparse2dense(J, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
-            for k in hand.muscles:
-                out[k][jn].append(float(-J[m.tendon(k).id, m.joint(jn).dofadr[0]] * 1e3))
-    return out
+    arms = {jn: sweep_moment_arms(m, hand.muscles, jn, angles_deg[ji]) for ji, jn in enumerate(JOINTS)}
+    return {k: {jn: arms[jn][:, n].tolist() for jn in JOINTS} for n, k in enumerate(hand.muscles)}
 
 
 if __name__ == "__main__":  # pragma: no cover - documentation helper

@@ -110,15 +110,7 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
         g.size = [radii[i], 0, 0]
         g.contype = g.conaffinity = 0
         g.rgba = [0.9, 0.75, 0.65, 1]
-        # Mass/inertia of a solid cylinder of tabulated length & radius (capsule caps would double count
-        # the joint regions).
-        b.explicitinertial = True
-        b.mass = masses[i]
-        b.ipos = [lengths[i] / 2, 0, 0]
-        r, l = radii[i], lengths[i]
-        ixx = 0.5 * masses[i] * r * r
-        iyy = masses[i] * (3 * r * r + l * l) / 12.0
-        b.inertia = [ixx, iyy, iyy]
+        set_cylinder_inertia(b, masses[i], lengths[i], radii[i])
         # joint-centre site for the reaction force sensor
         _site(b, f"{joint}_jc", [0, 0, 0], size=0.0015, rgba=(1, 0, 0, 1))
         bodies.append(b)
@@ -273,7 +265,6 @@ def check_paths(model: mujoco.MjModel, p: ModelParams) -> None:
     if p.paths is None or not p.paths.entries:
         return
     d = mujoco.MjData(model)
-    J = np.zeros((model.ntendon, model.nv))
     for mus in sorted({mus for mus, _, _ in p.paths.entries}):
         mp = {m.name: m for m in p.muscles}[mus]
         c = wrap_clearances(model, p, mus).reshape(mp.insertion, CLEARANCE_GRID, 4)
@@ -286,19 +277,11 @@ def check_paths(model: mujoco.MjModel, p: ModelParams) -> None:
                 f"muscle_paths[{mus}] breaks the wrap at the {JOINTS[ji].upper()} at {ang:.0f} deg: "
                 f"{CLEARANCE_KINDS[k]} by {c[ji, ai, k]:.3f} mm, valid is >= {lb[ji, ai, k]:.3f} mm; move the "
                 f"sites/cylinder less")
-        tid = model.tendon(mus).id
         role = "flexor" if mp.flexor else "extensor"
         for ji in range(mp.insertion):
-            adr, dof = model.joint(JOINTS[ji]).qposadr[0], model.joint(JOINTS[ji]).dofadr[0]
             lo, hi = p.finger.rom_deg[ji]
             angles = np.arange(lo, hi + 0.5, 1.0)
-            arms = np.empty(len(angles))
-            for i, ang in enumerate(angles):
-                d.qpos[:] = 0.0
-                d.qpos[adr] = math.radians(ang)
-                mujoco.mj_fwdPosition(model, d)
-                mujoco.mju_sparse2dense(J, d.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
-                arms[i] = -J[tid, dof] * 1e3
+            arms = sweep_moment_arms(model, (mus,), JOINTS[ji], angles, d)[:, 0]
             wrong = np.flatnonzero(arms <= 0) if mp.flexor else np.flatnonzero(arms >= 0)
             if len(wrong):
                 i = wrong[0]
@@ -312,6 +295,22 @@ def check_paths(model: mujoco.MjModel, p: ModelParams) -> None:
                                      f"{step[i]:.2f} mm between {angles[i]:.0f} and {angles[i + 1]:.0f} deg (valid: <= "
                                      f"{MAX_ARM_STEP_MM_PER_DEG:g} mm/deg): the tendon slips off its cylinder")
 
+
+def sweep_moment_arms(model: mujoco.MjModel, tendons, joint: str, angles_deg, data: mujoco.MjData | None = None) -> np.ndarray:
+    """Moment arms [mm] (flexion positive, -d(length)/dq from MuJoCo's tendon Jacobian) of ``tendons`` about
+    ``joint`` at each of ``angles_deg``, every other joint at 0; shape (len(angles_deg), len(tendons))."""
+    d = data if data is not None else mujoco.MjData(model)
+    J = np.zeros((model.ntendon, model.nv))
+    adr, dof = model.joint(joint).qposadr[0], model.joint(joint).dofadr[0]
+    tids = [model.tendon(t).id for t in tendons]
+    out = np.empty((len(angles_deg), len(tids)))
+    for i, ang in enumerate(angles_deg):
+        d.qpos[:] = 0.0
+        d.qpos[adr] = math.radians(ang)
+        mujoco.mj_fwdPosition(model, d)
+        mujoco.mju_sparse2dense(J, d.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
+        out[i] = -J[tids, dof] * 1e3
+    return out
 
 
 def rest_qpos(model: mujoco.MjModel, p: ModelParams) -> np.ndarray:
@@ -344,6 +343,47 @@ def _tendon_length_extremes(model: mujoco.MjModel, p: ModelParams, names) -> dic
 
 
 
+def set_options(spec: mujoco.MjSpec, p) -> None:
+    """The simulation options every hand shares (``p``: its params with ``timestep`` and ``gravity``)."""
+    spec.compiler.degree = False
+    spec.compiler.autolimits = True
+    spec.option.timestep = p.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.gravity = [0, 0, -9.81 if p.gravity else 0.0]
+    # no contacts in this model: skip collision detection entirely
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+
+def set_cylinder_inertia(body: mujoco.MjsBody, mass: float, length: float, radius: float) -> None:
+    """Mass and inertia of a solid cylinder of the tabulated length and radius along the body's +x (capsule
+    caps would double count the joint regions)."""
+    body.explicitinertial = True
+    body.mass = mass
+    body.ipos = [length / 2, 0, 0]
+    iyy = mass * (3 * radius * radius + length * length) / 12.0
+    body.inertia = [0.5 * mass * radius * radius, iyy, iyy]
+
+
+def add_sensors_and_view(spec: mujoco.MjSpec, scale: float) -> None:
+    """What every hand ends with: the ``jrf_<joint>`` force sensors at the ``<joint>_jc`` sites, the ``side``
+    camera and the key light."""
+    for j in JOINTS:
+        spec.add_sensor(name=f"jrf_{j}", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{j}_jc")
+    cam = spec.worldbody.add_camera(name="side", pos=[0.04 * scale, -0.28 * scale, -0.01])
+    cam.quat = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
+    light = spec.worldbody.add_light(name="key", pos=[0.05, -0.3, 0.3])
+    light.dir = [0, 1, -1]
+
+
+def limit_solref(finger, m1: mujoco.MjModel, joint: str) -> tuple[list[float], list[float]]:
+    """(solref, solimp) of a joint limit: the finger's (``FingerParams``) limit stiffness/damping in torque units.
+    MuJoCo's direct solref is an acceleration gain, so it is scaled by the joint's inverse inertia
+    (dof_invweight0)."""
+    iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(joint).id]])
+    fp = finger
+    return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
+
+
 class ParametricHand:
     """The hand protocol of :func:`exo_gym.model.build.build_model`, for the parametric finger.
 
@@ -359,6 +399,7 @@ class ParametricHand:
     name = "parametric"
     joints = JOINTS
     muscles = MUSCLES
+    muscle_sets = ("extrinsic",)  # the values of the env's ``muscles`` keyword this hand takes
 
     @classmethod
     def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "ParametricHand":
@@ -379,30 +420,16 @@ class ParametricHand:
         p = self.params
         spec = mujoco.MjSpec()
         spec.modelname = f"exo_gym_{p.finger.subject}_{p.finger.finger}"
-        spec.compiler.degree = False
-        spec.compiler.autolimits = True
-        spec.option.timestep = p.timestep
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        spec.option.gravity = [0, 0, -9.81 if p.gravity else 0.0]
-        # no contacts in this model: skip collision detection entirely
-        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+        set_options(spec, p)
         bodies = _finger(spec, p)
         for m in p.muscles:
             _muscle_path(spec, bodies, p, m)
-        for j in JOINTS:
-            spec.add_sensor(name=f"jrf_{j}", type=mujoco.mjtSensor.mjSENS_FORCE, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=f"{j}_jc")
-        cam = spec.worldbody.add_camera(name="side", pos=[0.04 * p.finger.scale, -0.28 * p.finger.scale, -0.01])
-        cam.quat = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0, 0]
-        light = spec.worldbody.add_light(name="key", pos=[0.05, -0.3, 0.3])
-        light.dir = [0, 1, -1]
+        add_sensors_and_view(spec, p.finger.scale)
         return spec, bodies
 
     def limit_solref(self, m1: mujoco.MjModel, joint: str) -> tuple[list[float], list[float]]:
-        """(solref, solimp) of a joint limit: the finger's limit stiffness/damping in torque units. MuJoCo's
-        direct solref is an acceleration gain, so it is scaled by the joint's inverse inertia (dof_invweight0)."""
-        fp = self.params.finger
-        iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(joint).id]])
-        return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
+        """See :func:`limit_solref` (a device uses it for its own mechanical stops)."""
+        return limit_solref(self.params.finger, m1, joint)
 
     def finalize(self, spec: mujoco.MjSpec, m1: mujoco.MjModel) -> None:
         p = self.params
