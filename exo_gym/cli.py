@@ -39,6 +39,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--subject", default=None, help="TH1 or TH2")
     e.add_argument("--finger", default=None, help="index, middle, ring, little (default: index)")
     e.add_argument("--muscle-paths", default=None, help="muscle-path YAML from `exo-gym optimize-moment-arms`")
+    e.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')")
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
     e.add_argument("--no-progress", action="store_true")
 
@@ -55,18 +57,25 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--subject", default=None)
     v.add_argument("--finger", default=None)
     v.add_argument("--muscle-paths", default=None, help="muscle-path YAML from `exo-gym optimize-moment-arms`")
+    v.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')")
     v.add_argument("--save", default=None, metavar="FILE.rrd", help="write the recording to a file (works headless)")
     v.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
     v.add_argument("--serve", action="store_true", help="serve the web viewer (bound to localhost)")
     v.add_argument("--open", default=None, metavar="FILE.rrd", help="open a saved recording in the viewer")
 
     t = sub.add_parser("train", help="train an agent with stable-baselines3 (PPO, SAC, TD3)")
-    t.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default: %(default)s)")
-    t.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
+    t.add_argument("--algo", default=None, help="ppo, sac or td3 (default: ppo; a resume keeps the run's)")
+    t.add_argument("--env", default=None, help="environment id (default: exo_gym/Sinusoid-v0; a resume keeps the run's)")
+    t.add_argument("--residual", default=None, metavar="BASE",
+                   help="learn a bounded correction on top of a base controller: pid or cmc (scale: the config's "
+                        "residual_scale, default 0.25); none turns a config's residual off")
     t.add_argument("--recovery", type=float, default=None, help="fixed recovery level in [0, 1]")
     t.add_argument("--recovery-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="sample the recovery level per episode (domain randomisation over patients)")
-    t.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: from the config)")
+    t.add_argument("--timesteps", type=int, default=None,
+                   help="environment steps (RL Zoo's meaning: the total for a new run, default from the config; with "
+                        "--resume, the steps to add; without it a resume finishes the run's budget)")
     t.add_argument("--n-envs", type=int, default=None, help="parallel envs in a DummyVecEnv (default: from the config)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--config", default=None, help="hyper-parameter YAML (default: configs/train/<algo>.yaml)")
@@ -77,6 +86,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--muscle-paths", default=None, help="train on a model with these muscle paths (`exo-gym optimize-moment-arms`)")
     t.add_argument("--device", default=None, help="train with another device than the env id's (serial, linkage, none, module:Class)")
     t.add_argument("--hand", default=None, help="train on another hand than the default mobl (parametric)")
+    t.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')")
     t.add_argument("--no-progress", action="store_true")
 
     w = sub.add_parser("sweep", help="a grid of controllers x recoveries x env kwargs x seeds, in parallel")
@@ -157,8 +168,33 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def parse_env_kwargs(pairs) -> dict:
+    """``KEY=VALUE`` strings -> a dict, each value read as YAML (numbers, lists, dicts, booleans; else a string)."""
+    import yaml
+
+    from exo_gym.errors import ParameterError
+
+    out: dict = {}
+    for p in pairs or ():
+        key, eq, raw = p.partition("=")
+        if not eq or not key.isidentifier():
+            raise ParameterError(f"--env-kwargs {p!r} must be KEY=VALUE with KEY an env keyword (see `exo-gym envs`)")
+        try:
+            out[key] = yaml.safe_load(raw) if raw.strip() else raw
+        except yaml.YAMLError as e:
+            raise ParameterError(f"--env-kwargs {key}={raw!r} is not a YAML value: {str(e).splitlines()[0]}") from None
+    return out
+
+
 def _env_kwargs(args) -> dict:
-    kw: dict = {}
+    kw: dict = dict(parse_env_kwargs(getattr(args, "env_kwargs", None)))
+    named = {k: getattr(args, k) for k in ("device", "hand", "muscles", "stiffness", "subject", "finger", "muscle_paths")
+             if getattr(args, k, None) is not None}
+    both = sorted(set(named) & set(kw))
+    if both:
+        from exo_gym.errors import ParameterError
+
+        raise ParameterError(f"{both[0]} is given twice (--{both[0].replace('_', '-')} and --env-kwargs); give it once")
     for key in ("device", "hand", "muscles"):
         if getattr(args, key, None) is not None:
             kw[key] = getattr(args, key)
@@ -352,6 +388,7 @@ def cmd_train(args) -> int:
         config=args.config, out=args.out, resume=args.resume, eval_freq=args.eval_freq,
         checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress,
         command="exo-gym " + " ".join(sys.argv[1:]), muscle_paths=args.muscle_paths, device=args.device, hand=args.hand,
+        env_kwargs=parse_env_kwargs(args.env_kwargs), residual=args.residual,
     )
     print(f"run folder: {run}  (evaluate it with: exo-gym evaluate --controller {run})")
     return 0

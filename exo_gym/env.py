@@ -56,7 +56,8 @@ from exo_gym.model.params import FINGERS, SUBJECTS
 from exo_gym.model.paths import PathOffsets, resolve_path_offsets
 from exo_gym.patient import PATIENTS, movement_plan
 from exo_gym.sim import ObsBlock, Sim
-from exo_gym.tasks import Reference, make_task
+from exo_gym.tasks import ROM_DEG, Reference, make_task
+from exo_gym.variability import make_variability
 
 CONTROL_MODES = ("device", "joint")
 TRACK_SCALE_RAD = math.radians(10.0)
@@ -186,6 +187,13 @@ class ExoEnv(gym.Env):
         w_effort: float = 0.05,
         w_jrf: float = 0.01,
         task_kwargs: dict | None = None,
+        weakness_range: tuple[float, float] | None = None,
+        hypertonia_range: tuple[float, float] | None = None,
+        spasticity_range: tuple[float, float] | None = None,
+        task_ranges: dict | None = None,
+        init_noise_deg: float = 0.0,
+        sensor_noise_deg: float = 0.0,
+        sensor_noise_deg_s: float = 0.0,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
@@ -204,6 +212,15 @@ class ExoEnv(gym.Env):
         timestep, control_dt, n_sub = cs.timestep, cs.control_dt, cs.n_substeps
         self.impairment, self.recovery_range, self.preview_s = cs.impairment, cs.recovery_range, cs.preview_s
         self.task = make_task(task, **(task_kwargs or {}))
+        self._task_name, self._task_kwargs = task, dict(task_kwargs or {})
+        #: per-episode draws (exo_gym.variability); all off by default
+        self.variability = make_variability(
+            weakness_range=weakness_range, hypertonia_range=hypertonia_range, spasticity_range=spasticity_range,
+            task_ranges=task_ranges, init_noise_deg=init_noise_deg, sensor_noise_deg=sensor_noise_deg,
+            sensor_noise_deg_s=sensor_noise_deg_s, task_name=task, task_kwargs=task_kwargs, make_task=make_task)
+        if self.variability.init_noise_rad and not dev.free_initial_posture:
+            raise ParameterError(f"init_noise_deg={init_noise_deg!r} cannot be used with device={dev.name!r}: it is "
+                                 "assembled on the reference posture; valid: init_noise_deg=0")
         if self.task.duration_s < control_dt:
             raise ParameterError(f"task duration_s={self.task.duration_s!r} must be at least control_dt={control_dt!r}")
         dev.check_task(self.task)
@@ -263,11 +280,22 @@ class ExoEnv(gym.Env):
     # ---------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if self.recovery_range is not None:
-            self.set_recovery(float(self.np_random.uniform(*self.recovery_range)))
+        rng, var = self.np_random, self.variability
+        if self.recovery_range is not None:  # drawn first (as before variability existed: same seeds, same levels)
+            self.set_recovery(float(rng.uniform(*self.recovery_range)))
+        if var.impairment_ranges:
+            self.set_impairment(**var.sample_impairment(rng))
+        if var.draws_task:
+            self.task = make_task(self._task_name, **{**self._task_kwargs, **var.sample_task(rng)})
+            self.device.check_task(self.task)
+            self._n_steps = int(round(self.task.duration_s / self.control_dt))
+            self._precompute_reference()
         imp = self.impairment
         self.sim.apply_model_scales(imp.force_scale, imp.hypertonia)
         q0, qd0 = self.task.initial_state()
+        if var.init_noise_rad:
+            lo, hi = np.radians(np.array(ROM_DEG)).T
+            q0 = np.clip(q0 + var.init_noise_rad * rng.standard_normal(3), lo, hi)
         self.sim.reset(q0, qd0)
         self.patient.reset(self._plan)
         self._steps = 0
@@ -301,10 +329,12 @@ class ExoEnv(gym.Env):
 
     def set_recovery(self, recovery: float) -> None:
         """Change the recovery level (takes effect immediately; use between episodes)."""
-        self.impairment = Impairment(
-            recovery=recovery, weakness=self.impairment.weakness, hypertonia=self.impairment.hypertonia,
-            spasticity=self.impairment.spasticity, reflex_threshold=self.impairment.reflex_threshold,
-        )
+        self.set_impairment(recovery=recovery)
+
+    def set_impairment(self, **changes: float) -> None:
+        """Change impairment parameters (recovery, weakness, hypertonia, spasticity; checked by name). The
+        model's force and stiffness scales follow at the next ``reset``."""
+        self.impairment = replace(self.impairment, **changes)
         self.patient.imp = self.impairment
 
     def _check_action(self, action) -> list[float]:
@@ -392,7 +422,10 @@ class ExoEnv(gym.Env):
         ref = self._ref_rows[self._steps]
         dev_state, dev_act = self.device.observe(self, s)
         obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
-        e2 = ((st[0] - ref[0]) ** 2 + (st[1] - ref[1]) ** 2 + (st[2] - ref[2]) ** 2) / 3.0
+        if self.variability.sensor:
+            obs[:6] += self.variability.sensor_noise(self.np_random)
+        e0, e1, e2_ = st[0] - ref[0], st[1] - ref[1], st[2] - ref[2]
+        e2 = (e0 * e0 + e1 * e1 + e2_ * e2_) / 3.0
         f = d.sensordata.tolist()
         a = self._jrf_adr
         jrf_mean = (
@@ -412,6 +445,8 @@ class ExoEnv(gym.Env):
             "reward_jrf": r_jrf,
             "tracking_error_deg": math.degrees(math.sqrt(e2)),
             "jrf_mean_n": jrf_mean,
+            "joint_error_rad": (e0, e1, e2_),  # MCP, PIP, DIP: q - q_ref
+            "effort": effort,
             "recovery": self.impairment.recovery,
         }
         reward = r_track + r_eff + r_jrf

@@ -27,7 +27,7 @@ def tiny_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("run") / "ppo_tiny"
     train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=1024, n_envs=2, seed=3, recovery_range=(0.1, 0.9),
           out=run, eval_freq=512, checkpoint_freq=512, eval_episodes=1, progress=False, command="test",
-          muscle_paths="configs/muscle_paths/ketchum1978.yaml", hand="parametric")
+          muscle_paths="configs/muscle_paths/ketchum1978.yaml", hand="parametric", residual="none")
     return run
 
 
@@ -74,7 +74,7 @@ def test_resume_continues_steps_and_reuses_normalisation(tiny_run, tmp_path):
     shutil.copytree(tiny_run, run)
     with open(run / "vecnormalize.pkl", "rb") as f:
         before = pickle.load(f).obs_rms.count
-    train(resume=run, timesteps=2048, progress=False, command="test resume")
+    train(resume=run, timesteps=1024, progress=False, command="test resume")  # RL Zoo: 1024 more
     from stable_baselines3 import PPO
 
     m = PPO.load(str(run / "model.zip"), device="cpu")
@@ -146,7 +146,7 @@ def test_resume_continues_the_random_streams_instead_of_replaying_patients(tiny_
     shutil.copytree(tiny_run, run)
     assert (run / "checkpoints" / "rl_model_rng_1024_steps.json").is_file() and (run / "rng.json").is_file()
     first = _monitor_recoveries(run)
-    train(resume=run, timesteps=2048, progress=False, command="test resume rng")
+    train(resume=run, timesteps=1024, progress=False, command="test resume rng")
     after = _monitor_recoveries(run)
     for env_first, env_all in zip(first, after):
         new = env_all[len(env_first):]

@@ -16,5 +16,55 @@ default:
   ent_coef: 0.0
   normalize: true
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
+# The shipped agents' recipe (agents/*/README.md): a residual over CMC (pid on the linkage, which CMC cannot
+# drive) on episodes that vary in patient, reference, start posture and sensor noise (exo_gym.variability).
 exo_gym/Sinusoid-v0:
-  env_kwargs: {recovery_range: [0.0, 1.0], w_effort: 0.3, w_jrf: 0.2}
+  residual: {base: cmc, scale: 0.25}
+  env_kwargs:
+    recovery_range: [0.0, 1.0]
+    w_effort: 0.3
+    w_jrf: 0.2
+    weakness_range: [0.0, 0.2]
+    hypertonia_range: [1.0, 1.5]
+    task_ranges: {freq_hz: [0.3, 0.7], amplitude_deg: [[20, 30], [30, 38]], offset_deg: [[25, 35], [38, 45]]}
+    init_noise_deg: 2.0
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0
+exo_gym/OpenClose-v0:
+  residual: {base: cmc, scale: 0.25}
+  env_kwargs:
+    recovery_range: [0.0, 1.0]
+    w_effort: 0.3
+    w_jrf: 0.3
+    weakness_range: [0.0, 0.2]
+    hypertonia_range: [1.0, 1.5]
+    task_ranges: {open_s: [2.0, 3.0], close_s: [2.0, 3.0], hold_s: [0.3, 0.7], closed_deg: [[50, 70], [70, 90], [40, 60]]}
+    init_noise_deg: 2.0
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0
+exo_gym/StepHold-v0:
+  residual: {base: cmc, scale: 0.25}
+  env_kwargs:
+    recovery_range: [0.0, 1.0]
+    w_effort: 0.3
+    w_jrf: 0.2
+    weakness_range: [0.0, 0.2]
+    hypertonia_range: [1.0, 1.5]
+    task_ranges: {t_step: [0.3, 0.7], target_deg: [[35, 55], [45, 75], [30, 50]]}
+    init_noise_deg: 2.0
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0
+exo_gym/LinkageOpen-v0:
+  residual: {base: pid, scale: 0.25}
+  env_kwargs:
+    hypertonia_range: [2.0, 6.0]
+    task_ranges: {open_s: [2.0, 3.0]}
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0
+exo_gym/LinkageClose-v0:
+  residual: {base: pid, scale: 0.25}
+  env_kwargs:
+    recovery_range: [0.0, 1.0]
+    task_ranges: {close_s: [2.0, 3.0]}
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0

@@ -49,6 +49,22 @@ def _resolve(path: Path) -> tuple[Path, Path | None]:
     raise ParameterError(f"controller={str(path)!r} is neither a known controller name nor a model .zip / run folder")
 
 
+def run_config(zip_path: Path) -> dict:
+    """The ``config.yaml`` of the run (or shipped agent) a model zip belongs to ({} if there is none)."""
+    import yaml
+
+    folders = [zip_path.parent] + ([zip_path.parent.parent] if zip_path.parent.name == "checkpoints" else [])
+    for folder in folders:
+        f = folder / "config.yaml"
+        if f.is_file():
+            try:
+                cfg = yaml.safe_load(f.read_text())
+            except (yaml.YAMLError, UnicodeDecodeError, OSError):
+                return {}
+            return cfg if isinstance(cfg, dict) else {}
+    return {}
+
+
 def agent_spaces(path: str | Path) -> tuple[tuple[int, ...], tuple[int, ...]]:
     """(observation shape, action shape) of a saved agent, read from its zip's metadata (no torch, no load)."""
     import json
@@ -96,14 +112,26 @@ class PolicyController:
         p = Path(path)
         self.name = p.name if p.is_dir() else p.parent.name or p.stem
         self.algo = algo
+        #: the base controller and correction scale of a residual agent (exo_gym.residual), else None
+        self.residual = None
+        spec = run_config(self.zip).get("residual")
+        if spec is not None:
+            from exo_gym.residual import Residual, check_residual
+
+            spec = check_residual(spec)
+            self.residual = Residual(spec["base"], spec["scale"])
 
     def reset(self, env) -> None:
         obs_shape = self.model.observation_space.shape
         act_shape = self.model.action_space.shape
-        if tuple(obs_shape) != tuple(env.observation_space.shape):
+        env_obs = tuple(env.observation_space.shape)
+        if self.residual is not None:  # it also observes its base's action
+            env_obs = (env_obs[0] + act_shape[0],)
+            self.residual.reset(env)
+        if tuple(obs_shape) != env_obs:
             raise ParameterError(
                 f"controller={str(self.zip)!r} expects observations of shape {obs_shape}, but the env gives "
-                f"{env.observation_space.shape}: it was trained on another environment"
+                f"{env_obs}: it was trained on another environment"
             )
         if tuple(act_shape) != tuple(env.action_space.shape):
             raise ParameterError(
@@ -112,9 +140,13 @@ class PolicyController:
             )
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
-        del env
         o = np.asarray(obs, dtype=np.float32)
+        a_base = None
+        if self.residual is not None:
+            a_base = self.residual.base_action(o, env)
+            o = self.residual.observe(o, a_base)
         if self.vecnorm is not None:
             o = self.vecnorm.normalize_obs(o[None])[0]
         a, _ = self.model.predict(o, deterministic=True)
-        return np.asarray(a, dtype=np.float32)
+        a = np.asarray(a, dtype=np.float32)
+        return a if a_base is None else self.residual.combine(a_base, a)

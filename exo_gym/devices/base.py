@@ -58,6 +58,8 @@ class Device:
     tendon_actuation: ClassVar[bool] = False
     metrics_file: ClassVar[str | None] = None
     metric_columns: ClassVar[tuple[str, ...]] = ()
+    #: whether an episode may start off the reference posture (the env's ``init_noise_deg``)
+    free_initial_posture: ClassVar[bool] = True
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)

@@ -118,6 +118,7 @@ class Linkage(Device):
     description = "seed 001: a synthesised 1-DOF linkage pulled by a servo's cable"
     options = {"voltage": 6.0, "coupling_stiffness": 1500.0, "coupling_damping": 4.0, "thimble": True, "w_int": 0.01}
     controls = ("device",)
+    free_initial_posture = False  # its chain is assembled on the reference posture (reset)
     actuator_names = ("servo",)
     link_joints = ("lk_A", "lk_C", "lk_E")
     state_blocks = (

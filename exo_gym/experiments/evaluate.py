@@ -28,10 +28,14 @@ from exo_gym.model.params import JOINTS
 from exo_gym.registry import check_env_id, make_env
 from exo_gym.rollout import Rollout, rollout
 
+#: metrics that also get the half-width of their 95 % confidence interval over episodes (``<key>_ci95``,
+#: Student's t on the episodes' values; NaN with one episode)
+CI_KEYS = ("rmse_deg", "max_error_deg", "overshoot_pct", "jrf_rms_n", "jrf_peak_n")
 METRIC_COLUMNS = (
     "controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "steady_state_error_deg",
     "rise_time_s", "settling_time_s", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg", "reserve_rms_nm", "reserve_peak_nm",
     "exo_reserve_rms_nm", "episodes", "unstable", "outside_envelope",
+    *(k + "_ci95" for k in CI_KEYS),
 )
 ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
 
@@ -103,6 +107,17 @@ class EvalResult:
     device_file: str | None = None  # where they were written (e.g. linkage.csv)
     device_text: str = ""  # the device's own summary of them (its ``format_metrics``)
     muscles: tuple[str, ...] = ()  # the env's muscles (the rest of ``actuators`` are the device's)
+
+
+def ci95(values) -> float:
+    """Half-width of the 95 % confidence interval of the mean of ``values`` (Student's t, n - 1 degrees of
+    freedom; NaNs dropped); NaN for fewer than two values."""
+    v = np.asarray([x for x in values if np.isfinite(x)], dtype=float)
+    if len(v) < 2:
+        return float("nan")
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v)))
 
 
 def csv_row(row: dict) -> dict:
@@ -215,6 +230,8 @@ def evaluate(
                        "outside_envelope": outside}
                 for key in jm[0]:
                     row[key] = float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
+                for key in CI_KEYS:
+                    row[key + "_ci95"] = ci95([m[key][j] for m in jm])
                 rows.append(row)
             arows = []
             for a, name in enumerate(ro.actuators):  # the env's actuators: muscles, then the device's
@@ -245,16 +262,28 @@ def evaluate(
 
 
 def format_table(rows: list[dict]) -> str:
-    """A fixed-width text table of the per-joint metrics."""
+    """A fixed-width text table of the per-joint metrics; with several episodes per cell, RMSE and JRF RMS are
+    shown as mean +/- the half-width of their 95 % confidence interval."""
     cw = max([10] + [len(str(r["controller"])) for r in rows])
-    cols = [("controller", "{:<%d}" % cw), ("recovery", "{:>8.2f}"), ("joint", "{:>5}"), ("rmse_deg", "{:>8.2f}"),
-            ("max_error_deg", "{:>9.2f}"), ("overshoot_pct", "{:>9.1f}"), ("jrf_peak_n", "{:>10.2f}"),
-            ("jrf_rms_n", "{:>9.2f}"), ("exo_rms_deg", "{:>8.2f}"), ("unstable", "{:>8d}")]
+    with_ci = any(np.isfinite(r.get("rmse_deg_ci95", float("nan"))) for r in rows)
+
+    def pm(key, w, d):
+        if not with_ci:
+            return lambda r: f"{r[key]:>{w}.{d}f}"
+        return lambda r: f"{r[key]:.{d}f}±{r.get(key + '_ci95', float('nan')):.{d}f}".rjust(w)
+
+    wr, wj = (13, 13) if with_ci else (8, 9)
+    cols = [lambda r: f"{r['controller']:<{cw}}", lambda r: f"{r['recovery']:>8.2f}", lambda r: f"{r['joint']:>5}",
+            pm("rmse_deg", wr, 2), lambda r: f"{r['max_error_deg']:>9.2f}", lambda r: f"{r['overshoot_pct']:>9.1f}",
+            lambda r: f"{r['jrf_peak_n']:>10.2f}", pm("jrf_rms_n", wj, 2), lambda r: f"{r['exo_rms_deg']:>8.2f}",
+            lambda r: f"{r['unstable']:>8d}"]
     heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg", "unstable"]
-    widths = [cw, 8, 5, 8, 9, 9, 10, 9, 8, 8]
+    widths = [cw, 8, 5, wr, 9, 9, 10, wj, 8, 8]
     lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
     for r in rows:
-        lines.append("  ".join(fmt.format(r[c]) for c, fmt in cols))
+        lines.append("  ".join(f(r) for f in cols))
+    if with_ci:
+        lines.append(f"(± : 95 % confidence interval of the mean over {rows[0]['episodes']} episodes, seeds from --seed on)")
     return "\n".join(lines)
 
 

@@ -67,15 +67,20 @@ def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
 
 
 def _make_vec(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict, monitor_dir: Path | None, append: bool = False,
-              vec_env_cls=None):
+              vec_env_cls=None, residual: dict | None = None):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     import exo_gym  # noqa: F401
 
     # DummyVecEnv: on these 2 cores the threaded adapter (exo_gym.vector) trained PPO at 0.87-0.90x its speed
+    wrap = {}
+    if residual is not None:  # Monitor first (episode logs of the plant), then the residual composition
+        from exo_gym.residual import ResidualWrapper
+
+        wrap = {"wrapper_class": ResidualWrapper, "wrapper_kwargs": dict(residual)}
     return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls or DummyVecEnv,
-                        monitor_dir=str(monitor_dir) if monitor_dir else None,
+                        monitor_dir=str(monitor_dir) if monitor_dir else None, **wrap,
                         monitor_kwargs={"info_keywords": INFO_KEYWORDS, "override_existing": not append})
 
 
@@ -208,6 +213,47 @@ def check_hyperparams(algo_cls, hp: dict) -> None:
             raise ParameterError(f"policy_kwargs={v!r} must be a mapping")
 
 
+def _domain_eval_callback_cls():
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class DomainEvalCallback(EvalCallback):
+        """SB3's EvalCallback that also logs, per evaluation episode, the testbed's own measures to TensorBoard:
+        ``eval/tracking_rmse_deg_{mcp,pip,dip}``, ``eval/tracking_rmse_deg`` (mean over joints), ``eval/jrf_rms_n``
+        (RMS over the episode of the mean joint reaction force), ``eval/effort`` (mean device effort), means over
+        the evaluation's episodes."""
+
+        def __init__(self, *a, **k):
+            super().__init__(*a, **k)
+            self._acc = None
+
+        def _log_success_callback(self, locals_, globals_) -> None:
+            super()._log_success_callback(locals_, globals_)
+            info = locals_["info"]
+            if "joint_error_rad" not in info:
+                return
+            if self._acc is None:
+                self._acc = [0, [0.0, 0.0, 0.0], 0.0, 0.0]
+            a = self._acc
+            a[0] += 1
+            for j, e in enumerate(info["joint_error_rad"]):
+                a[1][j] += e * e
+            a[2] += info["jrf_mean_n"] ** 2
+            a[3] += info.get("effort", 0.0)
+            if locals_["done"]:
+                import math
+
+                n = a[0]
+                rm = [math.degrees(math.sqrt(x / n)) for x in a[1]]
+                for name, v in zip(("mcp", "pip", "dip"), rm):
+                    self.logger.record_mean(f"eval/tracking_rmse_deg_{name}", v)
+                self.logger.record_mean("eval/tracking_rmse_deg", sum(rm) / 3)
+                self.logger.record_mean("eval/jrf_rms_n", math.sqrt(a[2] / n))
+                self.logger.record_mean("eval/effort", a[3] / n)
+                self._acc = None
+
+    return DomainEvalCallback
+
+
 def _whole(name: str, v) -> int:
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer():
         raise ParameterError(f"{name}={v!r} must be a whole number")
@@ -215,8 +261,8 @@ def _whole(name: str, v) -> int:
 
 
 def train(
-    algo: str = "ppo",
-    env_id: str = "exo_gym/Sinusoid-v0",
+    algo: str | None = None,
+    env_id: str | None = None,
     timesteps: int | None = None,
     n_envs: int | None = None,
     seed: int = 0,
@@ -234,8 +280,19 @@ def train(
     muscle_paths: str | Path | None = None,
     device: str | None = None,
     hand: str | None = None,
+    env_kwargs: dict | None = None,
+    residual: str | None = None,
 ) -> Path:
-    """Train (or resume) an agent; returns the run directory."""
+    """Train (or resume) an agent; returns the run directory.
+
+    ``algo`` defaults to ppo and ``env_id`` to exo_gym/Sinusoid-v0. ``env_kwargs`` go on top of the config's.
+    ``residual`` = a base controller name (``pid``, ``cmc``): the policy learns a correction on top of it
+    (:mod:`exo_gym.residual`; scale from the config's ``residual_scale``); ``"none"`` turns a config's residual off.
+
+    ``timesteps`` follows RL Baselines3 Zoo: for a new run, the total budget; with ``resume`` (Zoo's
+    ``--trained-agent``), the steps to train *beyond* the checkpoint. A resume without ``timesteps`` finishes
+    the run's own budget and is refused (by name) if there is nothing left. A resume keeps the run's algo, env,
+    env kwargs and residual: naming different ones is refused."""
     import torch
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
     from stable_baselines3.common.vec_env import VecNormalize
@@ -252,13 +309,40 @@ def train(
             cfg = None
         if not isinstance(cfg, dict) or not {"algo", "env", "timesteps", "n_envs", "env_kwargs"} <= set(cfg):
             raise ParameterError(f"resume={str(resume)!r}: its config.yaml is not an exo-gym training config")
-        if timesteps is not None:  # the run keeps its own settings; only the step budget can change
-            if int(timesteps) < 1:
-                raise ParameterError(f"timesteps={timesteps} must be >= 1")
-            cfg["timesteps"] = int(timesteps)
+        given = {"algo": algo, "env": env_id, "residual": residual}
+        for key, v in given.items():
+            have = (cfg.get("residual") or {}).get("base", "none") if key == "residual" else cfg.get(key)
+            if v is not None and v != have:
+                raise ParameterError(f"resume={str(resume)!r} is a {key}={have!r} run; {key}={v!r} contradicts it "
+                                     f"(leave it out, or start a new run)")
+        extra = {k: v for k, v in {"recovery": recovery, "recovery_range": recovery_range, "config": config, "out": out,
+                                   "muscle_paths": muscle_paths, "device": device, "hand": hand, "n_envs": n_envs,
+                                   "env_kwargs": env_kwargs or None}.items() if v is not None}
+        if extra:
+            k = sorted(extra)[0]
+            raise ParameterError(f"{k} cannot change on resume (the run keeps its settings; only --timesteps, the steps "
+                                 "to add, can be given)")
+        if timesteps is not None:
+            add = _whole("timesteps", timesteps)
+            if add < 1:
+                raise ParameterError(f"timesteps={timesteps} must be >= 1 (on resume: the steps to train beyond the checkpoint)")
+            resume_add = add
+        else:
+            resume_add = None
     else:
+        algo = algo or "ppo"
+        env_id = env_id or "exo_gym/Sinusoid-v0"
         hp = load_hyperparams(algo, env_id, config)
-        env_kwargs = dict(hp.pop("env_kwargs", {}) or {})
+        env_kwargs = {**dict(hp.pop("env_kwargs", {}) or {}), **dict(env_kwargs or {})}
+        res_cfg = hp.pop("residual", None)
+        res_scale = hp.pop("residual_scale", None)
+        base = residual if residual is not None else (res_cfg or {}).get("base") if isinstance(res_cfg, dict) else res_cfg
+        from exo_gym.residual import DEFAULT_SCALE, check_residual
+
+        res_spec = None
+        if base not in (None, "none"):
+            scale = res_scale if res_scale is not None else (res_cfg or {}).get("scale", DEFAULT_SCALE) if isinstance(res_cfg, dict) else DEFAULT_SCALE
+            res_spec = check_residual({"base": base, "scale": scale})
         if recovery is not None and recovery_range is not None:
             raise ParameterError("give either --recovery or --recovery-range, not both")
         if recovery is not None:
@@ -298,7 +382,7 @@ def train(
             "algo": algo, "env": env_id, "timesteps": ts, "n_envs": ne, "seed": int(seed), "env_kwargs": env_kwargs,
             "normalize": bool(normalize), "hyperparams": hp,
             "eval_freq": int(eval_freq or max(2000, ts // 20)), "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
-            "eval_episodes": int(eval_episodes),
+            "eval_episodes": int(eval_episodes), "residual": res_spec,
         }
         run = Path(out) if out else next_run_dir(Path("runs"), algo, env_id)
         if (run / "config.yaml").exists():
@@ -314,14 +398,19 @@ def train(
     ne = cfg["n_envs"]
     if resume is not None:
         zip_path, vn_path, steps = _resume_point(run, algo_cls)
+        if resume_add is not None:  # RL Zoo: the steps to add
+            cfg["timesteps"] = steps + resume_add
+        elif cfg["timesteps"] <= steps:
+            raise ParameterError(f"resume={str(resume)!r} has finished its {cfg['timesteps']} steps (checkpoint at {steps}); "
+                                 "give --timesteps K to train K more")
     out_dir(run)  # an unwritable --out is a one-line error
     with output_lock(run):  # a second train into this folder is refused, not interleaved
         if resume is None:
-            venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor")
+            venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor", residual=cfg.get("residual"))
         else:  # continue the envs' random streams where the checkpoint left them (new patients, not a replay)
             rng_path = _rng_file(run, None if zip_path.name == "model.zip" else steps)
-            venv = _make_vec(cfg["env"], ne, None, cfg["env_kwargs"], run / "monitor", append=True)
-        eval_env = _make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None)
+            venv = _make_vec(cfg["env"], ne, None, cfg["env_kwargs"], run / "monitor", append=True, residual=cfg.get("residual"))
+        eval_env = _make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None, residual=cfg.get("residual"))
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False) if cfg["normalize"] else eval_env
         if resume is not None:
             venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] and vn_path is not None else venv
@@ -362,6 +451,7 @@ def train(
                 return save_best_stats()
 
         ck_every = max(cfg["checkpoint_freq"] // ne, 1)
+        DomainEvalCallback = _domain_eval_callback_cls()
 
         class _SaveRng(BaseCallback):  # next to each checkpoint (same schedule as CheckpointCallback)
             def _on_step(self) -> bool:
@@ -369,7 +459,7 @@ def train(
                     save_rng(venv, _rng_file(run, self.num_timesteps))
                 return True
 
-        evcb = EvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
+        evcb = DomainEvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
                             best_model_save_path=str(run), log_path=str(run), deterministic=True, callback_on_new_best=_OnBest())
         if resume is not None and (run / "evaluations.npz").is_file():  # keep the history and the best so far
             import numpy as np

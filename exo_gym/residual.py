@@ -1,0 +1,96 @@
+"""Residual policies: a learned, bounded correction on top of a classical controller (Johannink et al. 2019,
+"Residual reinforcement learning for robot control"; Silver et al. 2018).
+
+The env action is ``clip(a_base + scale * clip(a_policy, -1, 1), -1, 1)``, where ``a_base`` is what the base
+controller (``pid`` or ``cmc``, or any controller name ``make_controller`` takes) commands for the current
+observation. The policy observes the env's observation followed by ``a_base`` (it sees what it corrects).
+A policy that outputs 0 is exactly its base controller, which is where training starts: SB3's PPO initialises
+its action head with gain 0.01, so the first deterministic actions are within 1 % of ``scale`` of 0.
+
+The same composition runs in training (:class:`ResidualWrapper`, applied by ``exo-gym train --residual``) and
+in evaluation (:class:`exo_gym.controllers.policy.PolicyController` reads ``residual`` from the run's
+``config.yaml``), and calls the base controller exactly once per step in both, so a trained residual agent
+behaves in ``evaluate``/``sweep``/``view`` as it did in training.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+
+from exo_gym.errors import ParameterError, check_range
+
+#: the bases ``exo-gym train --residual`` offers (any controller name works from Python)
+BASES = ("pid", "cmc")
+DEFAULT_SCALE = 0.25  # [OWN] a quarter of the action range: +/-0.125 of a tendon's excitation around the base
+
+
+def check_residual(spec) -> dict | None:
+    """``None`` or {"base": name, "scale": s} with a known base and 0 < s <= 2."""
+    if spec is None:
+        return None
+    if not isinstance(spec, dict) or "base" not in spec:
+        raise ParameterError(f"residual={spec!r} must be a mapping with 'base' (one of {', '.join(BASES)}) and optionally 'scale'")
+    unknown = sorted(set(spec) - {"base", "scale"})
+    if unknown:
+        raise ParameterError(f"residual has an unknown key {unknown[0]!r}; valid keys: 'base', 'scale'")
+    base = spec["base"]
+    if base not in BASES:
+        raise ParameterError(f"residual base={base!r} is unknown; valid values are {', '.join(map(repr, BASES))}")
+    return {"base": base, "scale": check_range("residual scale", spec.get("scale", DEFAULT_SCALE), 0.0, 2.0, lo_open=True)}
+
+
+class Residual:
+    """A base controller and the scale of the correction added to it."""
+
+    def __init__(self, base: str, scale: float = DEFAULT_SCALE):
+        spec = check_residual({"base": base, "scale": scale})
+        self.base_name, self.scale = spec["base"], spec["scale"]
+        self.base = None
+
+    def reset(self, env) -> None:
+        from exo_gym.controllers import make_controller
+
+        env = env.unwrapped
+        self.base = make_controller(self.base_name, env)
+        self.base.reset(env)
+
+    def base_action(self, obs: np.ndarray, env) -> np.ndarray:
+        return np.asarray(self.base.act(obs, env.unwrapped), dtype=np.float32)
+
+    def combine(self, a_base: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
+        return np.clip(a_base + self.scale * np.clip(a_policy, -1.0, 1.0), -1.0, 1.0).astype(np.float32)
+
+    @staticmethod
+    def observe(obs: np.ndarray, a_base: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(obs, dtype=np.float32), a_base]).astype(np.float32)
+
+
+class ResidualWrapper(gym.Wrapper):
+    """The env as a residual policy sees it: observation + base action in, correction out."""
+
+    def __init__(self, env: gym.Env, base: str = "cmc", scale: float = DEFAULT_SCALE):
+        super().__init__(env)
+        self.residual = Residual(base, scale)
+        n = env.action_space.shape[0]
+        lo = np.concatenate([env.observation_space.low, -np.ones(n)]).astype(np.float32)
+        hi = np.concatenate([env.observation_space.high, np.ones(n)]).astype(np.float32)
+        self.observation_space = gym.spaces.Box(lo, hi, dtype=np.float32)
+        self._a_base = np.zeros(n, dtype=np.float32)
+
+    def reset(self, **kw):
+        obs, info = self.env.reset(**kw)
+        self.residual.reset(self.env)
+        self._a_base = self.residual.base_action(obs, self.env)
+        return self.residual.observe(obs, self._a_base), info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float32)
+        if a.shape != self.action_space.shape or not np.all(np.isfinite(a)):
+            raise ParameterError(f"action={a.tolist()!r} must be {self.action_space.shape[0]} finite numbers in [-1, 1]")
+        applied = self.residual.combine(self._a_base, a)
+        obs, reward, terminated, truncated, info = self.env.step(applied)
+        info["base_action"] = self._a_base
+        info["applied_action"] = applied
+        self._a_base = self.residual.base_action(obs, self.env)
+        return self.residual.observe(obs, self._a_base), reward, terminated, truncated, info

@@ -1,0 +1,109 @@
+"""Residual policies (exo_gym.residual): composition, training, evaluation; RL Zoo resume semantics."""
+
+from __future__ import annotations
+
+import shutil
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import yaml
+
+import exo_gym  # noqa: F401
+from exo_gym.controllers import make_controller
+from exo_gym.errors import ParameterError
+from exo_gym.experiments.train import train
+from exo_gym.residual import Residual, ResidualWrapper, check_residual
+from exo_gym.rollout import rollout
+
+
+@pytest.mark.parametrize("base, env_id", [("cmc", "exo_gym/Sinusoid-v0"), ("pid", "exo_gym/StepHold-v0"),
+                                          ("pid", "exo_gym/LinkageOpen-v0")])
+def test_zero_correction_is_the_base_controller(base, env_id):
+    """A residual policy that outputs 0 drives the plant exactly as its base controller does."""
+    kw = {} if "Linkage" in env_id else {"recovery": 0.3}
+    ref = rollout(gym.make(env_id, **kw), make_controller(base, gym.make(env_id).unwrapped), seed=0, max_steps=80)
+    env = ResidualWrapper(gym.make(env_id, **kw), base=base, scale=0.5)
+    obs, _ = env.reset(seed=0)
+    n_act = env.action_space.shape[0]
+    assert obs.shape == (env.env.observation_space.shape[0] + n_act,)
+    q = []
+    for _ in range(80):
+        obs, _, _, trunc, info = env.step(np.zeros(n_act, dtype=np.float32))
+        q.append(env.unwrapped.sim.joint_angles())
+        np.testing.assert_array_equal(info["applied_action"], info["base_action"])
+    np.testing.assert_array_equal(np.array(q), ref.q)
+
+
+def test_combination_is_bounded_and_scaled():
+    r = Residual("pid", 0.25)
+    a = r.combine(np.array([0.0, 0.9, -0.95], dtype=np.float32), np.array([1.0, 1.0, -5.0], dtype=np.float32))
+    np.testing.assert_allclose(a, [0.25, 1.0, -1.0])
+
+
+@pytest.mark.parametrize("spec, words", [({"base": "lqr"}, "base='lqr'"), ({"base": "cmc", "scale": 0}, "scale"),
+                                         ({"base": "cmc", "scale": 3}, "scale"), ({"scale": 1}, "base"),
+                                         ({"base": "cmc", "gain": 1}, "gain"), ("cmc", "mapping")])
+def test_bad_residual_specs(spec, words):
+    with pytest.raises(ParameterError, match=words):
+        check_residual(spec)
+
+
+@pytest.fixture(scope="module")
+def residual_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("res") / "ppo_res"
+    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=512, n_envs=2, seed=1, out=run, eval_freq=512,
+          checkpoint_freq=512, eval_episodes=1, progress=False, command="test", residual="cmc",
+          env_kwargs={"task_ranges": {"freq_hz": [0.4, 0.6]}})
+    return run
+
+
+def test_residual_run_records_its_base_and_evaluates_as_trained(residual_run):
+    cfg = yaml.safe_load((residual_run / "config.yaml").read_text())
+    assert cfg["residual"] == {"base": "cmc", "scale": 0.25}
+    assert cfg["env_kwargs"]["task_ranges"] == {"freq_hz": [0.4, 0.6]}  # --env-kwargs on top of the config's
+    ctrl = make_controller(str(residual_run))
+    assert ctrl.residual is not None and ctrl.residual.base_name == "cmc"
+    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), ctrl, seed=0, max_steps=60)
+    # the same episode through the training wrapper with the model's own predictions: the same plant trajectory
+    env = ResidualWrapper(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), base="cmc", scale=0.25)
+    obs, _ = env.reset(seed=0)
+    q = []
+    for _ in range(60):
+        o = ctrl.vecnorm.normalize_obs(obs[None])[0]
+        a, _ = ctrl.model.predict(o, deterministic=True)
+        obs, *_ = env.step(a)
+        q.append(env.unwrapped.sim.joint_angles())
+    np.testing.assert_allclose(np.array(q), ro.q, atol=1e-12)
+    # early in training the correction is small: close to CMC itself
+    cmc = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), make_controller("cmc"), seed=0, max_steps=60)
+    assert np.max(np.abs(ro.q - cmc.q)) < np.radians(3.0)
+
+
+def test_residual_agent_refuses_a_mismatched_env(residual_run):
+    ctrl = make_controller(str(residual_run))
+    with pytest.raises(ParameterError, match=r"expects observations of shape \(31,\)"):
+        ctrl.reset(gym.make("exo_gym/Sinusoid-v0", preview_s=(0.05,)).unwrapped)
+
+
+def test_resume_semantics(residual_run, tmp_path):
+    run = tmp_path / "r"
+    shutil.copytree(residual_run, run)
+    with pytest.raises(ParameterError, match="algo='sac' contradicts"):
+        train(resume=run, algo="sac", progress=False)
+    with pytest.raises(ParameterError, match="env='exo_gym/OpenClose-v0' contradicts"):
+        train(resume=run, env_id="exo_gym/OpenClose-v0", progress=False)
+    with pytest.raises(ParameterError, match="residual='pid' contradicts"):
+        train(resume=run, residual="pid", progress=False)
+    with pytest.raises(ParameterError, match="env_kwargs cannot change on resume"):
+        train(resume=run, env_kwargs={"init_noise_deg": 1.0}, progress=False)
+    with pytest.raises(ParameterError, match="has finished its 512 steps.*--timesteps K"):
+        train(resume=run, progress=False)
+    from exo_gym.experiments.train import latest_checkpoint
+
+    _, _, at = latest_checkpoint(run)
+    train(resume=run, algo="ppo", timesteps=256, progress=False, command="more")  # RL Zoo: 256 more steps
+    from stable_baselines3 import PPO
+
+    assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps >= at + 256
+    assert yaml.safe_load((run / "config.yaml").read_text())["timesteps"] == at + 256
