@@ -90,6 +90,27 @@ def _parser() -> argparse.ArgumentParser:
                    help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')")
     t.add_argument("--no-progress", action="store_true")
 
+    t.add_argument("--n-seeds", type=int, default=1, metavar="K",
+                   help="train K runs with seeds --seed .. --seed+K-1 (folders OUT/seed_<s>) and plot their learning "
+                        "curves with the 95%% band (OUT/learning_curve.png)")
+
+    x = sub.add_parser("export", help="write a trained agent's actor (normalisation folded in) to ONNX")
+    x.add_argument("run", help="run or agent folder, or model .zip")
+    x.add_argument("--onnx", required=True, metavar="OUT.onnx", help="where to write the graph")
+
+    o = sub.add_parser("tune", help="hyper-parameter search with Optuna (RL Zoo's convention; resumable SQLite study)")
+    o.add_argument("--algo", default="ppo", help="ppo, sac or td3 (default: %(default)s)")
+    o.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
+    o.add_argument("--trials", type=int, default=20, help="trials in the study in all (default: %(default)s)")
+    o.add_argument("--timesteps", type=int, default=20000, help="training steps per trial (default: %(default)s)")
+    o.add_argument("--n-evaluations", type=int, default=4, help="evaluations per trial, the pruner's signal (default: %(default)s)")
+    o.add_argument("--eval-episodes", type=int, default=2, help="episodes per evaluation (default: %(default)s)")
+    o.add_argument("--backend", default="local", help="local or ray (default: %(default)s)")
+    o.add_argument("--jobs", type=int, default=2, help="trials at a time with --backend ray (default: %(default)s)")
+    o.add_argument("--seed", type=int, default=0)
+    o.add_argument("--out", default=None, help="study folder (default: runs/tune/<algo>_<Env>)")
+    o.add_argument("--no-progress", action="store_true")
+
     w = sub.add_parser("sweep", help="a grid of controllers x recoveries x env kwargs x seeds, in parallel")
     w.add_argument("config", help="sweep YAML, e.g. configs/sweep_design.yaml")
     w.add_argument("--out", default=None, help="output folder (default: runs/sweeps/<config name>)")
@@ -240,12 +261,33 @@ def cmd_envs() -> int:
     return 0
 
 
-SHIPPED_AGENT = Path(__file__).resolve().parents[1] / "agents" / "ppo_sinusoid"
+AGENTS_DIR = Path(__file__).resolve().parents[1] / "agents"
+
+
+def shipped_agents(env_id: str, env) -> list[str]:
+    """The agents in ``agents/`` trained on ``env_id`` that can drive ``env`` as configured now (same spaces,
+    same hand: a config without a hand predates the MoBL default, the parametric hand)."""
+    import yaml
+
+    from exo_gym.controllers.policy import agent_spaces
+
+    out = []
+    for cfg in sorted(AGENTS_DIR.glob("*/config.yaml")):
+        agent_cfg = yaml.safe_load(cfg.read_text()) or {}
+        if agent_cfg.get("env") != env_id or not any(cfg.parent.glob("*.zip")):
+            continue
+        trained_hand = (agent_cfg.get("env_kwargs") or {}).get("hand", "parametric")
+        obs = env.observation_space.shape
+        if agent_cfg.get("residual"):  # it also observes its base's action
+            obs = (obs[0] + env.action_space.shape[0],)
+        if agent_spaces(cfg.parent) == (obs, env.action_space.shape) and trained_hand == env.sim.built.hand.name:
+            out.append(str(cfg.parent))
+    return out
 
 
 def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[str, ...]:
     """pid and cmc where the env's device can take them (asked, not looked up: the linkage's servo takes its
-    own pid but no CMC), the shipped agent (when it was trained on ``env_id``) and the passive device."""
+    own pid but no CMC), the shipped agents trained on ``env_id`` and the passive device."""
     from exo_gym.controllers import make_controller
     from exo_gym.errors import ParameterError
     from exo_gym.registry import make_env
@@ -258,20 +300,7 @@ def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[st
             out.append(name)
         except ParameterError:
             pass
-    cfg = SHIPPED_AGENT / "config.yaml"
-    if cfg.is_file():
-        import yaml
-
-        agent_cfg = yaml.safe_load(cfg.read_text()) or {}
-        if agent_cfg.get("env") == env_id:
-            from exo_gym.controllers.policy import agent_spaces
-
-            # trained on this id, but maybe not with the device (the spaces) or the hand asked for now (a config
-            # without a hand predates the MoBL default: the parametric hand)
-            trained_hand = (agent_cfg.get("env_kwargs") or {}).get("hand", "parametric")
-            same_spaces = agent_spaces(SHIPPED_AGENT) == (env.observation_space.shape, env.action_space.shape)
-            if same_spaces and trained_hand == env.sim.built.hand.name:
-                out.append(str(SHIPPED_AGENT))
+    out += shipped_agents(env_id, env)
     env.close()
     return tuple(out + ["none"])
 
@@ -379,9 +408,41 @@ def cmd_view(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
-    from exo_gym.experiments.train import train
+def cmd_export(args) -> int:
+    from exo_gym.export import export_onnx
 
+    out = export_onnx(args.run, args.onnx)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from exo_gym.experiments.tune import tune
+
+    folder = tune(algo=args.algo, env_id=args.env, trials=args.trials, timesteps=args.timesteps,
+                  n_evaluations=args.n_evaluations, eval_episodes=args.eval_episodes, out=args.out, backend=args.backend,
+                  jobs=args.jobs, seed=args.seed, progress=not args.no_progress)
+    best = folder / "best.yaml"
+    print(f"study: {folder / 'study.db'}" + (f"; best hyper-parameters: {best} (train with --config {best})" if best.is_file() else ""))
+    return 0
+
+
+def cmd_train(args) -> int:
+    from exo_gym.experiments.train import train, train_seeds
+
+    if args.n_seeds != 1:
+        if args.resume:
+            from exo_gym.errors import ParameterError
+
+            raise ParameterError("--n-seeds cannot be combined with --resume (resume each seed's run folder)")
+        folder, png = train_seeds(
+            n_seeds=args.n_seeds, algo=args.algo, env_id=args.env, timesteps=args.timesteps, n_envs=args.n_envs,
+            seed=args.seed, recovery=args.recovery, recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
+            config=args.config, out=args.out, eval_freq=args.eval_freq, checkpoint_freq=args.checkpoint_freq,
+            progress=not args.no_progress, command="exo-gym " + " ".join(sys.argv[1:]), muscle_paths=args.muscle_paths,
+            device=args.device, hand=args.hand, env_kwargs=parse_env_kwargs(args.env_kwargs), residual=args.residual)
+        print(f"runs: {folder}/seed_*  learning curves: {png}")
+        return 0
     run = train(
         algo=args.algo, env_id=args.env, timesteps=args.timesteps, n_envs=args.n_envs, seed=args.seed,
         recovery=args.recovery, recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
@@ -522,7 +583,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"envs": lambda a: cmd_envs(), "evaluate": cmd_evaluate, "view": cmd_view, "train": cmd_train,
                 "sweep": cmd_sweep, "experiment": cmd_experiment, "bench": cmd_bench,
                 "fit-moment-arms": cmd_fit_moment_arms, "optimize-moment-arms": cmd_optimize_moment_arms,
-                "synthesize": cmd_synthesize, "linkage-check": cmd_linkage_check, "compare-devices": cmd_compare_devices,
+                "synthesize": cmd_synthesize, "export": cmd_export, "tune": cmd_tune, "linkage-check": cmd_linkage_check, "compare-devices": cmd_compare_devices,
                 "hand-check": cmd_hand_check}
     try:
         return commands[args.cmd](args)

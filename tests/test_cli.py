@@ -90,13 +90,21 @@ def test_unwritable_out_is_a_clear_error(tmp_path):
     assert p.returncode == 2 and "cannot be written" in p.stderr and "Traceback" not in p.stderr
 
 
+def _agents_for(env_id):
+    import yaml
+
+    from exo_gym.cli import AGENTS_DIR
+
+    return [str(c.parent) for c in sorted(AGENTS_DIR.glob("*/config.yaml")) if yaml.safe_load(c.read_text()).get("env") == env_id]
+
+
 def test_default_controllers_include_cmc_and_the_shipped_agent():
-    from exo_gym.cli import SHIPPED_AGENT, default_controllers
+    from exo_gym.cli import default_controllers
 
     d = default_controllers("exo_gym/Sinusoid-v0")
     assert d[:2] == ("pid", "cmc") and d[-1] == "none"
-    if (SHIPPED_AGENT / "config.yaml").is_file():
-        assert str(SHIPPED_AGENT) in d
-    assert str(SHIPPED_AGENT) not in default_controllers("exo_gym/SinusoidJoint-v0")  # trained on another env
+    mine = _agents_for("exo_gym/Sinusoid-v0")
+    assert all(a in d for a in mine)
+    assert not set(mine) & set(default_controllers("exo_gym/SinusoidJoint-v0"))  # trained on another env
     # same id and spaces, another hand than it was trained on: not offered (the obs/action shapes are equal)
-    assert str(SHIPPED_AGENT) not in default_controllers("exo_gym/Sinusoid-v0", {"hand": "parametric"})
+    assert not set(mine) & set(default_controllers("exo_gym/Sinusoid-v0", {"hand": "parametric"}))

@@ -304,10 +304,12 @@ def test_device_build_key_holds_its_options_and_names_are_unique():
 
 
 def test_default_controllers_ask_the_env():
-    from exo_gym.cli import SHIPPED_AGENT, default_controllers
+    from exo_gym.cli import default_controllers, shipped_agents
+    from exo_gym.registry import make_env
 
-    assert default_controllers("exo_gym/LinkageOpen-v0") == ("pid", "none")
+    lk = default_controllers("exo_gym/LinkageOpen-v0")
+    assert lk[0] == "pid" and lk[-1] == "none" and "cmc" not in lk  # the linkage's servo takes no CMC
+    assert lk[1:-1] == tuple(shipped_agents("exo_gym/LinkageOpen-v0", make_env("exo_gym/LinkageOpen-v0").unwrapped))
     assert default_controllers("exo_gym/Sinusoid-v0", {"device": "none"}) == ("none",)  # the agent needs the serial's spaces
     full = default_controllers("exo_gym/Sinusoid-v0")
     assert full[:2] == ("pid", "cmc") and full[-1] == "none"
-    assert (str(SHIPPED_AGENT) in full) == (SHIPPED_AGENT / "config.yaml").is_file()

@@ -18,12 +18,17 @@ default:
   policy_kwargs: {net_arch: [64, 64], log_std_init: -1.0}
 # The shipped agents' recipe (agents/*/README.md): a residual over CMC (pid on the linkage, which CMC cannot
 # drive) on episodes that vary in patient, reference, start posture and sensor noise (exo_gym.variability).
+# Reward weights for the residual: tracking x10, effort 0.05, JRF 0.005. With the plain-PPO weights (effort 0.3,
+# JRF 0.2) the JRF term is ~5x the tracking term at CMC's ~1 deg error, and a 66k-step residual traded tracking
+# for load (sinusoid, recovery 0.85: RMSE 0.82 -> 1.93 deg, JRF 35 -> 30 N; measured). CMC's JRF is already
+# 0.5-0.8x PID's on these tasks, inside the 1.1x bound.
 exo_gym/Sinusoid-v0:
   residual: {base: cmc, scale: 0.25}
   env_kwargs:
     recovery_range: [0.0, 1.0]
-    w_effort: 0.3
-    w_jrf: 0.2
+    w_track: 10.0
+    w_effort: 0.05
+    w_jrf: 0.005
     weakness_range: [0.0, 0.2]
     hypertonia_range: [1.0, 1.5]
     task_ranges: {freq_hz: [0.3, 0.7], amplitude_deg: [[20, 30], [30, 38]], offset_deg: [[25, 35], [38, 45]]}
@@ -34,8 +39,9 @@ exo_gym/OpenClose-v0:
   residual: {base: cmc, scale: 0.25}
   env_kwargs:
     recovery_range: [0.0, 1.0]
-    w_effort: 0.3
-    w_jrf: 0.3
+    w_track: 10.0
+    w_effort: 0.05
+    w_jrf: 0.005
     weakness_range: [0.0, 0.2]
     hypertonia_range: [1.0, 1.5]
     task_ranges: {open_s: [2.0, 3.0], close_s: [2.0, 3.0], hold_s: [0.3, 0.7], closed_deg: [[50, 70], [70, 90], [40, 60]]}
@@ -46,8 +52,9 @@ exo_gym/StepHold-v0:
   residual: {base: cmc, scale: 0.25}
   env_kwargs:
     recovery_range: [0.0, 1.0]
-    w_effort: 0.3
-    w_jrf: 0.2
+    w_track: 10.0
+    w_effort: 0.05
+    w_jrf: 0.005
     weakness_range: [0.0, 0.2]
     hypertonia_range: [1.0, 1.5]
     task_ranges: {t_step: [0.3, 0.7], target_deg: [[35, 55], [45, 75], [30, 50]]}

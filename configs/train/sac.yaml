@@ -11,5 +11,18 @@ default:
   gradient_steps: 1
   normalize: true
   policy_kwargs: {net_arch: [64, 64]}
+# the same env and residual as PPO's recipe (configs/train/ppo.yaml), for the comparison in
+# agents/ppo_residual_sinusoid/README.md
 exo_gym/Sinusoid-v0:
-  env_kwargs: {recovery_range: [0.0, 1.0]}
+  residual: {base: cmc, scale: 0.25}
+  env_kwargs:
+    recovery_range: [0.0, 1.0]
+    w_track: 10.0
+    w_effort: 0.05
+    w_jrf: 0.005
+    weakness_range: [0.0, 0.2]
+    hypertonia_range: [1.0, 1.5]
+    task_ranges: {freq_hz: [0.3, 0.7], amplitude_deg: [[20, 30], [30, 38]], offset_deg: [[25, 35], [38, 45]]}
+    init_noise_deg: 2.0
+    sensor_noise_deg: 0.3
+    sensor_noise_deg_s: 5.0

@@ -1,92 +1,190 @@
-"""Package a training run as a small shipped agent with its card (``python -m exo_gym.experiments.card``).
+"""Package training runs (the same recipe over several seeds) as a shipped agent with its card.
 
-Copies ``best_model.zip`` + ``best_vecnormalize.pkl`` + ``config.yaml`` + ``evaluations.npz`` of a run into
-an agent folder, plots the learning curve, evaluates the agent next to PID on the training env at the
-recovery levels of seed 000 (15 %, 85 %), and writes ``README.md`` with the training command, seed, wall
-time, the table and the plot.
+    python -m exo_gym.experiments.card OUT_AGENT RUN [RUN ...] [--episodes N]
 
-    python -m exo_gym.experiments.card runs/ppo/Sinusoid-v0_ship agents/ppo_sinusoid
+Copies the chosen run's ``best_model.zip`` + ``best_vecnormalize.pkl`` + ``config.yaml`` + ``evaluations.npz``
+into the agent folder (the run whose best evaluation return is highest), plots the learning curves of all runs
+(mean over seeds with its 95 % confidence band, :func:`learning_curves`), evaluates the agent next to PID and
+CMC at recoveries 0, 0.15, 0.5, 0.85 and 1 on (a) the registered env as published (deterministic, one episode)
+and (b) held-out episodes of the training distribution (seeds from ``HELD_OUT_SEED``, never used in training,
+``--episodes`` per cell, mean +/- 95 % CI), and writes ``README.md`` with the commands, seeds, wall times, both
+tables and the goal check of issue 14 (mean RMSE <= CMC's and PID's, JRF RMS <= 1.1 x PID's, per recovery).
 """
 
 from __future__ import annotations
 
+import argparse
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+RECOVERIES = (0.0, 0.15, 0.5, 0.85, 1.0)
+HELD_OUT_SEED = 50_000  # training envs use seed..seed+n_envs-1, its evaluation env seed + 10_000
+JRF_FACTOR = 1.1  # issue 14's bound: JRF RMS <= 1.1 x PID's
 
-def learning_curve(run: Path, png: Path) -> None:
+
+def learning_curves(runs: list[Path], png: Path, title: str = "") -> dict:
+    """Mean evaluation return over seeds vs environment steps, with the 95 % CI band of the mean (Student's t
+    over seeds at each evaluation point the runs share); each seed's curve thin. Returns the arrays plotted."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from scipy.stats import t as student
 
-    ev = np.load(run / "evaluations.npz")
-    t, r = ev["timesteps"], ev["results"]
-    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=120)
-    ax.plot(t, r.mean(axis=1), "o-", label="mean eval return")
-    ax.fill_between(t, r.min(axis=1), r.max(axis=1), alpha=0.25, label="min-max over eval episodes")
+    curves = []
+    for r in runs:
+        ev = np.load(Path(r) / "evaluations.npz")
+        curves.append((ev["timesteps"], ev["results"].mean(axis=1)))
+    n = min(len(c[0]) for c in curves)
+    steps = curves[0][0][:n]
+    Y = np.array([c[1][:n] for c in curves])
+    mean = Y.mean(axis=0)
+    half = student.ppf(0.975, len(Y) - 1) * Y.std(axis=0, ddof=1) / np.sqrt(len(Y)) if len(Y) > 1 else np.zeros(n)
+    fig, ax = plt.subplots(figsize=(6.4, 3.4), dpi=120)
+    for i, (s, y) in enumerate(curves):
+        ax.plot(s, y, lw=0.7, alpha=0.5, label=f"seed run {i + 1}" if len(curves) <= 5 else None)
+    ax.plot(steps, mean, "k-", lw=1.8, label=f"mean of {len(Y)} seeds")
+    ax.fill_between(steps, mean - half, mean + half, color="k", alpha=0.15, label="95 % CI of the mean")
     ax.set_xlabel("environment steps")
-    ax.set_ylabel("episode return")
-    ax.set_title("PPO on exo_gym/Sinusoid-v0, recovery ~ U(0, 1)")
+    ax.set_ylabel("mean evaluation return")
+    ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
+    png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png)
     plt.close(fig)
+    return {"steps": steps, "mean": mean, "ci95": half, "per_seed": Y}
 
 
-def make_card(run: str | Path, out: str | Path) -> str:
+def _mean_over_joints(rows, ctrl, rec, key):
+    return float(np.mean([r[key] for r in rows if r["controller"] == ctrl and r["recovery"] == rec]))
+
+
+def goal_check(rows: list[dict], agent: str, has_cmc: bool) -> list[str]:
+    """One line per recovery level: the agent's mean RMSE against CMC's and PID's, its JRF RMS against PID's."""
+    lines = []
+    for rec in sorted({r["recovery"] for r in rows}):
+        a = _mean_over_joints(rows, agent, rec, "rmse_deg")
+        p = _mean_over_joints(rows, "pid", rec, "rmse_deg")
+        ja = _mean_over_joints(rows, agent, rec, "jrf_rms_n")
+        jp = _mean_over_joints(rows, "pid", rec, "jrf_rms_n")
+        parts = [f"recovery {rec:.2f}: RMSE {a:.2f} deg vs PID {p:.2f}"]
+        ok = a <= p
+        if has_cmc:
+            c = _mean_over_joints(rows, "cmc", rec, "rmse_deg")
+            parts.append(f"CMC {c:.2f}")
+            ok = ok and a <= c
+        ok_j = ja <= JRF_FACTOR * jp
+        parts.append(f"JRF RMS {ja:.1f} N vs PID {jp:.1f} N ({ja / jp:.2f}x)")
+        verdict = "meets the goal" if ok and ok_j else "short: " + ", ".join(
+            ([f"RMSE {a - min(p, _mean_over_joints(rows, 'cmc', rec, 'rmse_deg') if has_cmc else p):+.2f} deg over the best classical"] if not ok else [])
+            + ([f"JRF {ja / jp:.2f}x PID > {JRF_FACTOR}x"] if not ok_j else []))
+        lines.append("; ".join(parts) + f" -- {verdict}")
+    return lines
+
+
+def _train_wall(run: Path) -> str:
+    f = run / "train_log.txt"
+    if not f.is_file():
+        return "?"
+    total = 0.0
+    steps = "?"
+    for line in f.read_text().split("\n"):
+        if "wall_s=" in line:
+            steps = line.split()[0].split("=")[1]
+            total += float(line.split("wall_s=")[1])
+    return f"{steps} steps in {total / 60:.1f} min"
+
+
+def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progress: bool = False) -> str:
+    from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import evaluate, format_table
+    from exo_gym.registry import make_env
 
-    run, out = Path(run), Path(out)
+    out = Path(out)
+    runs = [Path(r) for r in runs]
+    best = max(runs, key=lambda r: float(np.max(np.load(r / "evaluations.npz")["results"].mean(axis=1))))
     out.mkdir(parents=True, exist_ok=True)
     for name in ("best_model.zip", "best_vecnormalize.pkl", "config.yaml", "evaluations.npz"):
-        shutil.copy2(run / name, out / name)
-    cfg = yaml.safe_load((run / "config.yaml").read_text())
-    learning_curve(run, out / "learning_curve.png")
-    res = evaluate(env_id=cfg["env"], controllers=("pid", str(out)), recoveries=(0.15, 0.85), progress=False)
-    rows = [dict(r, controller="ppo" if r["controller"] == out.name else r["controller"]) for r in res.metrics]
-    table = format_table(rows)
-    by = {(r["controller"], r["recovery"], r["joint"]): r for r in rows}
-    verdict = []
-    for rec in (0.15, 0.85):
-        ppo = np.mean([by[("ppo", rec, j)]["rmse_deg"] for j in ("mcp", "pip", "dip")])
-        pid = np.mean([by[("pid", rec, j)]["rmse_deg"] for j in ("mcp", "pip", "dip")])
-        jp = np.mean([by[("ppo", rec, j)]["jrf_rms_n"] for j in ("mcp", "pip", "dip")])
-        jq = np.mean([by[("pid", rec, j)]["jrf_rms_n"] for j in ("mcp", "pip", "dip")])
-        verdict.append(f"recovery {rec:.2f}: mean RMSE PPO {ppo:.2f} deg vs PID {pid:.2f} deg; mean JRF RMS PPO {jp:.1f} N vs PID {jq:.1f} N")
-    log = (run / "train_log.txt").read_text().strip().splitlines()[-1] if (run / "train_log.txt").is_file() else "?"
-    command = (run / "command.txt").read_text().strip() if (run / "command.txt").is_file() else "?"
-    ev = np.load(run / "evaluations.npz")
+        shutil.copy2(best / name, out / name)
+    cfg = yaml.safe_load((best / "config.yaml").read_text())
+    env_id, residual = cfg["env"], cfg.get("residual")
+    recipe = f"{cfg['algo'].upper()}" + (f" residual over {residual['base'].upper()} (scale {residual['scale']:g})" if residual else "")
+    curves = learning_curves(runs, out / "learning_curve.png", f"{recipe} on {env_id}, {len(runs)} seeds")
+    probe = make_env(env_id).unwrapped
+    ctrls = []
+    for c in ("pid", "cmc"):
+        try:
+            make_controller(c, probe).reset(probe)
+            ctrls.append(c)
+        except Exception:  # noqa: BLE001 - the linkage takes no CMC
+            pass
+    probe.close()
+    agent = out.name
+    # nominal: the registered env as published; held out: the training distribution (recovery is the axis)
+    nominal = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=RECOVERIES, episodes=1, progress=progress)
+    train_kw = {k: v for k, v in cfg["env_kwargs"].items() if k not in ("recovery", "recovery_range")}
+    held = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=RECOVERIES, episodes=episodes,
+                    seed=HELD_OUT_SEED, env_kwargs=train_kw, progress=progress)
+    has_cmc = "cmc" in ctrls
+    walls = "; ".join(f"seed {yaml.safe_load((r / 'config.yaml').read_text())['seed']}: {_train_wall(r)}" for r in runs)
+    commands = "\n".join(f"    {(r / 'command.txt').read_text().strip().splitlines()[0]}" for r in runs if (r / "command.txt").is_file())
+    ev = np.load(best / "evaluations.npz")
     best_i = int(np.argmax(ev["results"].mean(axis=1)))
-    text = f"""# Shipped agent: PPO, device-control sinusoid, recovery randomised over [0, 1]
+    final = curves["mean"][-1], curves["ci95"][-1]
+    text = f"""# Shipped agent `{agent}`: {recipe} on `{env_id}`
 
-* Training command: `{command}`
-* Seed {cfg['seed']}, {cfg['n_envs']} envs in a DummyVecEnv, 1 torch thread, VecNormalize (obs + reward),
-  hyper-parameters `configs/train/ppo.yaml` (resolved copy: `config.yaml`).
-* Training on the 2-core development machine: {log.replace('steps=', '').replace(' wall_s=', ' env steps in ')} s.
-* Files: `best_model.zip` (best evaluation, at {int(ev['timesteps'][best_i])} steps) and its
-  `best_vecnormalize.pkl`; `evaluations.npz` (SB3 EvalCallback log). Loading them runs pickle code: load
-  only agents you trust.
-* Use: `exo-gym evaluate --controller agents/ppo_sinusoid` (it is also in `exo-gym evaluate`'s defaults).
+* Recipe: `configs/train/{cfg['algo']}.yaml`, block `{env_id}` (resolved copy: `config.yaml`). Training env kwargs:
+  `{ {k: v for k, v in cfg['env_kwargs'].items()} }`.
+* Trained {len(runs)} seeds on the 2-core development machine (DummyVecEnv, {cfg['n_envs']} envs, 1 torch thread,
+  VecNormalize), wall time: {walls}.
+* Commands:
 
-![learning curve](learning_curve.png)
+{commands}
 
-Evaluation (`python -m exo_gym.experiments.card {run} {out}`; sinusoid, TH1 index, high springs, seed 0):
+* Shipped: the best evaluation of seed {cfg['seed']} (at {int(ev['timesteps'][best_i])} steps): `best_model.zip`,
+  `best_vecnormalize.pkl`. Loading them runs pickle code: load only agents you trust.
+* Use: `exo-gym evaluate --env {env_id}` (in its defaults) or `--controller agents/{agent}`; export:
+  `exo-gym export agents/{agent} --onnx {agent}.onnx`.
+
+![learning curves]({'learning_curve.png'})
+
+Final mean evaluation return over seeds: {final[0]:.1f} +/- {final[1]:.1f} (95 % CI).
+
+## Against PID and CMC, the env as registered (deterministic, seed 0)
 
 ```
-{table}
+{format_table([dict(r, controller='agent' if r['controller'] == agent else r['controller']) for r in nominal.metrics])}
 ```
 
-{chr(10).join('* ' + v for v in verdict)}
+{chr(10).join('* ' + v for v in goal_check(nominal.metrics, agent, has_cmc))}
+
+## Held-out episodes of the training distribution ({episodes} per cell, seeds {HELD_OUT_SEED}+)
+
+```
+{format_table([dict(r, controller='agent' if r['controller'] == agent else r['controller']) for r in held.metrics])}
+```
+
+{chr(10).join('* ' + v for v in goal_check(held.metrics, agent, has_cmc))}
+
+Reproduce this card: `python -m exo_gym.experiments.card agents/{agent} {' '.join(str(r) for r in runs)} --episodes {episodes}`
 """
     (out / "README.md").write_text(text)
     return text
 
 
+def main(argv=None) -> None:  # pragma: no cover - a maintainer's tool
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("out")
+    p.add_argument("runs", nargs="+")
+    p.add_argument("--episodes", type=int, default=5)
+    a = p.parse_args(argv)
+    print(make_card(a.out, a.runs, a.episodes, progress=True))
+
+
 if __name__ == "__main__":  # pragma: no cover
-    print(make_card(sys.argv[1], sys.argv[2]))
+    main()

@@ -222,9 +222,17 @@ def _domain_eval_callback_cls():
         (RMS over the episode of the mean joint reaction force), ``eval/effort`` (mean device effort), means over
         the evaluation's episodes."""
 
-        def __init__(self, *a, **k):
+        def __init__(self, *a, eval_seed: int | None = None, **k):
             super().__init__(*a, **k)
             self._acc = None
+            self.eval_seed = eval_seed
+
+        def _on_step(self) -> bool:
+            # every evaluation on the same episodes (patients, references): the best model is chosen by a
+            # comparison of like with like, not by which patients an evaluation happened to draw
+            if self.eval_seed is not None and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                self.eval_env.seed(self.eval_seed)
+            return super()._on_step()
 
         def _log_success_callback(self, locals_, globals_) -> None:
             super()._log_success_callback(locals_, globals_)
@@ -273,7 +281,7 @@ def train(
     resume: str | Path | None = None,
     eval_freq: int | None = None,
     checkpoint_freq: int | None = None,
-    eval_episodes: int = 4,
+    eval_episodes: int = 6,
     progress: bool = True,
     torch_threads: int = 1,
     command: str | None = None,
@@ -381,7 +389,7 @@ def train(
         cfg = {
             "algo": algo, "env": env_id, "timesteps": ts, "n_envs": ne, "seed": int(seed), "env_kwargs": env_kwargs,
             "normalize": bool(normalize), "hyperparams": hp,
-            "eval_freq": int(eval_freq or max(2000, ts // 20)), "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
+            "eval_freq": int(eval_freq or max(2000, ts // 10)), "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
             "eval_episodes": int(eval_episodes), "residual": res_spec,
         }
         run = Path(out) if out else next_run_dir(Path("runs"), algo, env_id)
@@ -459,7 +467,7 @@ def train(
                     save_rng(venv, _rng_file(run, self.num_timesteps))
                 return True
 
-        evcb = DomainEvalCallback(eval_env, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
+        evcb = DomainEvalCallback(eval_env, eval_seed=cfg["seed"] + 10_000, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
                             best_model_save_path=str(run), log_path=str(run), deterministic=True, callback_on_new_best=_OnBest())
         if resume is not None and (run / "evaluations.npz").is_file():  # keep the history and the best so far
             import numpy as np
@@ -499,3 +507,39 @@ def train(
         if interrupted:  # saved: now let the caller know (the CLI exits 130, as evaluate and sweep do)
             raise KeyboardInterrupt
         return run
+
+
+def _finished(run: Path) -> bool:
+    """Whether ``run`` trained its whole budget (its log's last step count reaches config.yaml's)."""
+    try:
+        want = int(yaml.safe_load((run / "config.yaml").read_text())["timesteps"])
+        last = (run / "train_log.txt").read_text().strip().splitlines()[-1]
+        return int(last.split()[0].split("=")[1]) >= want
+    except (OSError, ValueError, KeyError, IndexError, TypeError, yaml.YAMLError):
+        return False
+
+
+def train_seeds(n_seeds: int, out: str | Path | None = None, seed: int = 0, algo: str | None = None,
+                env_id: str | None = None, **kw) -> tuple[Path, Path]:
+    """``n_seeds`` runs of one recipe, seeds ``seed .. seed + n_seeds - 1``, in ``OUT/seed_<s>``, one after the
+    other (each uses the machine's cores through its envs); then ``OUT/learning_curve.png``, the mean over seeds
+    with its 95 % confidence band. A folder whose run finished is skipped, so a rerun after an interrupt
+    continues with the next seed."""
+    from exo_gym.experiments.card import learning_curves
+
+    if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or not 1 <= n_seeds <= 100:
+        raise ParameterError(f"n_seeds={n_seeds!r} must be an integer in [1, 100]")
+    algo, env_id = algo or "ppo", env_id or "exo_gym/Sinusoid-v0"
+    folder = Path(out) if out else next_run_dir(Path("runs"), algo, env_id)
+    runs = []
+    for s in range(int(seed), int(seed) + n_seeds):
+        run = folder / f"seed_{s}"
+        if not _finished(run):
+            if (run / "config.yaml").is_file():
+                train(resume=run, progress=kw.get("progress", True), command=kw.get("command"))
+            else:
+                train(algo=algo, env_id=env_id, seed=s, out=run, **kw)
+        runs.append(run)
+    png = folder / "learning_curve.png"
+    learning_curves(runs, png, f"{algo} on {env_id}, {n_seeds} seeds")
+    return folder, png
