@@ -221,7 +221,7 @@ def test_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, capsys):
     (run / "model.zip").unlink()  # and no final save either
     p, _, s = latest_checkpoint(run)
     assert s == 192 and "rl_model_256_steps.zip is damaged" in capsys.readouterr().err
-    train(resume=run, timesteps=320, progress=False)  # resumes from 192 and reaches the new budget
+    train(resume=run, timesteps=128, progress=False)  # resumes from 192 and trains 128 more (RL Zoo)
     assert latest_checkpoint(run)[2] == 320
 
 

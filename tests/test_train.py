@@ -19,7 +19,6 @@ from exo_gym.experiments.evaluate import evaluate
 from exo_gym.experiments.train import latest_checkpoint, train
 from exo_gym.rollout import rollout
 
-AGENT = Path(__file__).resolve().parents[1] / "agents" / "ppo_sinusoid"
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +41,7 @@ def test_train_writes_the_zoo_layout(tiny_run):
     assert cfg["env_kwargs"]["recovery_range"] == [0.1, 0.9] and cfg["timesteps"] == 1024
     assert cfg["env_kwargs"]["hand"] == "parametric"  # the hand is recorded (the default could change)
     ev = np.load(tiny_run / "evaluations.npz")
-    assert ev["timesteps"].tolist() == [512, 1024]
+    assert ev["timesteps"].tolist() == [0, 512, 1024]  # evaluated before learning, then every 512 steps
     _, _, steps = latest_checkpoint(tiny_run)
     assert steps == 1024
 
@@ -85,7 +84,7 @@ def test_resume_continues_steps_and_reuses_normalisation(tiny_run, tmp_path):
     assert after == pytest.approx(before + 1024, abs=4)
     assert (run / "command.txt").read_text().count("\n") == 2
     ev = np.load(run / "evaluations.npz")  # the evaluation history before the resume is kept
-    assert ev["timesteps"].tolist()[:2] == [512, 1024] and ev["timesteps"].max() == 2048
+    assert ev["timesteps"].tolist()[:3] == [0, 512, 1024] and ev["timesteps"].max() == 2048
 
 
 def test_checkpoint_zip_loads_with_its_own_statistics(tiny_run):
@@ -117,14 +116,20 @@ def test_bad_training_input_is_a_clear_cli_error(tmp_path):
         assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr, (argv, p.stderr)
 
 
-@pytest.mark.skipif(not (AGENT / "best_model.zip").is_file(), reason="shipped agent not present")
-def test_shipped_agent_loads_and_runs():
-    ctrl = make_controller(str(AGENT))
-    for r in (0.15, 0.85):
-        ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=r), ctrl, seed=0)
-        assert ro.n == 400 and not ro.unstable and np.all(np.isfinite(ro.q))
-    assert (AGENT / "README.md").is_file()
-    assert sum(f.stat().st_size for f in AGENT.glob("*.zip")) < 1_000_000
+SHIPPED = sorted(c.parent for c in (Path(__file__).resolve().parents[1] / "agents").glob("*/config.yaml"))
+
+
+@pytest.mark.parametrize("agent", SHIPPED, ids=[a.name for a in SHIPPED])
+def test_shipped_agents_load_and_run(agent):
+    cfg = yaml.safe_load((agent / "config.yaml").read_text())
+    ctrl = make_controller(str(agent))
+    env = gym.make(cfg["env"])
+    ro = rollout(env, ctrl, seed=0, max_steps=150)
+    assert ro.n == 150 and not ro.unstable and np.all(np.isfinite(ro.q))
+    assert (ctrl.residual is not None) == bool(cfg.get("residual"))
+    card = (agent / "README.md").read_text()
+    assert cfg["env"] in card and "learning_curve.png" in card and (agent / "learning_curve.png").is_file()
+    assert sum(f.stat().st_size for f in agent.glob("*.zip")) < 1_000_000
 
 
 def _monitor_recoveries(run: Path) -> list[list[float]]:
@@ -170,3 +175,26 @@ def test_rng_streams_round_trip():
         assert [g.uniform() for g in b.get_attr("np_random")] == expected
         p.write_text("not json")
         assert not restore_rng(b, p)
+
+
+def test_n_seeds_trains_each_seed_and_plots_the_band(tmp_path):
+    from exo_gym.experiments.card import learning_curves
+    from exo_gym.experiments.train import train_seeds
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump({"default": {"policy": "MlpPolicy", "n_envs": 1, "n_steps": 128, "batch_size": 64,
+                                               "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}}))
+    folder, png = train_seeds(n_seeds=2, seed=4, algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=256, out=tmp_path / "k",
+                              config=cfg, eval_freq=128, checkpoint_freq=128, eval_episodes=1, progress=False, command="t")
+    assert png.is_file() and png.stat().st_size > 5000
+    seeds = [yaml.safe_load((folder / f"seed_{s}" / "config.yaml").read_text())["seed"] for s in (4, 5)]
+    assert seeds == [4, 5]
+    c = learning_curves([folder / "seed_4", folder / "seed_5"], tmp_path / "c.png")
+    Y = c["per_seed"]
+    assert not np.array_equal(Y[0], Y[1])  # different seeds, different runs
+    # the band is Student's t (1 d.o.f., 12.706) times the standard error of the two runs
+    np.testing.assert_allclose(c["ci95"], 12.7062047 * np.abs(Y[0] - Y[1]) / 2, rtol=1e-6)
+    mtime = (folder / "seed_4" / "model.zip").stat().st_mtime
+    train_seeds(n_seeds=2, seed=4, algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=256, out=tmp_path / "k",
+                config=cfg, eval_freq=128, checkpoint_freq=128, eval_episodes=1, progress=False, command="t")
+    assert (folder / "seed_4" / "model.zip").stat().st_mtime == mtime  # a finished seed is not trained again

@@ -24,5 +24,5 @@ exo_gym/Sinusoid-v0:
     hypertonia_range: [1.0, 1.5]
     task_ranges: {freq_hz: [0.3, 0.7], amplitude_deg: [[20, 30], [30, 38]], offset_deg: [[25, 35], [38, 45]]}
     init_noise_deg: 2.0
-    sensor_noise_deg: 0.3
-    sensor_noise_deg_s: 5.0
+    sensor_noise_deg: 0.1
+    sensor_noise_deg_s: 2.0

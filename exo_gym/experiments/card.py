@@ -73,16 +73,16 @@ def goal_check(rows: list[dict], agent: str, has_cmc: bool) -> list[str]:
         ja = _mean_over_joints(rows, agent, rec, "jrf_rms_n")
         jp = _mean_over_joints(rows, "pid", rec, "jrf_rms_n")
         parts = [f"recovery {rec:.2f}: RMSE {a:.2f} deg vs PID {p:.2f}"]
-        ok = a <= p
+        best = p
         if has_cmc:
             c = _mean_over_joints(rows, "cmc", rec, "rmse_deg")
             parts.append(f"CMC {c:.2f}")
-            ok = ok and a <= c
-        ok_j = ja <= JRF_FACTOR * jp
+            best = min(p, c)
+        ok, ok_j = a <= best, ja <= JRF_FACTOR * jp
         parts.append(f"JRF RMS {ja:.1f} N vs PID {jp:.1f} N ({ja / jp:.2f}x)")
-        verdict = "meets the goal" if ok and ok_j else "short: " + ", ".join(
-            ([f"RMSE {a - min(p, _mean_over_joints(rows, 'cmc', rec, 'rmse_deg') if has_cmc else p):+.2f} deg over the best classical"] if not ok else [])
-            + ([f"JRF {ja / jp:.2f}x PID > {JRF_FACTOR}x"] if not ok_j else []))
+        short = ([f"RMSE {a - best:+.2f} deg over the best classical controller"] if not ok else []) + (
+            [f"JRF {ja / jp:.2f}x PID's > {JRF_FACTOR}x"] if not ok_j else [])
+        verdict = "meets the goal" if not short else "short: " + ", ".join(short)
         lines.append("; ".join(parts) + f" -- {verdict}")
     return lines
 
@@ -188,3 +188,39 @@ def main(argv=None) -> None:  # pragma: no cover - a maintainer's tool
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+
+def compare_runs(runs: dict[str, Path], budget: int, env_id: str = "exo_gym/Sinusoid-v0", progress: bool = False) -> str:
+    """A markdown table comparing runs of one env at an equal step budget: the best mean return on the fixed
+    evaluation episodes within ``budget`` steps, the return before learning, the training wall time, and the
+    nominal env's mean RMSE / JRF RMS over joints and recoveries of the run's model at that budget (its
+    ``best_model.zip`` if it trained ``budget`` steps, else its checkpoint at ``budget``)."""
+    import tempfile
+
+    from exo_gym.experiments.evaluate import evaluate
+
+    lines = ["| recipe | best eval return <= %dk steps | return at step 0 | wall time | mean RMSE deg | mean JRF RMS N |" % (budget // 1000),
+             "|---|---|---|---|---|---|"]
+    for label, run in runs.items():
+        run = Path(run)
+        if not (run / "evaluations.npz").is_file():
+            lines.append(f"| {label} | not run | | | | |")
+            continue
+        ev = np.load(run / "evaluations.npz")
+        keep = ev["timesteps"] <= budget
+        r = ev["results"][keep].mean(axis=1)
+        cfg = yaml.safe_load((run / "config.yaml").read_text())
+        if cfg["timesteps"] <= budget:
+            model_dir = run
+        else:  # the checkpoint at the budget, with its statistics, as an agent folder of its own
+            model_dir = Path(tempfile.mkdtemp()) / run.name
+            model_dir.mkdir()
+            shutil.copy2(run / "checkpoints" / f"rl_model_{budget}_steps.zip", model_dir / "model.zip")
+            shutil.copy2(run / "checkpoints" / f"rl_model_vecnormalize_{budget}_steps.pkl", model_dir / "vecnormalize.pkl")
+            shutil.copy2(run / "config.yaml", model_dir / "config.yaml")
+        res = evaluate(env_id=env_id, controllers=(str(model_dir),), recoveries=RECOVERIES, progress=progress)
+        rm = np.mean([x["rmse_deg"] for x in res.metrics])
+        jr = np.mean([x["jrf_rms_n"] for x in res.metrics])
+        wall = _train_wall(run)
+        lines.append(f"| {label} | {r.max():.1f} (at {int(ev['timesteps'][keep][np.argmax(r)])}) | {r[0]:.1f} | {wall} | {rm:.2f} | {jr:.1f} |")
+    return "\n".join(lines)

@@ -227,6 +227,13 @@ def _domain_eval_callback_cls():
             self._acc = None
             self.eval_seed = eval_seed
 
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            # a new run is evaluated before it learns too: for a residual policy that is its base controller
+            # (within 1 % of the scale), so the best model kept is never worse than the start on these episodes
+            if self.num_timesteps == 0 and self.eval_freq > 0:
+                self._on_step()
+
         def _on_step(self) -> bool:
             # every evaluation on the same episodes (patients, references): the best model is chosen by a
             # comparison of like with like, not by which patients an evaluation happened to draw
