@@ -10,3 +10,6 @@ kwargs:
   recovery: 1.0
   hypertonia: 1.0
   w_jrf: 0.0
+# what `exo-gym evaluate` varies per episode when it runs several (its default; --episodes 1: none)
+variability:
+  task_ranges: {close_s: [2.25, 2.75]}

@@ -10,3 +10,6 @@ kwargs:
   recovery: 0.0
   hypertonia: 4.0
   w_jrf: 0.0
+# what `exo-gym evaluate` varies per episode when it runs several (its default; --episodes 1: none)
+variability:
+  task_ranges: {open_s: [2.25, 2.75]}

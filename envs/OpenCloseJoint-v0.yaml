@@ -6,3 +6,7 @@ kwargs:
   task: open_close
   control: joint
   device: serial
+# what `exo-gym evaluate` varies per episode when it runs several (its default; --episodes 1: none)
+variability:
+  init_noise_deg: 2.0
+  task_ranges: {open_s: [2.25, 2.75], close_s: [2.25, 2.75]}

@@ -6,3 +6,7 @@ kwargs:
   task: sinusoid
   control: device
   device: serial
+# what `exo-gym evaluate` varies per episode when it runs several (its default; --episodes 1: none)
+variability:
+  init_noise_deg: 2.0
+  task_ranges: {freq_hz: [0.4, 0.6]}

@@ -6,3 +6,7 @@ kwargs:
   task: step_hold
   control: device
   device: serial
+# what `exo-gym evaluate` varies per episode when it runs several (its default; --episodes 1: none)
+variability:
+  init_noise_deg: 2.0
+  task_ranges: {target_deg: [[40, 50], [55, 65], [35, 45]]}

@@ -29,7 +29,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="controller (repeatable): pid, cmc, none, or a trained agent (.zip or run folder; loading it runs"
                         " pickle code: only name files you trust). Default: pid, cmc, the shipped agent, none")
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
-    e.add_argument("--episodes", type=int, default=1, help="episodes per cell (default: %(default)s)")
+    e.add_argument("--episodes", type=int, default=5,
+                   help="episodes per cell, seeds --seed.. (default: %(default)s); with more than one, each episode varies as the "
+                        "env id's `variability` says (envs/*.yaml: start posture, gesture timing) unless --env-kwargs sets "
+                        "variability itself or --nominal is given, and the table shows 95%% confidence intervals")
+    e.add_argument("--nominal", action="store_true", help="run the env exactly as registered (no per-episode variability)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--hand", default=None, help="the hand: mobl (default: the MoBL-ARMS finger from myo-sim) or parametric (the hand-built finger)")
     e.add_argument("--muscles", default=None, help="hand='mobl': all (with the intrinsics RI, LU, UI; default) or extrinsic")
@@ -313,16 +317,20 @@ def cmd_evaluate(args) -> int:
     check_env_id(args.env)
     controllers = tuple(args.controller or default_controllers(args.env, _env_kwargs(args)))
     recoveries = tuple(args.recovery or (0.0, 0.15, 0.5, 0.85))
+    from exo_gym.experiments.evaluate import evaluation_kwargs
+
+    kw = evaluation_kwargs(args.env, _env_kwargs(args), args.episodes, args.nominal)
     from exo_gym.experiments.report import evaluate_report, setup_line
     from exo_gym.fileio import output_lock
 
     with output_lock(args.out):  # CSVs, summary and plots of one run: a second run into it is refused (nothing is created)
         res = evaluate(
             env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
-            out=args.out, env_kwargs=_env_kwargs(args), progress=not args.no_progress,
+            out=args.out, env_kwargs=kw, progress=not args.no_progress,
         )
-        pngs = evaluate_report(res, args.out, setup=setup_line(args.env, _env_kwargs(args)))
+        pngs = evaluate_report(res, args.out, setup=setup_line(args.env, kw))
     print(format_table(res.metrics))
+    print(setup_line(args.env, kw))
     bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})
     if bad:
         sys.stderr.write(

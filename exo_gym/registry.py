@@ -41,8 +41,11 @@ def read_specs(folder=None) -> dict[str, dict]:
         missing = [k for k in ("task", "control", "device") if k not in kw]
         if missing:
             raise RuntimeError(f"envs/{f.name}: kwargs must set {', '.join(missing)}")
+        var = doc.get("variability") or {}
+        if not isinstance(var, dict):
+            raise RuntimeError(f"envs/{f.name}: variability must be a mapping of env keywords, not {type(var).__name__}")
         specs[env_id] = {"kwargs": dict(kw), "description": str(doc.get("description", "")),
-                         "entry_point": doc.get("entry_point", DEFAULT_ENTRY_POINT)}
+                         "entry_point": doc.get("entry_point", DEFAULT_ENTRY_POINT), "variability": dict(var)}
     return specs
 
 
@@ -52,6 +55,8 @@ SPECS = read_specs()
 #: id -> the env keyword defaults of that id
 ENV_SPECS: dict[str, dict] = {k: v["kwargs"] for k, v in SPECS.items()}
 DESCRIPTIONS = {k: v["description"] for k, v in SPECS.items()}
+#: id -> the per-episode variability ``exo-gym evaluate`` applies when it runs several episodes per cell
+EVAL_VARIABILITY: dict[str, dict] = {k: v["variability"] for k, v in SPECS.items()}
 
 
 def register_all() -> None:

@@ -126,7 +126,7 @@ def test_glove_bands_assist_extension():
 def test_glove_runs_under_evaluate_controller_none(tmp_path):
     """The CLI loads the device from its file and evaluates the patient wearing it."""
     out = tmp_path / "glove"
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--controller", "none", "--recovery", "0.5",
+    r = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5",
                         "--device", GLOVE, "--hand", "parametric", "--out", str(out), "--no-progress"], capture_output=True, text=True, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))

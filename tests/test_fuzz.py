@@ -84,7 +84,7 @@ def test_cli_flag_fuzz_exits_0_or_2_in_one_line(tmp_path, capsys):
             argv += [flag, rng.choice(VALUES)]
         argv += ["--out", str(tmp_path / f"o{i}")] + (["--no-progress"] if cmd != "compare-devices" else [])
         if cmd == "evaluate":
-            argv += ["--controller", "none", "--recovery", "0.5"]
+            argv += ["--controller", "none", "--recovery", "0.5", "--episodes", "1"]
         try:
             rc = main(argv)
         except SystemExit as e:  # argparse: a value of the wrong type for an int/float flag

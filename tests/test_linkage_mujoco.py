@@ -184,7 +184,7 @@ def test_evaluate_runs_pid_on_the_linkage_env(tmp_path):
 
     from exo_gym.cli import main
 
-    assert main(["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--controller", "pid", "--controller", "none",
+    assert main(["evaluate", "--episodes", "1", "--env", "exo_gym/LinkageOpen-v0", "--controller", "pid", "--controller", "none",
                  "--recovery", "0", "--out", str(tmp_path), "--no-progress"]) == 0
     rows = list(csv.DictReader(open(tmp_path / "actuators.csv")))
     assert {r["actuator"] for r in rows} == {"FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI", "servo"}

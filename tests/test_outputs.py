@@ -78,7 +78,7 @@ def test_a_second_run_into_a_locked_folder_is_refused_by_name(tmp_path):
                               stdout=subprocess.PIPE, text=True, cwd=ROOT)
     try:
         assert holder.stdout.readline().strip() == "held"
-        for argv in (["evaluate", "--controller", "none", "--recovery", "0.5", "--out", str(out), "--no-progress"],
+        for argv in (["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5", "--out", str(out), "--no-progress"],
                      ["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), "--no-progress"]):
             r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
             assert r.returncode == 2 and f"is in use by another exo-gym run (pid {holder.pid})" in r.stderr, r.stderr
@@ -239,7 +239,7 @@ def test_binary_files_and_garbage_agents_are_one_line_errors(tmp_path):
         (tmp_path / name).write_bytes(blob)
     agent = tmp_path / "agent"
     agent.mkdir()
-    shutil.copy(ROOT / "agents" / "ppo_sinusoid" / "best_model.zip", agent)
+    shutil.copy(sorted((ROOT / "agents").glob("*/best_model.zip"))[0], agent)
     (agent / "best_vecnormalize.pkl").write_bytes(blob)
     y, c = str(tmp_path / "bin.yaml"), str(tmp_path / "bin.csv")
     out = str(tmp_path / "o")

@@ -60,7 +60,7 @@ def test_sweep_cli_writes_plots(tiny, tmp_path):
 
 def test_evaluate_writes_summary_and_plots(tmp_path):
     out = tmp_path / "ev"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--controller", "pid", "--recovery", "0.15",
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--episodes", "1", "--controller", "pid", "--recovery", "0.15",
                         "--recovery", "0.85", "--out", str(out), "--no-progress"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     for name in ("tracking.png", "jrf.png", "forces.png"):

@@ -76,11 +76,12 @@ exo_gym/StepHold-v0:
     init_noise_deg: 2.0
     sensor_noise_deg: 0.1
     sensor_noise_deg_s: 2.0
+# The linkage's opening: the default block's larger steps. With the small ones a 60k-step run stayed at its
+# start (return -118.4 -> -118.1) although a constant correction of -0.25 alone gains 9 % (-109.8 -> -99.6;
+# measured), and the servo's PID leaves little to spoil.
 exo_gym/LinkageOpen-v0:
   n_timesteps: 60000
   residual: {base: pid, scale: 0.25}
-  policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
-  <<: *small_steps
   env_kwargs:
     hypertonia_range: [2.0, 6.0]
     task_ranges: {open_s: [2.0, 3.0]}

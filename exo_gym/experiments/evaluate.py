@@ -109,6 +109,23 @@ class EvalResult:
     muscles: tuple[str, ...] = ()  # the env's muscles (the rest of ``actuators`` are the device's)
 
 
+#: the env keywords that make episodes differ by seed (exo_gym.variability)
+VARIABILITY_KEYS = ("weakness_range", "hypertonia_range", "spasticity_range", "task_ranges", "init_noise_deg",
+                    "sensor_noise_deg", "sensor_noise_deg_s")
+
+
+def evaluation_kwargs(env_id: str, env_kwargs: dict, episodes: int, nominal: bool = False) -> dict:
+    """The env kwargs ``exo-gym evaluate`` runs: with several episodes per cell, the id's registered
+    ``variability`` (envs/*.yaml) under the caller's kwargs, unless the caller set any variability itself or
+    asked for the ``nominal`` env; with one episode, the caller's kwargs alone."""
+    from exo_gym.registry import EVAL_VARIABILITY
+
+    kw = dict(env_kwargs or {})
+    if nominal or episodes <= 1 or any(k in kw for k in VARIABILITY_KEYS):
+        return kw
+    return {**EVAL_VARIABILITY.get(env_id, {}), **kw}
+
+
 def ci95(values) -> float:
     """Half-width of the 95 % confidence interval of the mean of ``values`` (Student's t, n - 1 degrees of
     freedom; NaNs dropped); NaN for fewer than two values."""
