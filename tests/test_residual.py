@@ -107,3 +107,23 @@ def test_resume_semantics(residual_run, tmp_path):
 
     assert PPO.load(str(run / "model.zip"), device="cpu").num_timesteps >= at + 256
     assert yaml.safe_load((run / "config.yaml").read_text())["timesteps"] == at + 256
+
+
+def test_card_packages_the_best_run_and_checks_the_goal(residual_run, tmp_path):
+    from exo_gym.experiments.card import goal_check, make_card
+
+    text = make_card(tmp_path / "agent", [residual_run], episodes=2, recoveries=(0.5,))
+    agent = tmp_path / "agent"
+    for f in ("best_model.zip", "best_vecnormalize.pkl", "config.yaml", "evaluations.npz", "learning_curve.png", "README.md"):
+        assert (agent / f).is_file(), f
+    assert "PPO residual over CMC" in text and "recovery 0.50" in text and "±" in text
+    ctrl = make_controller(str(agent))  # the packaged agent runs with its base
+    assert ctrl.residual is not None
+    rows = [{"controller": c, "recovery": 0.5, "joint": j, "rmse_deg": v, "jrf_rms_n": f}
+            for c, v, f in (("agent", 1.0, 20.0), ("pid", 2.0, 19.0), ("cmc", 0.9, 10.0)) for j in ("mcp", "pip", "dip")]
+    (line,) = goal_check(rows, "agent", True)
+    assert "short: RMSE +0.10 deg" in line and "JRF" not in line.split("short:")[1]
+    rows = [dict(r, rmse_deg=0.5) if r["controller"] == "agent" else r for r in rows]
+    assert goal_check(rows, "agent", True)[0].endswith("meets the goal")
+    rows = [dict(r, jrf_rms_n=25.0) if r["controller"] == "agent" else r for r in rows]
+    assert "JRF 1.32x PID's > 1.1x" in goal_check(rows, "agent", True)[0]

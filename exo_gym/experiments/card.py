@@ -25,9 +25,13 @@ HELD_OUT_SEED = 50_000  # training envs use seed..seed+n_envs-1, its evaluation 
 JRF_FACTOR = 1.1  # issue 14's bound: JRF RMS <= 1.1 x PID's
 
 
-def learning_curves(runs: list[Path], png: Path, title: str = "") -> dict:
+def learning_curves(runs: list[Path], png: Path, title: str = "", relative: bool = False) -> dict:
     """Mean evaluation return over seeds vs environment steps, with the 95 % CI band of the mean (Student's t
-    over seeds at each evaluation point the runs share); each seed's curve thin. Returns the arrays plotted."""
+    over seeds at each evaluation point the runs share); each seed's curve thin. Returns the arrays plotted.
+
+    ``relative``: each seed's return minus its return before learning. Each seed evaluates on its own fixed
+    episodes (seed + 10,000), so absolute returns of different seeds differ by their patients; the gain over
+    the start does not (for a residual policy the start is its base controller)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -37,7 +41,8 @@ def learning_curves(runs: list[Path], png: Path, title: str = "") -> dict:
     curves = []
     for r in runs:
         ev = np.load(Path(r) / "evaluations.npz")
-        curves.append((ev["timesteps"], ev["results"].mean(axis=1)))
+        y = ev["results"].mean(axis=1)
+        curves.append((ev["timesteps"], y - y[0] if relative else y))
     n = min(len(c[0]) for c in curves)
     steps = curves[0][0][:n]
     Y = np.array([c[1][:n] for c in curves])
@@ -49,7 +54,7 @@ def learning_curves(runs: list[Path], png: Path, title: str = "") -> dict:
     ax.plot(steps, mean, "k-", lw=1.8, label=f"mean of {len(Y)} seeds")
     ax.fill_between(steps, mean - half, mean + half, color="k", alpha=0.15, label="95 % CI of the mean")
     ax.set_xlabel("environment steps")
-    ax.set_ylabel("mean evaluation return")
+    ax.set_ylabel("eval return - return at step 0" if relative else "mean evaluation return")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=7)
@@ -100,21 +105,26 @@ def _train_wall(run: Path) -> str:
     return f"{steps} steps in {total / 60:.1f} min"
 
 
-def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progress: bool = False) -> str:
+def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progress: bool = False,
+              recoveries: tuple[float, ...] = RECOVERIES) -> str:
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import evaluate, format_table
     from exo_gym.registry import make_env
 
     out = Path(out)
     runs = [Path(r) for r in runs]
-    best = max(runs, key=lambda r: float(np.max(np.load(r / "evaluations.npz")["results"].mean(axis=1))))
+    def gain(r):  # best return over the run's own start (seeds evaluate on different episodes)
+        y = np.load(r / "evaluations.npz")["results"].mean(axis=1)
+        return float(np.max(y) - y[0])
+
+    best = max(runs, key=gain)
     out.mkdir(parents=True, exist_ok=True)
     for name in ("best_model.zip", "best_vecnormalize.pkl", "config.yaml", "evaluations.npz"):
         shutil.copy2(best / name, out / name)
     cfg = yaml.safe_load((best / "config.yaml").read_text())
     env_id, residual = cfg["env"], cfg.get("residual")
     recipe = f"{cfg['algo'].upper()}" + (f" residual over {residual['base'].upper()} (scale {residual['scale']:g})" if residual else "")
-    curves = learning_curves(runs, out / "learning_curve.png", f"{recipe} on {env_id}, {len(runs)} seeds")
+    curves = learning_curves(runs, out / "learning_curve.png", f"{recipe} on {env_id}, {len(runs)} seeds", relative=True)
     probe = make_env(env_id).unwrapped
     ctrls = []
     for c in ("pid", "cmc"):
@@ -126,9 +136,9 @@ def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progre
     probe.close()
     agent = out.name
     # nominal: the registered env as published; held out: the training distribution (recovery is the axis)
-    nominal = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=RECOVERIES, episodes=1, progress=progress)
+    nominal = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=recoveries, episodes=1, progress=progress)
     train_kw = {k: v for k, v in cfg["env_kwargs"].items() if k not in ("recovery", "recovery_range")}
-    held = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=RECOVERIES, episodes=episodes,
+    held = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=recoveries, episodes=episodes,
                     seed=HELD_OUT_SEED, env_kwargs=train_kw, progress=progress)
     has_cmc = "cmc" in ctrls
     walls = "; ".join(f"seed {yaml.safe_load((r / 'config.yaml').read_text())['seed']}: {_train_wall(r)}" for r in runs)
@@ -146,14 +156,17 @@ def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progre
 
 {commands}
 
-* Shipped: the best evaluation of seed {cfg['seed']} (at {int(ev['timesteps'][best_i])} steps): `best_model.zip`,
+* Shipped: the best evaluation of seed {cfg['seed']} (at {int(ev['timesteps'][best_i])} steps{' = before learning: the base controller within 1 % of the scale' if best_i == 0 else ''}): `best_model.zip`,
   `best_vecnormalize.pkl`. Loading them runs pickle code: load only agents you trust.
 * Use: `exo-gym evaluate --env {env_id}` (in its defaults) or `--controller agents/{agent}`; export:
   `exo-gym export agents/{agent} --onnx {agent}.onnx`.
 
 ![learning curves]({'learning_curve.png'})
 
-Final mean evaluation return over seeds: {final[0]:.1f} +/- {final[1]:.1f} (95 % CI).
+Learning curves: each seed's evaluation return on its own 6 fixed episodes (seed + 10,000) minus its return
+before learning (for a residual policy: its base controller's); final gain, mean over seeds:
+{final[0]:+.1f} +/- {final[1]:.1f} (95 % CI); per seed, best gain {', '.join(f'{gain(r):+.1f}' for r in runs)}.
+The shipped model is the run with the largest best gain, at its best evaluation.
 
 ## Against PID and CMC, the env as registered (deterministic, seed 0)
 
@@ -174,6 +187,17 @@ Final mean evaluation return over seeds: {final[0]:.1f} +/- {final[1]:.1f} (95 %
 Reproduce this card: `python -m exo_gym.experiments.card agents/{agent} {' '.join(str(r) for r in runs)} --episodes {episodes}`
 """
     (out / "README.md").write_text(text)
+    import json
+
+    def summary(rows):
+        recs = sorted({r["recovery"] for r in rows})
+        return {f"{rec:g}": {c: {"rmse_deg": _mean_over_joints(rows, agent if c == "agent" else c, rec, "rmse_deg"),
+                                 "jrf_rms_n": _mean_over_joints(rows, agent if c == "agent" else c, rec, "jrf_rms_n")}
+                             for c in ("agent", *ctrls)} for rec in recs}
+
+    (out / "card.json").write_text(json.dumps({"env": env_id, "recipe": recipe, "seeds": len(runs),
+                                               "nominal": summary(nominal.metrics), "held_out": summary(held.metrics),
+                                               "held_out_episodes": episodes}, indent=1))
     return text
 
 
