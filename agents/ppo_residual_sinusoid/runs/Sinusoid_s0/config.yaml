@@ -1,0 +1,58 @@
+algo: ppo
+env: exo_gym/Sinusoid-v0
+timesteps: 100000
+n_envs: 4
+seed: 0
+env_kwargs:
+  recovery_range:
+  - 0.0
+  - 1.0
+  w_track: 10.0
+  w_effort: 0.05
+  w_jrf: 0.005
+  weakness_range:
+  - 0.0
+  - 0.2
+  hypertonia_range:
+  - 1.0
+  - 1.5
+  task_ranges:
+    freq_hz:
+    - 0.3
+    - 0.7
+    amplitude_deg:
+    - - 20
+      - 30
+    - - 30
+      - 38
+    offset_deg:
+    - - 25
+      - 35
+    - - 38
+      - 45
+  init_noise_deg: 2.0
+  sensor_noise_deg: 0.1
+  sensor_noise_deg_s: 2.0
+  hand: mobl
+normalize: true
+hyperparams:
+  policy: MlpPolicy
+  n_steps: 1024
+  batch_size: 512
+  n_epochs: 5
+  learning_rate: 5.0e-05
+  gamma: 0.98
+  gae_lambda: 0.95
+  clip_range: 0.1
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    log_std_init: -2.0
+eval_freq: 10000
+checkpoint_freq: 10000
+eval_episodes: 6
+residual:
+  base: cmc
+  scale: 0.25
