@@ -1,0 +1,38 @@
+algo: ppo
+env: exo_gym/LinkageClose-v0
+timesteps: 60000
+n_envs: 4
+seed: 0
+env_kwargs:
+  recovery_range:
+  - 0.0
+  - 1.0
+  task_ranges:
+    close_s:
+    - 2.0
+    - 3.0
+  sensor_noise_deg: 0.1
+  sensor_noise_deg_s: 2.0
+  hand: mobl
+normalize: true
+hyperparams:
+  policy: MlpPolicy
+  n_steps: 1024
+  batch_size: 512
+  n_epochs: 5
+  learning_rate: 5.0e-05
+  gamma: 0.98
+  gae_lambda: 0.95
+  clip_range: 0.1
+  ent_coef: 0.0
+  policy_kwargs:
+    net_arch:
+    - 64
+    - 64
+    log_std_init: -2.0
+eval_freq: 6000
+checkpoint_freq: 6000
+eval_episodes: 6
+residual:
+  base: pid
+  scale: 0.25
