@@ -23,8 +23,11 @@ from exo_gym.rollout import rollout
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    run = tmp_path_factory.mktemp("run") / "ppo_tiny"
-    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=1024, n_envs=2, seed=3, recovery_range=(0.1, 0.9),
+    base = tmp_path_factory.mktemp("run")
+    run = base / "ppo_tiny"
+    cfg = base / "ppo_small.yaml"  # PPO's default block alone (the Sinusoid recipe collects 2 x 1024 steps per update)
+    cfg.write_text(yaml.safe_dump({"default": {"policy": "MlpPolicy", "n_steps": 512, "batch_size": 256, "n_epochs": 10}}))
+    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=1024, n_envs=2, seed=3, recovery_range=(0.1, 0.9), config=cfg,
           out=run, eval_freq=512, checkpoint_freq=512, eval_episodes=1, progress=False, command="test",
           muscle_paths="configs/muscle_paths/ketchum1978.yaml", hand="parametric", residual="none")
     return run
