@@ -218,6 +218,7 @@ class ExoEnv(gym.Env):
             weakness_range=weakness_range, hypertonia_range=hypertonia_range, spasticity_range=spasticity_range,
             task_ranges=task_ranges, init_noise_deg=init_noise_deg, sensor_noise_deg=sensor_noise_deg,
             sensor_noise_deg_s=sensor_noise_deg_s, task_name=task, task_kwargs=task_kwargs, make_task=make_task)
+        self._sensor_noise = self.variability.sensor  # read every step
         if self.variability.init_noise_rad and not dev.free_initial_posture:
             raise ParameterError(f"init_noise_deg={init_noise_deg!r} cannot be used with device={dev.name!r}: it is "
                                  "assembled on the reference posture; valid: init_noise_deg=0")
@@ -422,7 +423,7 @@ class ExoEnv(gym.Env):
         ref = self._ref_rows[self._steps]
         dev_state, dev_act = self.device.observe(self, s)
         obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
-        if self.variability.sensor:
+        if self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
         e0, e1, e2_ = st[0] - ref[0], st[1] - ref[1], st[2] - ref[2]
         e2 = (e0 * e0 + e1 * e1 + e2_ * e2_) / 3.0

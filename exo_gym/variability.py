@@ -72,7 +72,10 @@ class Variability:
 
     def sensor_noise(self, rng: np.random.Generator) -> np.ndarray:
         """Noise to add to the observed (q MCP, PIP, DIP, q' MCP, PIP, DIP) [rad, rad/s]."""
-        return rng.standard_normal(6) * ((self.sensor_noise_rad,) * 3 + (self.sensor_noise_rad_s,) * 3)
+        return rng.standard_normal(6) * self._sensor_sd
+
+    def __post_init__(self) -> None:  # the per-step scale, computed once
+        object.__setattr__(self, "_sensor_sd", np.array((self.sensor_noise_rad,) * 3 + (self.sensor_noise_rad_s,) * 3))
 
 
 def _pair(name: str, value, lo: float, hi: float) -> tuple[float, float]:

@@ -127,3 +127,25 @@ def test_card_packages_the_best_run_and_checks_the_goal(residual_run, tmp_path):
     assert goal_check(rows, "agent", True)[0].endswith("meets the goal")
     rows = [dict(r, jrf_rms_n=25.0) if r["controller"] == "agent" else r for r in rows]
     assert "JRF 1.32x PID's > 1.1x" in goal_check(rows, "agent", True)[0]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["train", "--residual", "lqr", "--timesteps", "64"], "residual base='lqr'"),
+    (["train", "--n-seeds", "0", "--timesteps", "64"], "n_seeds=0"),
+    (["train", "--env-kwargs", "init_noise_deg=-3", "--timesteps", "64"], "init_noise_deg=-3"),
+    (["export", "agents/ppo_residual_sinusoid", "--onnx", "actor.txt"], "must end in .onnx"),
+    (["export", "nowhere.zip", "--onnx", "a.onnx"], "neither a known controller"),
+    (["tune", "--trials", "0"], "trials=0"),
+    (["tune", "--backend", "gpu"], "backend='gpu'"),
+    (["tune", "--algo", "a2c"], "algo='a2c'"),
+])
+def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    extra = ["--out", str(tmp_path / "o")] if argv[0] in ("train", "tune") else []
+    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, *extra], capture_output=True, text=True, cwd=root)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, (argv, p.stderr)
