@@ -8,7 +8,7 @@ device (``env.device``) or the plant's :class:`~exo_gym.sim.Layout`. A device:
   :class:`~exo_gym.sim.Sim` (a :class:`~exo_gym.sim.DeviceState`); ``build_key()`` identifies the
   compiled model (the environments cache one compile per key);
 * **declares**: ``options`` (its keyword arguments and defaults; the env accepts exactly these beside the
-  common ones), ``controls`` (the control modes it supports), ``state_blocks`` and ``actuator_blocks`` (its
+  common ones, and ``design=PATH``, a file of option values: :mod:`exo_gym.devices.design`), ``controls`` (the control modes it supports), ``state_blocks`` and ``actuator_blocks`` (its
   observation blocks), ``reward_terms`` and ``signals`` (extra reward terms and per-step signals the env
   puts in ``info``; the rollout records them), ``tendon_actuation`` (its actuators are tendons whose
   tension is limit x activation: what PID's and CMC's allocations need), ``controllers`` (its own entries
@@ -67,6 +67,10 @@ class Device:
             raise TypeError(f"{cls.__qualname__} must set its own `name` (the device= value that selects it)")
 
     def __init__(self, **options):
+        from exo_gym.devices.design import merge_design
+
+        #: the design file these options came from (``design=PATH``, :mod:`exo_gym.devices.design`), or None
+        options, self.design_path = merge_design(self.name, options)
         unknown = sorted(set(options) - set(self.options))
         if unknown:
             key, valid = unknown[0], ", ".join(self.options) or "none"

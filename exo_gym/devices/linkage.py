@@ -4,7 +4,9 @@ cable from a servo (:mod:`exo_gym.linkage`: mechanism, synthesis, MuJoCo build).
 Options: ``voltage`` 4.8-6.0 V (the servo's limits), ``coupling_stiffness`` 1-8000 N/m (the stiffest the 1 ms step holds) / ``coupling_damping`` 0-50
 [N s/m] (the bushings, :class:`~exo_gym.linkage.build.CouplingParams`), ``thimble`` (default True: the
 distal thimble slides along body 4, seed 001 sec. 4.3; False fixes it at F), ``w_int`` (weight of the
-interaction reward term).
+interaction reward term), ``pulley_radius_m`` (the servo's spool, :class:`~exo_gym.linkage.build.ServoParams`),
+``linkage`` (a mechanism description as ``exo-gym synthesize`` writes it; default: the subject's shipped design;
+``design=linkage_<S>_<F>.json`` reads one from its file).
 
 Device control only (1 value in [-1, 1]): the servo speed command omega* = a x omega_0 (positive reels the
 cable in); the servo's own speed loop (:class:`~exo_gym.linkage.build.ServoParams`, seed 001 sec. 4.3) turns
@@ -36,7 +38,7 @@ from exo_gym.linkage import metrics as LM
 from exo_gym.linkage.build import (
     MAX_COUPLING_STIFFNESS_N_M, CouplingParams, LinkageDevice, LinkageParams, ServoParams, set_mechanism_state,
 )
-from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG, designed_linkage
+from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG, designed_linkage, linkage_from_dict
 from exo_gym.sim import DeviceState, ObsBlock
 
 #: Cable slack at the start of the closing gesture [m] [OWN]: the slack the follower keeps (``LinkagePID``);
@@ -116,7 +118,8 @@ class LinkageState(DeviceState):
 class Linkage(Device):
     name = "linkage"
     description = "seed 001: a synthesised 1-DOF linkage pulled by a servo's cable"
-    options = {"voltage": 6.0, "coupling_stiffness": 1500.0, "coupling_damping": 4.0, "thimble": True, "w_int": 0.01}
+    options = {"voltage": 6.0, "coupling_stiffness": 1500.0, "coupling_damping": 4.0, "thimble": True, "w_int": 0.01,
+               "pulley_radius_m": ServoParams().pulley_radius_m, "linkage": None}
     controls = ("device",)
     free_initial_posture = False  # its chain is assembled on the reference posture (reset)
     actuator_names = ("servo",)
@@ -140,7 +143,17 @@ class Linkage(Device):
         super().__init__(**options)
         v = self.values
         self.voltage = check_range("voltage", v["voltage"], 4.8, 6.0)
-        self.servo = ServoParams(voltage=self.voltage)
+        r = v["pulley_radius_m"]
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating, np.integer)):
+            raise ParameterError(f"pulley_radius_m={r!r} must be a number [m] (see ServoParams.pulley_radius_m)")
+        self.servo = ServoParams(voltage=self.voltage, pulley_radius_m=float(r))
+        #: a mechanism of its own (a linkage description as ``exo-gym synthesize`` writes it), or None: the
+        #: subject's shipped design
+        lk = v["linkage"]
+        if lk is not None and not isinstance(lk, dict):
+            raise ParameterError(f"linkage={lk!r} must be a linkage description (the JSON `exo-gym synthesize` writes, "
+                                 "as a mapping; or design=PATH of that file) or None")
+        self.custom_linkage = linkage_from_dict(lk) if lk is not None else None
         self.coupling = CouplingParams(check_range("coupling_stiffness", v["coupling_stiffness"], 1.0, MAX_COUPLING_STIFFNESS_N_M),
                                        check_range("coupling_damping", v["coupling_damping"], 0.0, 50.0))
         if not isinstance(v["thimble"], (bool, np.bool_)):
@@ -150,12 +163,14 @@ class Linkage(Device):
         self.geo: LinkageDevice | None = None
 
     def build_key(self) -> tuple:
-        return ("linkage", float(self.voltage), self.coupling.stiffness_n_m, self.coupling.damping_n_s_m, self.thimble)
+        return ("linkage", float(self.voltage), self.coupling.stiffness_n_m, self.coupling.damping_n_s_m, self.thimble,
+                self.servo.pulley_radius_m, None if self.custom_linkage is None else repr(self.custom_linkage))
 
     def _geometry(self, finger) -> LinkageDevice:
         """The build helper for this finger's synthesised design (a ParameterError names the shipped ones)."""
         if self.geo is None or self.geo.finger != finger:
-            lp = LinkageParams(linkage=designed_linkage(finger.subject, finger.finger), servo=self.servo,
+            lk = self.custom_linkage or designed_linkage(finger.subject, finger.finger)
+            lp = LinkageParams(linkage=lk, servo=self.servo,
                                coupling=self.coupling, thimble=self.thimble)
             self.geo = LinkageDevice(lp, finger)
         return self.geo

@@ -2,7 +2,10 @@
 
 Geometry: :mod:`exo_gym.model.serial` and :class:`~exo_gym.model.params.ExoParams` (drawn in the README).
 Option ``stiffness``: 'high' (seed 000's 800/900/1000/1100 N/m, default), 'low' (250/275/500/600 N/m) or
-four values k1..k4 [N/m]. Device control: 3 values -> TFD, TFP, TE excitations u = (a + 1) / 2 (tension =
+four values k1..k4 [N/m]. Geometry options (defaults, ranges and sources: :class:`~exo_gym.model.params.ExoParams`):
+``pulley_radius_m`` (tension limit = servo torque / radius), ``standoff_m`` (TE's moment arm), ``guide_offset_m``
+(every exotendon's moment arm), ``link_length_frac`` (where the straps and distal guides attach). All five are
+the design variables of ``exo-gym optimize-design``; ``design=PATH`` reads them from a file. Device control: 3 values -> TFD, TFP, TE excitations u = (a + 1) / 2 (tension =
 38.2 N x u after a 20 ms lag). Observation blocks: the exo link angles and velocities (relative to their
 phalanges) and the exotendon tensions / limit. Its actuators are tendons with tension = limit x activation,
 so PID and CMC allocate joint torques to them (``tendon_actuation``).
@@ -13,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from exo_gym.devices.base import Device, register_device
+from exo_gym.errors import ParameterError
 from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, ExoParams, resolve_stiffness
 from exo_gym.model.serial import SerialBuild
 from exo_gym.sim import ObsBlock
@@ -22,7 +26,9 @@ from exo_gym.sim import ObsBlock
 class SerialDevice(Device):
     name = "serial"
     description = "seed 000: exo links on springs k1..k4, exotendons TFD, TFP, TE"
-    options = {"stiffness": "high"}
+    #: design variables beside the springs (defaults and sources: ExoParams)
+    GEOMETRY = ("pulley_radius_m", "standoff_m", "guide_offset_m", "link_length_frac")
+    options = {"stiffness": "high", **{k: getattr(ExoParams(), k) for k in GEOMETRY}}
     actuator_names = EXOTENDONS
     link_joints = EXO_JOINTS
     state_blocks = (
@@ -36,10 +42,17 @@ class SerialDevice(Device):
         super().__init__(**options)
         s = self.values["stiffness"]
         self.stiffness = resolve_stiffness(s if isinstance(s, str) or not isinstance(s, (list, tuple, np.ndarray)) else tuple(s))
-        self._build = SerialBuild(ExoParams(stiffness=tuple(self.stiffness)))
+        geo = {}
+        for k in self.GEOMETRY:
+            v = self.values[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ParameterError(f"{k}={v!r} must be a number (see ExoParams.{k})")
+            geo[k] = float(v)
+        self.exo = ExoParams(stiffness=tuple(self.stiffness), **geo)
+        self._build = SerialBuild(self.exo)
 
     def build_key(self) -> tuple:
-        return ("serial", tuple(self.stiffness))
+        return ("serial", tuple(self.stiffness), *(getattr(self.exo, k) for k in self.GEOMETRY))
 
     def add_bodies(self, spec, bodies, hand) -> None:
         self._build.add_bodies(spec, bodies, hand)

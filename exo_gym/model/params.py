@@ -270,6 +270,14 @@ class ExoParams:
     pivot_damping: float = 2e-3
     #: Dorsal stand-off of the exo links above the phalanx surface [m] [OWN]: cuff padding + link thickness.
     standoff_m: float = 0.008
+    #: Radial offset of the exotendon guides beyond the surface they ride on [m] [OWN]: the palmar guide rings sit
+    #: this far below the phalanx (flexion cables TFD, TFP at moment arm r + offset about each joint) and the
+    #: dorsal cable this far above the exo bars (TE at r + stand-off + offset). 3 mm: a printed ring's wall plus
+    #: the cable. A design variable (``exo-gym optimize-design``).
+    guide_offset_m: float = 0.003
+    #: Exo link length as a fraction of its phalanx [OWN]: the bar runs from the pivot to this fraction of the
+    #: phalanx, where the strap spring (k2..k4) and the distal guides attach. 0.9 leaves the next joint free.
+    link_length_frac: float = 0.9
     #: Exo link mass per metre of link [kg/m] [OWN]: a 3D-printed 6 x 4 mm ABS bar (1.05 g/cm^3) ~ 0.025 kg/m,
     #: plus cuff and guides: 0.2 kg/m.
     link_mass_per_m: float = 0.2
@@ -285,6 +293,8 @@ class ExoParams:
         check_range("spring_damping", self.spring_damping, 0.0, 100.0)
         check_range("pivot_damping", self.pivot_damping, 0.0, 1.0)
         check_range("standoff_m", self.standoff_m, 0.001, 0.05)
+        check_range("guide_offset_m", self.guide_offset_m, 0.0005, 0.02)
+        check_range("link_length_frac", self.link_length_frac, 0.4, 0.95)
         check_range("link_mass_per_m", self.link_mass_per_m, 0.001, 10.0)
         check_positive("servo_torque_nm", self.servo_torque_nm)
         check_range("pulley_radius_m", self.pulley_radius_m, 0.001, 0.1)

@@ -31,12 +31,13 @@ def _add_spring(spec, name: str, a: str, b: str, k: float, damping: float) -> mu
 def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mujoco.MjsBody]:
     fp = p.finger
     L, R = fp.lengths, fp.radii
+    gofs = exo.guide_offset_m  # cable guide offset [m]
     hand = bodies[0]
     links = []
     for i, (seg, jname) in enumerate(zip(SEGMENTS, EXO_JOINTS)):
         ph = bodies[i + 1]
         # The exo link pivots coaxially with the finger joint it sits behind (frame = the phalanx frame at
-        # exo angle 0). A dorsal bar at the stand-off height runs from the pivot plate to 0.9 l.
+        # exo angle 0). A dorsal bar at the stand-off height runs from the pivot plate to link_length_frac x l (0.9).
         b = ph.add_body(name=f"exo_{seg}", pos=[0.0, 0.0, 0.0])
         j = b.add_joint(name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(_Y))
         j.range = [-math.radians(30), math.radians(30)]  # mechanical stops of the pivot [OWN]
@@ -44,7 +45,7 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         j.damping = [exo.pivot_damping, 0.0, 0.0]
         j.armature = fp.armature
         top = R[i] + exo.standoff_m
-        lk = 0.9 * L[i]
+        lk = exo.link_length_frac * L[i]
         bar = b.add_geom(name=f"exo_{seg}_link", type=mujoco.mjtGeom.mjGEOM_CAPSULE)
         bar.fromto = [0.0, 0, top, lk, 0, top]
         bar.size = [0.002, 0, 0]
@@ -56,8 +57,8 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
             g.mass = frac * exo.link_mass_per_m * (lk + top)
             g.rgba = [0.3, 0.3, 0.35, 1]
         _site(b, f"exo{i + 1}_tip", [lk, 0, top])
-        _site(b, f"exo{i + 1}_top_d", [lk, 0, top + 0.003])
-        _site(b, f"exo{i + 1}_palm_d", [lk, 0, -(R[i] + 0.003)])  # palmar guide ring, 3 mm below
+        _site(b, f"exo{i + 1}_top_d", [lk, 0, top + gofs])
+        _site(b, f"exo{i + 1}_palm_d", [lk, 0, -(R[i] + gofs)])  # palmar guide ring, gofs below
         # strap spring from the link tip around the finger to the palmar side of the phalanx: 2r + stand-off
         # long, so the +/-30 deg the pivot allows never collapses it (a short dorsal spring would snap through)
         _site(ph, f"{seg}_strap", [lk, 0, -R[i]])
@@ -66,16 +67,16 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         links.append(b)
     rh = R[0] * 1.1
     _site(hand, "base_k1", [-0.02 * fp.scale, 0, rh + exo.standoff_m])
-    _site(hand, "TE_origin", [-0.04 * fp.scale, 0, 0.9 * (R[0] + exo.standoff_m + 0.003)])
-    _site(hand, "TFP_origin", [-0.04 * fp.scale, 0.001, -_DEPTH * (R[0] + 0.003)])
-    _site(hand, "TFD_origin", [-0.04 * fp.scale, -0.001, -_DEPTH * (R[0] + 0.003)])
+    _site(hand, "TE_origin", [-0.04 * fp.scale, 0, 0.9 * (R[0] + exo.standoff_m + gofs)])
+    _site(hand, "TFP_origin", [-0.04 * fp.scale, 0.001, -_DEPTH * (R[0] + gofs)])
+    _site(hand, "TFD_origin", [-0.04 * fp.scale, -0.001, -_DEPTH * (R[0] + gofs)])
     k = exo.stiffness
     _add_spring(spec, "k1", "base_k1", "exo1_tail", k[0], exo.spring_damping)
     for i, seg in enumerate(SEGMENTS):
         _add_spring(spec, SPRINGS[i + 1], f"exo{i + 1}_tip", f"{seg}_strap", k[i + 1], exo.spring_damping)
     # Exotendons run over a pulley at each finger joint (a wrap cylinder centred on the joint axis, i.e. on
     # the exo pivot, carried by the distal exo link): flexion cables under the finger through palmar guide
-    # rings (radius r + 3 mm), the extension cable over the dorsal bars (radius r + stand-off + 3 mm). Their
+    # rings (radius r + g, g = guide_offset_m = 3 mm), the extension cable over the dorsal bars (radius r + stand-off + g). Their
     # moment arms stay constant and never flip sign at deep flexion.
     def exo_local(i: int, x: float, z: float) -> list[float]:
         """Phalanx-i frame point -> exo link i body frame (identical frames at exo angle 0)."""
@@ -84,9 +85,9 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
 
     def cross_joint(t: mujoco.MjsTendon, name: str, j: int, dorsal: bool = False) -> None:
         if dorsal:  # over the exo links: radius = height of the dorsal cable above the joint axis
-            rc, sg, along, depth, tag = R[j] + exo.standoff_m + 0.003, 1.0, 1.0, 0.9, "top"
+            rc, sg, along, depth, tag = R[j] + exo.standoff_m + gofs, 1.0, 1.0, 0.9, "top"
         else:
-            rc, sg, along, depth, tag = R[j] + 0.003, -1.0, _ALONG, _DEPTH, "palm"
+            rc, sg, along, depth, tag = R[j] + gofs, -1.0, _ALONG, _DEPTH, "palm"
         if j == 0:
             t.wrap_site(_site(hand, f"{name}_mcp_in", [-along * rc, 0, sg * depth * rc]))
         else:
