@@ -123,6 +123,16 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--workers", type=int, default=None, help="pool workers (default: one per core)")
     w.add_argument("--no-progress", action="store_true")
 
+    d = sub.add_parser("optimize-design", help="design optimisation (seed 000's future work): Optuna on tracking, "
+                       "device force and JRF; resumable SQLite study, pool or Ray")
+    d.add_argument("config", help="study YAML, e.g. configs/design_opt_small.yaml")
+    d.add_argument("--out", default=None, help="study folder (default: runs/design_opt/<config name>)")
+    d.add_argument("--trials", type=int, default=None, help="finished trials wanted in all (default: the config's)")
+    d.add_argument("--backend", default="pool", help="pool (local processes, default) or ray")
+    d.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    d.add_argument("--workers", type=int, default=None, help="trials at a time (default: one per core)")
+    d.add_argument("--no-progress", action="store_true")
+
     x = sub.add_parser("experiment", help="run a paper reproduction from a YAML config (see configs/)")
     x.add_argument("config", help="path to the YAML config, e.g. configs/stiffness_study.yaml")
     x.add_argument("--out", default=None, help="output folder (default: runs/<config name>)")
@@ -463,6 +473,17 @@ def cmd_train(args) -> int:
     return 0
 
 
+def cmd_optimize_design(args) -> int:
+    from exo_gym.experiments.optimize_design import optimize_design
+
+    folder = optimize_design(args.config, out=args.out, backend=args.backend, workers=args.workers, address=args.address,
+                             trials=args.trials, progress=not args.no_progress)
+    best = folder / "best_design.yaml"
+    print(f"study: {folder / 'study.db'}; {folder / 'summary.md'}, {folder / 'trials.csv'}"
+          + (f"; best design: {best} (run it with --env-kwargs design={best})" if best.is_file() else "; no feasible design yet"))
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from exo_gym.experiments.report import sweep_report
     from exo_gym.experiments.sweep import load_sweep, run_sweep
@@ -591,7 +612,7 @@ def main(argv: list[str] | None = None) -> int:
     commands = {"envs": lambda a: cmd_envs(), "evaluate": cmd_evaluate, "view": cmd_view, "train": cmd_train,
                 "sweep": cmd_sweep, "experiment": cmd_experiment, "bench": cmd_bench,
                 "fit-moment-arms": cmd_fit_moment_arms, "optimize-moment-arms": cmd_optimize_moment_arms,
-                "synthesize": cmd_synthesize, "export": cmd_export, "tune": cmd_tune, "linkage-check": cmd_linkage_check, "compare-devices": cmd_compare_devices,
+                "synthesize": cmd_synthesize, "export": cmd_export, "tune": cmd_tune, "optimize-design": cmd_optimize_design, "linkage-check": cmd_linkage_check, "compare-devices": cmd_compare_devices,
                 "hand-check": cmd_hand_check}
     try:
         return commands[args.cmd](args)

@@ -8,7 +8,9 @@ device (``env.device``) or the plant's :class:`~exo_gym.sim.Layout`. A device:
   :class:`~exo_gym.sim.Sim` (a :class:`~exo_gym.sim.DeviceState`); ``build_key()`` identifies the
   compiled model (the environments cache one compile per key);
 * **declares**: ``options`` (its keyword arguments and defaults; the env accepts exactly these beside the
-  common ones, and ``design=PATH``, a file of option values: :mod:`exo_gym.devices.design`), ``controls`` (the control modes it supports), ``state_blocks`` and ``actuator_blocks`` (its
+  common ones, and ``design=PATH``, a file of option values: :mod:`exo_gym.devices.design`), and for
+  ``exo-gym optimize-design`` ``design_variables()``, ``design_values(params, env_kwargs)``,
+  ``baseline_designs``, ``design_measures(env)`` and ``design_constraints``, ``controls`` (the control modes it supports), ``state_blocks`` and ``actuator_blocks`` (its
   observation blocks), ``reward_terms`` and ``signals`` (extra reward terms and per-step signals the env
   puts in ``info``; the rollout records them), ``tendon_actuation`` (its actuators are tendons whose
   tension is limit x activation: what PID's and CMC's allocations need), ``controllers`` (its own entries
@@ -61,6 +63,12 @@ class Device:
     #: whether an episode may start off the reference posture (the env's ``init_noise_deg``)
     free_initial_posture: ClassVar[bool] = True
 
+    #: designs ``exo-gym optimize-design`` compares every study of this device with (name -> design-variable
+    #: values); the first one normalises the weighted objective
+    baseline_designs: ClassVar[dict[str, dict]] = {}
+    #: lower bounds on this device's ``design_measures`` a study enforces by default (``min_<measure>``)
+    design_constraints: ClassVar[dict[str, float]] = {}
+
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
         if "name" not in cls.__dict__:
@@ -102,6 +110,22 @@ class Device:
 
     def bind(self, sim) -> DeviceState:
         return DeviceState(sim)
+
+    # ------------------------------------------------------------------ design protocol (optimize-design)
+    @classmethod
+    def design_variables(cls) -> dict[str, tuple[float, float]]:
+        """The design variables a study may optimise: name -> the valid range (empty: nothing to optimise)."""
+        return {}
+
+    @classmethod
+    def design_values(cls, params: dict, env_kwargs: dict) -> dict:
+        """A point of the design space (variable -> value) -> this device's option values (a design file's
+        ``values``); variables left out keep the defaults."""
+        return {k: float(v) for k, v in params.items()}
+
+    def design_measures(self, env) -> dict[str, float]:
+        """Geometric measures of the built design that a study can bound (``min_<name>`` constraints)."""
+        return {}
 
     # ------------------------------------------------------------------ declarations
     def action_size(self) -> int:

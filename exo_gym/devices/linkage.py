@@ -138,6 +138,40 @@ class Linkage(Device):
                "servo_speed_at_torque_rad_s")
     metrics_file = "linkage.csv"
     metric_columns = LM.DEVICE_COLUMNS
+    baseline_designs = {"shipped": {}}
+    #: the links may pass at most 10 mm into the finger [OWN]: the shipped TH1 design measures -8 mm (straight
+    #: pin-to-pin links; the real parts are shaped around the finger, seed 001 Fig. 18)
+    design_constraints = {"min_clearance_mm": -10.0}
+
+    @classmethod
+    def design_variables(cls) -> dict[str, tuple[float, float]]:
+        """The spool's radius [m] and the free entries of R (``R.Ax2`` ... ``R.c2``, in the JSON's units: mm
+        for points and line offsets), replacing those of the subject's shipped design."""
+        from exo_gym.linkage.mechanism import R_NAMES
+
+        return {"pulley_radius_m": (0.002, 0.05), **{f"R.{n}": (-1e3, 1e3) for n in R_NAMES}}
+
+    @classmethod
+    def design_values(cls, params: dict, env_kwargs: dict) -> dict:
+        from exo_gym.linkage.synthesis import linkage_to_dict
+
+        params = dict(params)
+        out: dict = {}
+        if "pulley_radius_m" in params:
+            out["pulley_radius_m"] = float(params.pop("pulley_radius_m"))
+        if params:
+            d = linkage_to_dict(designed_linkage(env_kwargs.get("subject", "TH1"), env_kwargs.get("finger", "index")))
+            d["name"] = "optimised"
+            d["R"].update({k.removeprefix("R."): float(v) for k, v in params.items()})
+            out["linkage"] = d
+        return out
+
+    def design_measures(self, env) -> dict[str, float]:
+        """``clearance_mm``: the straight links' least distance from the finger's skin over the gesture."""
+        from exo_gym.linkage.synthesis import clearance_mm
+
+        fp = env.sim.built.params.finger
+        return {"clearance_mm": float(clearance_mm(self._geometry(fp).lp.linkage, fp.subject, fp.finger))}
 
     def __init__(self, **options):
         super().__init__(**options)

@@ -17,7 +17,7 @@ import numpy as np
 
 from exo_gym.devices.base import Device, register_device
 from exo_gym.errors import ParameterError
-from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, ExoParams, resolve_stiffness
+from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, MAX_SPRING_N_M, SPRING_SETS, ExoParams, resolve_stiffness
 from exo_gym.model.serial import SerialBuild
 from exo_gym.sim import ObsBlock
 
@@ -37,6 +37,26 @@ class SerialDevice(Device):
     )
     actuator_blocks = (ObsBlock("tension", 3, "1", "exotendon tensions TFD, TFP, TE / tension limit (0..1)"),)
     tendon_actuation = True
+    #: seed 000's two spring sets k1..k4 [N/m] (its Figs. 8-9); "high" is the device default
+    baseline_designs = {"high": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["high"])),
+                        "low": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["low"]))}
+
+    @classmethod
+    def design_variables(cls) -> dict[str, tuple[float, float]]:
+        """k1..k4 [N/m] and the geometry options, each with the range ExoParams accepts."""
+        return {**{k: (0.0, MAX_SPRING_N_M) for k in ("k1", "k2", "k3", "k4")}, "pulley_radius_m": (0.001, 0.1),
+                "standoff_m": (0.001, 0.05), "guide_offset_m": (0.0005, 0.02), "link_length_frac": (0.4, 0.95)}
+
+    @classmethod
+    def design_values(cls, params: dict, env_kwargs: dict) -> dict:
+        """k1..k4 become ``stiffness`` (springs left out: the high set's); the geometry passes through."""
+        params = dict(params)
+        ks = [params.pop(k, None) for k in ("k1", "k2", "k3", "k4")]
+        out: dict = {}
+        if any(k is not None for k in ks):
+            out["stiffness"] = [float(k if k is not None else d) for k, d in zip(ks, SPRING_SETS["high"])]
+        out.update({k: float(v) for k, v in params.items()})
+        return out
 
     def __init__(self, **options):
         super().__init__(**options)
