@@ -1,6 +1,6 @@
 name: design_opt_small
 description: >
-  Seed 000's future-work study, small: the serial device's springs k1..k4 and pulley radius chosen by TPE for
+  Seed 000's future-work study, small: the serial device's springs k1..k4 and exotendon guide offset chosen by TPE for
   CMC-driven tracking of the sinusoid (seed 000 eq. 1) at recovery 0.15 and 0.85, on the weighted sum of tracking
   RMSE, exotendon force and joint reaction force (seed 000 sec. V), against seed 000's low and high spring sets.
   About 3 min on 2 cores.
@@ -14,7 +14,7 @@ variables:
   k2: {low: 100, high: 3000, log: true}
   k3: {low: 100, high: 3000, log: true}
   k4: {low: 100, high: 3000, log: true}
-  pulley_radius_m: [0.007, 0.014]         # tension limit 27-55 N with the SH-0254 servo
+  guide_offset_m: [0.001, 0.008]          # m; every exotendon's moment arm = phalanx radius (+ stand-off) + this
 mode: weighted
 objectives: {tracking: 1.0, force: 0.2, jrf: 0.5}
 sampler: tpe

@@ -390,6 +390,10 @@ def cmd_view(args) -> int:
     kw = _env_kwargs(args)
     probe = make_env(args.env, recovery=recoveries[0], **kw)
     ctrls = [make_controller(c, probe) for c in controllers]
+    from exo_gym.controllers.base import check_actions
+
+    for c in ctrls:
+        check_actions(c, probe)
     if args.save:  # after validation, before any rollout: a directory or an unmakeable folder is refused
         from exo_gym.fileio import out_dir
 

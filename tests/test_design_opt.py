@@ -154,7 +154,7 @@ def test_study_resumes_and_never_reruns_a_finished_trial(tmp_path):
     rows = _rows(out)
     assert [r["state"] for r in rows] == ["COMPLETE"] * 3 + ["FAIL", "COMPLETE"]
     assert rows[:3] == first  # finished trials untouched
-    assert float(rows[4]["k1"]) == pytest.approx(cut.params["k1"])  # the interrupted point, run now
+    assert float(rows[4]["k1"]) == pytest.approx(cut.params["k1"], rel=1e-8)  # the interrupted point, run now
     runs = yaml.safe_load((out / "runs.json").read_text())
     assert [r["new_trials"] for r in runs] == [3, 0, 1] and all(r["ended"] for r in runs)
     # the baselines are scored once and compared in the summary

@@ -58,10 +58,86 @@ def _cmc(**kw):
 CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
-def make_controller(spec: str, env=None, **kw) -> Controller:
-    """A controller by name (``pid``, ``cmc``, ``none``) or the path of a trained agent (a model ``.zip`` or
-    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded). With ``env``,
+def _load_object(spec: str, what: str):
+    """The attribute ``Name`` of ``module:Name`` or ``path/file.py:Name`` (one-line errors naming ``spec``)."""
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    mod_name, _, attr = spec.rpartition(":")
+    try:
+        if mod_name.endswith(".py"):
+            path = Path(mod_name)
+            if not path.is_file():
+                raise ParameterError(f"{what}={spec!r}: file {mod_name!r} does not exist")
+            ms = importlib.util.spec_from_file_location(f"exo_gym_user_{path.stem}", path)
+            mod = importlib.util.module_from_spec(ms)
+            ms.loader.exec_module(mod)
+        else:
+            mod = importlib.import_module(mod_name)
+    except ParameterError:
+        raise
+    except Exception as e:  # an import error, or any error the user's module raises while it loads
+        raise ParameterError(f"{what}={spec!r}: cannot import {mod_name!r} ({type(e).__name__}: {e})") from None
+    if not hasattr(mod, attr):
+        raise ParameterError(f"{what}={spec!r}: {mod_name!r} has no attribute {attr!r}")
+    return getattr(mod, attr)
+
+
+def load_controller(spec: str, **kw) -> Controller:
+    """A user's controller from ``module:Class`` or ``path/file.py:Class``: the class is instantiated with
+    ``kw`` (none from the CLI) and must have ``reset(env)`` and ``act(obs, env)``; its ``name`` (default: the
+    class name) labels its rows."""
+    obj = _load_object(spec, "controller")
+    if isinstance(obj, type) or (callable(obj) and not _is_controller(obj)):  # a class or a factory
+        try:
+            obj = obj(**kw)
+        except TypeError as e:
+            raise ParameterError(f"controller={spec!r} cannot be built with {kw or 'no arguments'} ({e})") from None
+    return as_controller(obj, spec)
+
+
+def _is_controller(obj) -> bool:
+    return callable(getattr(obj, "reset", None)) and callable(getattr(obj, "act", None))
+
+
+def as_controller(obj, label: str | None = None) -> Controller:
+    """``obj`` checked to be a controller (``reset(env)``, ``act(obs, env)``); it gets a ``name`` if it has none."""
+    if isinstance(obj, type) or not _is_controller(obj):
+        raise ParameterError(f"controller={label or obj!r} is not a controller: it needs the methods reset(env) and "
+                             "act(obs, env) (README: 'Your own controller')")
+    if not isinstance(getattr(obj, "name", None), str):
+        try:
+            obj.name = type(obj).__name__
+        except AttributeError:
+            raise ParameterError(f"controller={label or obj!r} has no str `name` and cannot be given one") from None
+    return obj
+
+
+def check_actions(ctrl: Controller, env) -> None:
+    """Run ``ctrl`` for one step of ``env`` (reset first) and refuse it, naming it, when its action does not fit
+    the env's action space (shape, finite values)."""
+    obs, _ = env.reset(seed=0)
+    u = env.unwrapped
+    ctrl.reset(u)
+    a = np.asarray(ctrl.act(obs, u), dtype=float)
+    shape = u.action_space.shape
+    if a.shape != shape:
+        raise ParameterError(f"controller={ctrl.name!r} returns actions of shape {a.shape}, but this env's action "
+                             f"space is {shape} (in [-1, 1]); see `exo-gym envs` for the layout")
+    if not np.all(np.isfinite(a)):
+        raise ParameterError(f"controller={ctrl.name!r} returned a non-finite action {a.tolist()}")
+
+
+def make_controller(spec, env=None, **kw) -> Controller:
+    """A controller by name (``pid``, ``cmc``, ``none``), the path of a trained agent (a model ``.zip`` or
+    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded), a user's class
+    as ``module:Class`` or ``path/file.py:Class``, or a controller object (returned as it is). With ``env``,
     the env's own entry for the name comes first (its device's controller, e.g. the linkage's ``pid``)."""
+    if not isinstance(spec, str):
+        if kw:
+            raise ParameterError(f"controller={spec!r} is already built; keyword arguments {sorted(kw)} do not apply")
+        return as_controller(spec)
     if env is not None:
         own = env.unwrapped.controller_entries()
         if spec in own:
@@ -71,6 +147,8 @@ def make_controller(spec: str, env=None, **kw) -> Controller:
     from pathlib import Path
 
     p = Path(spec)
+    if ":" in spec and not p.exists():
+        return load_controller(spec, **kw)
     if p.suffix == ".zip" or p.is_dir():
         if not p.exists():
             raise ParameterError(f"controller={spec!r} does not exist")
@@ -78,7 +156,8 @@ def make_controller(spec: str, env=None, **kw) -> Controller:
 
         return PolicyController(p)
     raise ParameterError(
-        f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))} or a trained agent (.zip or run folder)"
+        f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}, a trained agent (.zip or "
+        "run folder) or your own class as module:Class / file.py:Class"
     )
 
 

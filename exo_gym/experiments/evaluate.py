@@ -21,7 +21,7 @@ import numpy as np
 
 from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
-from exo_gym.controllers.base import ZeroController
+from exo_gym.controllers.base import ZeroController, check_actions
 from exo_gym.fileio import output_lock
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.model.params import JOINTS
@@ -168,7 +168,7 @@ class _CsvFile:
 
 def evaluate(
     env_id: str = "exo_gym/Sinusoid-v0",
-    controllers: tuple[str, ...] = ("pid", "none"),
+    controllers: tuple = ("pid", "none"),
     recoveries: tuple[float, ...] = (0.0, 0.15, 0.5, 0.85),
     episodes: int = 1,
     seed: int = 0,
@@ -195,7 +195,7 @@ def evaluate(
     probe = make_env(env_id, recovery=recoveries[0], **kw)  # validates the env kwargs ...
     ctrls = [make_controller(c, probe) for c in controllers]  # ... and every controller before anything runs
     for c in ctrls:
-        c.reset(probe.unwrapped)  # a controller that cannot drive this env says so now
+        check_actions(c, probe)  # a controller that cannot drive this env (or returns the wrong shape) says so now
     dev = probe.unwrapped.device
     muscles = probe.unwrapped.layout.muscles
     probe.close()

@@ -616,7 +616,7 @@ def _write_csv(path: Path, rows: list[dict]) -> None:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
         for r in rows:
-            w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
+            w.writerow({k: (f"{v:.10g}" if isinstance(v, float) else v) for k, v in r.items()})
     os.replace(tmp, path)
 
 
@@ -734,24 +734,48 @@ def _write_figures(cfg, study, folder: Path) -> None:
             float(np.mean([m["force"] for m in t.user_attrs["result"]["levels"].values()])), t) for t in feas]
     if not pts:
         return
-    fig, ax = plt.subplots(figsize=(6.4, 4.4))
-    sc = ax.scatter([p[0] for p in pts], [p[1] for p in pts], c=[p[2] for p in pts], cmap="viridis", s=18, alpha=0.8)
-    fig.colorbar(sc, ax=ax, label=LABELS["force"] + " (mean over levels)")
+    def means(t_levels):
+        lv = list(t_levels.values())
+        return float(np.mean([m["tracking"] for m in lv])), float(np.mean([m["jrf"] for m in lv]))
+
     front = pareto_front([p[3] for p in pts]) if cfg["mode"] == "pareto" else []
+    best = best_trial(cfg, study)
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 4.6))
+    # left: every feasible trial; right: zoomed on the front (or the best tenth), the baselines and the choice
     if front:
-        f = sorted(((float(np.mean([m["tracking"] for m in t.user_attrs["result"]["levels"].values()])),
-                     float(np.mean([m["jrf"] for m in t.user_attrs["result"]["levels"].values()]))) for t in front))
-        ax.scatter(*zip(*f), facecolors="none", edgecolors="k", s=60, label=f"Pareto front ({len(front)} designs, 3 objectives)")
-    for i, (n, r) in enumerate(base.items()):
-        lv = r["levels"].values()
-        ax.scatter([np.mean([m["tracking"] for m in lv])], [np.mean([m["jrf"] for m in lv])], marker="*", s=160,
-                   color=f"C{i + 1}", edgecolors="k", label=f"baseline design {n}")
-    ax.set_xlabel(LABELS["tracking"] + " (mean over levels)")
-    ax.set_ylabel(LABELS["jrf"])
-    ax.set_title(f"{cfg['name']}: tracking vs JRF (colour: force)")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.3, 1.0), fontsize=8)
-    fig.tight_layout()
-    fig.savefig(folder / "pareto.png", dpi=120)
+        near = [means(t.user_attrs["result"]["levels"]) for t in front]
+    else:
+        k = max(len(pts) // 10, 1)
+        near = [(p[0], p[1]) for p in sorted(pts, key=lambda p: p[0])[:k]]
+    near += [means(r["levels"]) for r in base.values()][-1:]  # the nearest seed design (its last: 'low') in view
+    x_hi, y_lo, y_hi = max(x for x, _ in near), min(y for _, y in near), max(y for _, y in near)
+    for ax, zoom in zip(axes, (False, True)):
+        sc = ax.scatter([p[0] for p in pts], [p[1] for p in pts], c=[p[2] for p in pts], cmap="viridis", s=18,
+                        alpha=0.8, label="feasible trial (colour: force)")
+        if front:
+            f = sorted(means(t.user_attrs["result"]["levels"]) for t in front)
+            ax.scatter(*zip(*f), facecolors="none", edgecolors="k", s=60, label=f"Pareto front ({len(front)} designs, 3 objectives)")
+        for i, (n, r) in enumerate(base.items()):
+            ax.scatter(*[[v] for v in means(r["levels"])], marker="*", s=160, color=f"C{i + 1}", edgecolors="k",
+                       label=f"baseline design {n}")
+        if best is not None:
+            ax.scatter(*[[v] for v in means(best.user_attrs["result"]["levels"])], marker="D", s=70, facecolors="none",
+                       edgecolors="C3", linewidths=2, label=f"best_design.yaml (trial {best.number})")
+        ax.set_xlabel(LABELS["tracking"] + " (mean over levels)")
+        ax.set_ylabel(LABELS["jrf"])
+        if zoom:
+            pad = 0.08 * (y_hi - y_lo + 1e-9)
+            ax.set_xlim(0.0, 1.15 * x_hi)
+            ax.set_ylim(y_lo - pad, y_hi + pad)
+            ax.set_title("zoom: front and seed designs")
+        else:
+            ax.set_title("all feasible trials")
+    fig.colorbar(sc, ax=axes, label=LABELS["force"] + " (mean over levels)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8, frameon=False)
+    fig.suptitle(f"{cfg['name']}: tracking vs joint reaction force")
+    fig.subplots_adjust(bottom=0.25, top=0.86, wspace=0.3, right=0.78)
+    fig.savefig(folder / ("pareto.png" if cfg["mode"] == "pareto" else "tradeoff.png"), dpi=120)
     plt.close(fig)
 
 
@@ -828,6 +852,8 @@ def _write_summary(cfg, study, folder: Path, log: list[dict]) -> None:
                              + (f"dominated by {len(dom)} front designs (trials {', '.join(map(str, dom[:12]))}"
                                 f"{' ...' if len(dom) > 12 else ''})" if dom else "not dominated by any design found"))
             lines += ["", "![Pareto](pareto.png)"]
+        else:
+            lines += ["", "![trade-off](tradeoff.png)"]
     lines += ["", "![convergence](convergence.png)", "",
               f"Watch a long run: `optuna-dashboard sqlite:///{(folder / 'study.db').resolve()}` (pip install optuna-dashboard; "
               "it serves on 127.0.0.1:8080).", ""]
