@@ -26,8 +26,9 @@ def _parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="controllers x recovery levels -> table, metrics.csv, actuators.csv")
     e.add_argument("--env", default="exo_gym/Sinusoid-v0", help="environment id (default: %(default)s)")
     e.add_argument("--controller", action="append",
-                   help="controller (repeatable): pid, cmc, none, or a trained agent (.zip or run folder; loading it runs"
-                        " pickle code: only name files you trust). Default: pid, cmc, the shipped agent, none")
+                   help="controller (repeatable): pid, cmc, none, a trained agent (.zip or run folder; loading it runs"
+                        " pickle code: only name files you trust), or your own module:Class / file.py:Class. Default: pid, "
+                        "cmc, the shipped agent, none")
     e.add_argument("--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)")
     e.add_argument("--episodes", type=int, default=5,
                    help="episodes per cell, seeds --seed.. (default: %(default)s); with more than one, each episode varies as the "
@@ -46,6 +47,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
                    help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')")
     e.add_argument("--out", default="runs/evaluate", help="output folder (default: %(default)s)")
+    e.add_argument("--export-sto", action="store_true",
+                   help="also write each cell's first episode as OpenSim storage files in OUT/sto/ (states, reference .mot, "
+                        "controls, actuator forces, joint reaction forces)")
     e.add_argument("--no-progress", action="store_true")
 
     v = sub.add_parser("view", help="run controllers and log the rollouts to Rerun (or open a saved .rrd)")
@@ -338,7 +342,23 @@ def cmd_evaluate(args) -> int:
             env_id=args.env, controllers=controllers, recoveries=recoveries, episodes=args.episodes, seed=args.seed,
             out=args.out, env_kwargs=kw, progress=not args.no_progress,
         )
-        pngs = evaluate_report(res, args.out, setup=setup_line(args.env, kw))
+        from exo_gym.provenance import provenance_md
+
+        seeds = f"{args.seed}" if args.episodes == 1 else f"{args.seed}..{args.seed + args.episodes - 1}"
+        pngs = evaluate_report(res, args.out, setup=setup_line(args.env, kw), provenance=provenance_md(
+            env=args.env, controllers=", ".join(controllers), recoveries=", ".join(f"{r:g}" for r in recoveries),
+            episodes=f"{args.episodes} per cell", seeds=seeds, env_kwargs=kw or "none"))
+        if args.export_sto:
+            import re
+
+            from exo_gym.motion import export_rollout_sto
+
+            sto = Path(args.out) / "sto"
+            sto.mkdir(exist_ok=True)
+            n = 0
+            for (c, r), ro in res.rollouts.items():
+                stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{c}_r{r:g}").strip("_")
+                n += len(export_rollout_sto(sto, stem, ro))
     print(format_table(res.metrics))
     print(setup_line(args.env, kw))
     bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})
@@ -360,6 +380,8 @@ def cmd_evaluate(args) -> int:
         print("\n" + res.device_text)
         print(f"wrote {out / res.device_file}")
     print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'}, {out / 'summary.md'} and {', '.join(p.name for p in pngs)}")
+    if args.export_sto:
+        print(f"wrote {n} OpenSim storage files in {out / 'sto'}")
     return 0
 
 

@@ -187,6 +187,8 @@ class ExoEnv(gym.Env):
         w_effort: float = 0.05,
         w_jrf: float = 0.01,
         task_kwargs: dict | None = None,
+        motion: str | None = None,
+        motion_columns: dict | None = None,
         weakness_range: tuple[float, float] | None = None,
         hypertonia_range: tuple[float, float] | None = None,
         spasticity_range: tuple[float, float] | None = None,
@@ -211,6 +213,14 @@ class ExoEnv(gym.Env):
                              render_modes=self.metadata["render_modes"], width=width, height=height)
         timestep, control_dt, n_sub = cs.timestep, cs.control_dt, cs.n_substeps
         self.impairment, self.recovery_range, self.preview_s = cs.impairment, cs.recovery_range, cs.preview_s
+        if motion is not None or motion_columns is not None:  # the trajectory task's file, as an env keyword
+            if task != "trajectory":
+                raise ParameterError(f"motion={motion!r} applies to task='trajectory' (exo_gym/Trajectory-v0), not task={task!r}")
+            both = sorted({"motion", "motion_columns"} & set(task_kwargs or {}))
+            if both:
+                raise ParameterError(f"{both[0]} is given twice (env keyword and task_kwargs); give it once")
+            task_kwargs = {**(task_kwargs or {}), **({"motion": str(motion)} if motion is not None else {}),
+                           **({"motion_columns": motion_columns} if motion_columns is not None else {})}
         self.task = make_task(task, **(task_kwargs or {}))
         self._task_name, self._task_kwargs = task, dict(task_kwargs or {})
         #: per-episode draws (exo_gym.variability); all off by default

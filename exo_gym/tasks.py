@@ -13,6 +13,7 @@
   this gesture (``exo_gym.linkage.synthesis``).
 * ``StepHold``  - a step from the start posture to a target at ``t_step``, held: for overshoot, rise and
   settling time. q' = q'' = 0 except at the jump.
+* ``Trajectory`` - recorded joint angles from a motion file (OpenSim .mot/.sto or CSV; ``exo_gym.motion``).
 """
 
 from __future__ import annotations
@@ -213,7 +214,65 @@ def _grasp(gesture: str):
     return make
 
 
-TASKS = {"sinusoid": Sinusoid, "open_close": OpenClose, "step_hold": StepHold, "open": _grasp("open"), "close": _grasp("close")}
+#: The motion the ``trajectory`` task follows when none is given [OWN]: a synthetic reach-grasp-release of the
+#: index finger (``exo_gym/data/motions/index_grasp_release.mot``, 120 Hz, with 0.2 deg noise standing in for
+#: marker noise; written by ``exo_gym.motion.write_demo_motion``), not a recording.
+DEFAULT_MOTION = "data/motions/index_grasp_release.mot"
+
+
+class Trajectory(Task):
+    """Follow recorded joint angles from a motion file (:mod:`exo_gym.motion`: OpenSim .mot/.sto or CSV, the
+    column rule, validation).
+
+    The samples are resampled to ``sample_hz`` (default 100 Hz, the control rate) by linear interpolation; q' and
+    q'' come from a Savitzky-Golay derivative (cubic, ``smoothing_s`` = 150 ms window); between grid points the
+    reference is interpolated linearly. Every sample must lie in the range of motion.
+
+    The window [OWN, measured on a sine sampled at 100 Hz with 0.2 deg Gaussian noise, ``tests/test_motion.py``]:
+    150 ms cuts the velocity error to 1.3 % of the peak velocity at 0.5 Hz (plain central differences: 6 %; 50 ms:
+    8 %, no better than differences) and the acceleration error to 8 %, while the bias on a clean 2 Hz motion
+    stays 0.14 %; 200 ms smooths more but biases a 2 Hz motion by 0.55 %.
+    """
+
+    name = "trajectory"
+
+    def __init__(self, motion: str | None = None, motion_columns: dict | None = None, in_degrees: bool | None = None,
+                 sample_hz: float = 100.0, smoothing_s: float = 0.15):
+        from pathlib import Path
+
+        from exo_gym.motion import read_motion, smooth_derivatives
+
+        if motion is None:
+            motion = str(Path(__file__).parent / DEFAULT_MOTION)
+        check_range("sample_hz", sample_hz, 10.0, 10000.0)
+        check_range("smoothing_s", smoothing_s, 0.0, 1.0)
+        t, q = read_motion(motion, motion_columns, in_degrees)
+        lo, hi = np.radians(np.array(ROM_DEG)).T
+        bad = np.argwhere((q < lo - 1e-9) | (q > hi + 1e-9))
+        if bad.size:
+            i, j = bad[0]
+            raise ParameterError(f"motion={str(motion)!r}: row {i + 1} has {('MCP', 'PIP', 'DIP')[j]} = {math.degrees(q[i, j]):.1f} "
+                                 f"deg, outside the range of motion [{ROM_DEG[j][0]:g}, {ROM_DEG[j][1]:g}] deg")
+        dt = 1.0 / sample_hz
+        grid = np.arange(0.0, t[-1] + 1e-9, dt)
+        if len(grid) < 5:
+            raise ParameterError(f"motion={str(motion)!r} lasts {t[-1]:g} s; at least {5 * dt:g} s is needed")
+        qg = np.column_stack([np.interp(grid, t, q[:, j]) for j in range(3)])
+        qd, qdd = smooth_derivatives(qg, dt, smoothing_s) if smoothing_s > 0 else (np.gradient(qg, dt, axis=0),) * 2
+        self.motion, self.sample_hz, self.smoothing_s = str(motion), sample_hz, smoothing_s
+        self._grid, self._q, self._qd, self._qdd = grid, qg, qd, qdd
+        self.duration_s = float(grid[-1])
+
+    def reference(self, t):
+        tt = np.clip(np.asarray(t, dtype=float), 0.0, self.duration_s)
+
+        def at(a):
+            return np.stack([np.interp(tt, self._grid, a[:, j]) for j in range(3)], axis=-1)
+
+        return Reference(q=at(self._q), qd=at(self._qd), qdd=at(self._qdd))
+
+
+TASKS = {"sinusoid": Sinusoid, "trajectory": Trajectory, "open_close": OpenClose, "step_hold": StepHold, "open": _grasp("open"), "close": _grasp("close")}
 
 
 def make_task(name: str, **kw) -> Task:

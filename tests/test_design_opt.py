@@ -119,6 +119,10 @@ def test_bad_design_files_are_refused(tmp_path, kw, match):
     ({"objectives": {"tracking": 0, "force": 0, "jrf": 0}}, "all zero"),
     ({"mode": "pareto", "sampler": "cmaes"}, "does not apply to mode='pareto'"),
     ({"tasks": ["exo_gym/SinusoidJoint-v0"]}, "joint-control"),
+    ({"env_kwargs": {"stiffness": "low"}}, "env_kwargs 'stiffness' is set by every candidate design"),
+    ({"recoveries": [0.15, 0.1500001]}, "distinct"),
+    ({"recoveries": ["a"]}, "'recoveries' must be"),
+    ({"seed": 2**40}, "'seed' must be an integer in [0, 2**31)"),
 ])
 def test_bad_configs_exit_2_before_anything_is_written(tmp_path, capsys, over, match):
     cfg = _cfg(tmp_path, **over)
@@ -147,7 +151,7 @@ def test_study_resumes_and_never_reruns_a_finished_trial(tmp_path):
     optimize_design(cfg, out=out, workers=1, progress=False)
     assert _rows(out) == first
     # a run killed with a trial in flight leaves it RUNNING: the next run fails it and queues its parameters
-    st = optuna.load_study(study_name="t", storage=f"sqlite:///{out / 'study.db'}")
+    st = optuna.load_study(study_name="design", storage=f"sqlite:///{out / 'study.db'}")
     cut = st.ask({"k1": optuna.distributions.FloatDistribution(100, 2000, log=True),
                   "guide_offset_m": optuna.distributions.FloatDistribution(0.002, 0.008)})
     optimize_design(cfg, out=out, workers=1, progress=False, trials=4)
@@ -174,6 +178,10 @@ def test_a_study_folder_of_another_config_is_refused(tmp_path, capsys):
     assert main(["optimize-design", str(other), "--out", str(out), "--no-progress"]) == 2
     assert "holds a study of another config" in capsys.readouterr().err
     assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == before
+    # a renamed config is the same study (the folder is the study): it resumes, nothing is rerun
+    renamed = _cfg(tmp_path, trials=1, name="renamed")
+    optimize_design(renamed, out=out, workers=1, progress=False)
+    assert [r["state"] for r in _rows(out)] == ["COMPLETE"]
     # the trial count and the name are not part of the hash: extending a study is allowed
     assert config_hash(load_design_config(_cfg(tmp_path, trials=9, description="x"))) == \
         config_hash(load_design_config(_cfg(tmp_path, trials=1)))

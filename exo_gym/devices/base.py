@@ -92,7 +92,9 @@ class Device:
 
     def copy(self) -> "Device":
         """A fresh device with the same options (a device holds per-env state once attached)."""
-        return type(self)(**{k: v for k, v in self.values.items() if k in self.options})
+        dup = type(self)(**{k: v for k, v in self.values.items() if k in self.options})
+        dup.design_path = self.design_path
+        return dup
 
     # ------------------------------------------------------------------ build protocol
     def build_key(self) -> tuple:

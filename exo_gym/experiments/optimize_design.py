@@ -95,6 +95,8 @@ LABELS = {"tracking": "tracking RMSE [deg]", "force": "device force [N]", "jrf":
 SAMPLERS = {"weighted": ("tpe", "cmaes"), "pareto": ("nsga2", "tpe")}
 #: constraints every study has (a device adds its own ``design_constraints``, e.g. the linkage's clearance)
 CONSTRAINTS = {"max_saturation": 0.1}
+#: the Optuna study's name inside OUT/study.db (fixed: the folder is the study; a renamed config resumes it)
+STUDY_NAME = "design"
 #: a device actuator counts as saturated at this fraction of its tension limit
 SATURATION_FRACTION = 0.99
 #: objective given to an infeasible candidate whose metrics are not finite (a multiple of the reference)
@@ -152,13 +154,27 @@ def load_design_config(path: str | Path) -> dict:
     if not isinstance(ctrl, str):
         raise ParameterError(f"{where}: 'controller' must be a controller name or an agent path, got {ctrl!r}")
     recs = cfg.get("recoveries", [0.15, 0.85])
-    if not isinstance(recs, list) or not recs or len(set(map(float, recs))) != len(recs):
-        raise ParameterError(f"{where}: 'recoveries' must be a non-empty list of distinct levels in [0, 1], got {recs!r}")
+    if (not isinstance(recs, list) or not recs or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in recs)
+            or len({f"{float(r):g}" for r in recs}) != len(recs)):
+        raise ParameterError(f"{where}: 'recoveries' must be a non-empty list of distinct levels in [0, 1] (distinct "
+                             f"when printed with 6 digits), got {recs!r}")
     cfg["recoveries"] = [float(check_range("recovery", r, 0.0, 1.0)) for r in recs]
     seed = cfg.setdefault("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ParameterError(f"{where}: 'seed' must be an integer >= 0, got {seed!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
+        raise ParameterError(f"{where}: 'seed' must be an integer in [0, 2**31), got {seed!r}")
     cfg["variables"] = _check_variables(cfg.get("variables"), dev, cls.design_variables(), where)
+    cfg["device_name"] = cls.name
+    lows = {k: b["low"] for k, b in cfg["variables"].items()}
+    set_by_design = set(cls.design_values(lows, kw))
+    for b in cls.baseline_designs.values():
+        set_by_design |= set(cls.design_values(dict(b), kw))
+    clash = sorted(set_by_design & set(kw))
+    if clash:
+        raise ParameterError(f"{where}: env_kwargs {clash[0]!r} is set by every candidate design (the variables or "
+                             "the baselines); remove it from env_kwargs")
+    if any(not k.startswith("min_") for k in cls.design_constraints):
+        raise ParameterError(f"device={dev!r} declares design_constraints {sorted(cls.design_constraints)}; each must be "
+                             "min_<measure> (a lower bound on one of its design_measures)")
     mode = cfg.setdefault("mode", "weighted")
     if mode not in SAMPLERS:
         raise ParameterError(f"{where}: mode={mode!r} is unknown; valid values are {', '.join(map(repr, SAMPLERS))}")
@@ -226,8 +242,12 @@ def _check_variables(v, device: str, valid: dict, where: str) -> dict[str, dict]
 
 
 def config_hash(cfg: dict) -> str:
-    """A hash of everything that defines what a trial computes (not its name, description or trial count)."""
+    """A hash of everything that defines what a trial computes (not its name, description or trial count; a
+    ``file.py:Class`` controller's file contents are included)."""
     keep = {k: v for k, v in sorted(cfg.items()) if k not in UNHASHED}
+    ctrl = str(cfg.get("controller", ""))
+    if ".py:" in ctrl and Path(ctrl.rpartition(":")[0]).is_file():
+        keep["controller_file_sha256"] = hashlib.sha256(Path(ctrl.rpartition(":")[0]).read_bytes()).hexdigest()
     return hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -258,7 +278,7 @@ def score_design(core: dict, params: dict) -> dict:
         for rec in core["recoveries"]:
             acc = {k: [] for k in (*OBJECTIVES, "saturation", "force_peak")}
             for env_id in core["tasks"]:
-                env = make_env(env_id, recovery=rec, **core["env_kwargs"], **kw)
+                env = make_env(env_id, recovery=rec, **core["env_kwargs"], **_device_kw(core["device"]), **kw)
                 try:
                     u = env.unwrapped
                     if out["measures"] is None:
@@ -280,10 +300,15 @@ def score_design(core: dict, params: dict) -> dict:
             levels[f"{rec:g}"] = {k: (float(np.mean(v)) if k != "saturation" else float(np.max(v))) for k, v in acc.items()}
     except ParameterError as e:  # the candidate does not build (e.g. a linkage that does not assemble)
         out["error"] = str(e)
-    except (ValueError, RuntimeError, FloatingPointError, np.linalg.LinAlgError) as e:
+    except Exception as e:  # noqa: BLE001 - any failure of a candidate is its infeasibility, never the study's end
         out["error"] = f"{type(e).__name__}: {e}"
     out["duration_s"] = time.perf_counter() - t0
     return out
+
+
+def _device_kw(device: str) -> dict:
+    """A user's ``module:Class`` device is passed to the env; a registered one is the task's own."""
+    return {"device": device} if ":" in device else {}
 
 
 def constraints_of(cfg: dict, res: dict) -> dict[str, float]:
@@ -345,17 +370,25 @@ def _check_before_writing(cfg: dict, config: str | Path) -> None:
     from exo_gym.controllers import make_controller
     from exo_gym.registry import make_env
 
+    from exo_gym.controllers.base import check_actions
+
     for env_id in cfg["tasks"]:
         try:
-            env = make_env(env_id, recovery=cfg["recoveries"][0], **cfg["env_kwargs"])
+            env = make_env(env_id, recovery=cfg["recoveries"][0], **cfg["env_kwargs"], **_device_kw(cfg["device"]))
             try:
-                if env.unwrapped.device.name != cfg["device"]:
+                if env.unwrapped.device.name != cfg["device_name"]:
                     raise ParameterError(f"task {env_id!r} runs device={env.unwrapped.device.name!r}, not the config's "
-                                         f"device={cfg['device']!r}")
+                                         f"device={cfg['device_name']!r}")
                 if env.unwrapped.control != "device":
                     raise ParameterError(f"task {env_id!r} is a joint-control env; the study scores device-control envs "
                                          "(the patient drives the muscles, the controller the device)")
-                make_controller(cfg["controller"], env)
+                try:
+                    check_actions(make_controller(cfg["controller"], env), env)
+                except ParameterError:
+                    raise
+                except Exception as e:  # noqa: BLE001 - the user's controller failing on its first step
+                    raise ParameterError(f"controller={cfg['controller']!r} fails on the first step of {env_id!r}: "
+                                         f"{type(e).__name__}: {e}") from None
             finally:
                 env.close()
         except ParameterError as e:
@@ -373,10 +406,10 @@ def _sampler(cfg: dict, seed: int):
 
     # the constraints reach TPE and NSGA-II as each trial's ``set_constraint`` values (Optuna >= 5)
     if cfg["sampler"] == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=min(10, max(cfg["trials"] // 3, 2)),
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=10,
                                           multivariate=True, constant_liar=True)
     if cfg["sampler"] == "cmaes":
-        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=min(5, max(cfg["trials"] // 4, 1)),
+        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=5,
                                             warn_independent_sampling=False)
     return optuna.samplers.NSGAIISampler(seed=seed, population_size=cfg["population"])
 
@@ -389,8 +422,8 @@ def _open_study(cfg: dict, folder: Path, h: str, create: bool):
                                          engine_kwargs={"connect_args": {"timeout": 30}})
     directions = ["minimize"] if cfg["mode"] == "weighted" else ["minimize"] * 3
     if not create:
-        return optuna.load_study(study_name=cfg["name"], storage=storage, sampler=_sampler(cfg, cfg["seed"]))
-    study = optuna.create_study(study_name=cfg["name"], storage=storage, directions=directions,
+        return optuna.load_study(study_name=STUDY_NAME, storage=storage, sampler=_sampler(cfg, cfg["seed"]))
+    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
                                 sampler=_sampler(cfg, cfg["seed"]), load_if_exists=True)
     if study.user_attrs.get("config_hash") is None:
         study.set_user_attr("config_hash", h)
@@ -410,7 +443,7 @@ def _stored_hash(folder: Path, name: str) -> str | None:
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         try:
-            st = optuna.load_study(study_name=name, storage=f"sqlite:///{(folder / 'study.db').resolve()}")
+            st = optuna.load_study(study_name=STUDY_NAME, storage=f"sqlite:///{(folder / 'study.db').resolve()}")
             return st.user_attrs.get("config_hash", "?")
         except KeyError:
             return "?"
@@ -456,32 +489,51 @@ def optimize_design(config: str | Path, out: str | Path | None = None, backend: 
 
 
 def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
-    import optuna
+    import sys
+
+    import optuna  # noqa: F401
     from optuna.trial import TrialState
 
+    n_workers = workers or (os.cpu_count() or 1)
+    runner = _Runner(backend, n_workers, address)
+    fresh = not (folder / "study.db").is_file()
+    try:
+        # the baselines first: a config whose baseline is unstable is refused before anything is written
+        stored = None if fresh else _open_study(cfg, folder, h, create=False).user_attrs.get("baselines")
+        baselines = stored or _score_baselines(cfg, runner)
+    except BaseException:
+        runner.close()
+        if fresh and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()
+        raise
     (folder / "config.yaml.tmp").write_text(yaml.safe_dump({**cfg, "config_hash": h}, sort_keys=False))
     os.replace(folder / "config.yaml.tmp", folder / "config.yaml")
     study = _open_study(cfg, folder, h, create=True)
     if study.user_attrs.get("config_hash") != h:
+        runner.close()
         raise ParameterError(f"out={str(folder)!r}: its study.db holds a study of another config "
                              f"(hash {study.user_attrs.get('config_hash')}, this config {h}); use another --out")
-    import sys
-
-    # trials a killed run left in flight: failed, and their parameters queued again
+    if not study.user_attrs.get("baselines"):
+        study.set_user_attr("baselines", baselines)
+    # trials a killed run left in flight: their parameters queued again (once: a point that was itself queued
+    # again and did not finish is not queued a third time), then marked failed
     stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    waiting = {t.user_attrs.get("requeued_from") for t in study.get_trials(deepcopy=False, states=(TrialState.WAITING,))}
+    requeued = 0
     for t in stale:
+        if "requeued_from" not in t.user_attrs and t.number not in waiting:
+            study.enqueue_trial(t.params, user_attrs={"requeued_from": t.number})
+            requeued += 1
         study.tell(t.number, state=TrialState.FAIL)
-        study.enqueue_trial(t.params, user_attrs={"requeued_from": t.number})
     kept = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     if kept or stale:
         sys.stderr.write(f"exo-gym: resuming the study in {folder}: {kept} finished trials kept"
-                         + (f", {len(stale)} interrupted ones queued again" if stale else "") + "\n")
+                         + (f", {len(stale)} interrupted ({requeued} queued again)" if stale else "") + "\n")
     # a resumed run draws on from where the stored trials leave the sampler, not from its first numbers again
     study.sampler = _sampler(cfg, cfg["seed"] + len(study.trials))
-    n_workers = workers or (os.cpu_count() or 1)
-    runner = _Runner(backend, n_workers, address)
     t_start = time.time()
     n_new = 0
+    finished = False
     log = _read_json(folder / "runs.json", [])
     log.append({"backend": backend, "workers": n_workers, "new_trials": 0, "wall_s": 0.0, "ended": None})
 
@@ -497,7 +549,7 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
     seen = {_key(t.params): (t.number, t.user_attrs["result"])
             for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if "result" in t.user_attrs}
     try:
-        ref = _baselines(cfg, study, folder, runner)
+        ref = _baselines(cfg, study, folder)
         done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
         todo = max(cfg["trials"] - done, 0)
         if todo == 0:
@@ -548,9 +600,10 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
         finally:
             if bar is not None:
                 bar.close()
+        finished = True
     finally:
         runner.close()
-        save_log(ended=True)
+        save_log(ended=finished)
     ref = study.user_attrs.get("baselines")
     if ref:
         _write_tables(cfg, study, folder, ref[next(iter(ref))]["levels"])
@@ -577,25 +630,28 @@ def _read_json(p: Path, default):
         return default
 
 
-def _baselines(cfg, study, folder: Path, runner) -> dict:
-    """Seed 000's designs (or the shipped linkage) scored once per study under the same controller, tasks and
-    levels; stored in the study. Returns the reference's per-level metrics."""
-    stored = study.user_attrs.get("baselines")
-    if not stored:
-        core = _core(cfg)
-        designs = device_class(cfg["device"]).baseline_designs or {"default": {}}
-        names = list(designs)
-        futs = {runner.submit(core, designs[n]): n for n in names}
-        stored = {}
-        while futs:
-            fut, res = runner.next_done(list(futs))
-            stored[futs.pop(fut)] = res
-        stored = {n: stored[n] for n in names}
-        bad = [n for n, r in stored.items() if r["error"] or r["unstable"]]
-        if bad:
-            raise ParameterError(f"baseline design {bad[0]!r} is not stable under controller={cfg['controller']!r} on "
-                                 f"{cfg['tasks']}: {stored[bad[0]]['error'] or 'the rollout blew up'}")
-        study.set_user_attr("baselines", stored)
+def _score_baselines(cfg, runner) -> dict:
+    """The device's baseline designs (serial: seed 000's high and low spring sets; linkage: the shipped design)
+    scored under the config's controller, tasks and levels; refused if one is not stable."""
+    core = _core(cfg)
+    designs = device_class(cfg["device"]).baseline_designs or {"default": {}}
+    names = list(designs)
+    futs = {runner.submit(core, designs[n]): n for n in names}
+    stored = {}
+    while futs:
+        fut, res = runner.next_done(list(futs))
+        stored[futs.pop(fut)] = res
+    stored = {n: stored[n] for n in names}
+    bad = [n for n, r in stored.items() if r["error"] or r["unstable"]]
+    if bad:
+        raise ParameterError(f"baseline design {bad[0]!r} is not stable under controller={cfg['controller']!r} on "
+                             f"{cfg['tasks']}: {stored[bad[0]]['error'] or 'the rollout blew up'}")
+    return stored
+
+
+def _baselines(cfg, study, folder: Path) -> dict:
+    """Write baselines.csv from the study's stored baselines; returns the reference's per-level metrics."""
+    stored = study.user_attrs["baselines"]
     ref = stored[next(iter(stored))]["levels"]
     rows = []
     for n, r in stored.items():
@@ -682,7 +738,7 @@ def _write_tables(cfg, study, folder: Path, ref: dict) -> None:
     if best is not None:
         vals = design_values(cfg["device"], best.params, cfg["env_kwargs"])
         j = weighted_levels(cfg, best.user_attrs["result"]["levels"], ref)
-        write_design(folder / "best_design.yaml", cfg["device"], vals,
+        write_design(folder / "best_design.yaml", cfg["device_name"], vals,
                      header=f"exo-gym optimize-design: trial {best.number} of study {cfg['name']!r} (config hash "
                             f"{config_hash(cfg)})\nweighted objective per recovery level (reference = 1): "
                             + ", ".join(f"{r}: {v:.4f}" for r, v in j.items())
@@ -852,15 +908,24 @@ def _write_summary(cfg, study, folder: Path, log: list[dict]) -> None:
                              + (f"dominated by {len(dom)} front designs (trials {', '.join(map(str, dom[:12]))}"
                                 f"{' ...' if len(dom) > 12 else ''})" if dom else "not dominated by any design found"))
             lines += ["", "![Pareto](pareto.png)"]
-        else:
+        elif (folder / "tradeoff.png").is_file():
             lines += ["", "![trade-off](tradeoff.png)"]
     lines += ["", "![convergence](convergence.png)", "",
               f"Watch a long run: `optuna-dashboard sqlite:///{(folder / 'study.db').resolve()}` (pip install optuna-dashboard; "
               "it serves on 127.0.0.1:8080).", ""]
+    from exo_gym.provenance import provenance_md
+
+    lines += provenance_md(config_hash=config_hash(cfg))
     (folder / "summary.md").write_text("\n".join(lines))
 
 
 # ---------------------------------------------------------------------------------------------- workers
+def _failed(e: BaseException) -> dict:
+    """The result of a candidate whose worker failed (an infeasible trial, with the reason)."""
+    return {"levels": {}, "error": f"worker failed: {type(e).__name__}: {e}", "unstable": False, "measures": None,
+            "duration_s": 0.0}
+
+
 class _Runner:
     """Runs ``score_design`` on a spawn process pool or as Ray tasks; the parent only asks and tells."""
 
@@ -873,8 +938,12 @@ class _Runner:
 
             from exo_gym.experiments.sweep import _die_with_parent
 
-            self.ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                          initializer=_die_with_parent, initargs=(os.getpid(),))
+            def make():
+                return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                                           initializer=_die_with_parent, initargs=(os.getpid(),))
+
+            self._make_pool = make
+            self.ex = make()
         else:
             try:
                 import ray
@@ -888,7 +957,14 @@ class _Runner:
 
     def submit(self, core: dict, params: dict):
         if self.backend == "pool":
-            return self.ex.submit(score_design, core, dict(params))
+            from concurrent.futures.process import BrokenProcessPool
+
+            try:
+                return self.ex.submit(score_design, core, dict(params))
+            except BrokenProcessPool:  # a worker died (its trial is told failed): a fresh pool for the rest
+                self.ex.shutdown(wait=False, cancel_futures=True)
+                self.ex = self._make_pool()
+                return self.ex.submit(score_design, core, dict(params))
         return self._remote.remote(core, dict(params))
 
     def next_done(self, futs: list):
@@ -898,11 +974,17 @@ class _Runner:
 
             done, _ = wait(futs, return_when=FIRST_COMPLETED)
             f = next(iter(done))
-            return f, f.result()
+            try:
+                return f, f.result()
+            except Exception as e:  # noqa: BLE001 - e.g. a worker killed by a crash in native code
+                return f, _failed(e)
         import ray
 
         ready, _ = ray.wait(futs, num_returns=1)
-        return ready[0], ray.get(ready[0])
+        try:
+            return ready[0], ray.get(ready[0])
+        except Exception as e:  # noqa: BLE001
+            return ready[0], _failed(e)
 
     def close(self) -> None:
         if self.backend == "pool":

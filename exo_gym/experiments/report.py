@@ -42,7 +42,8 @@ def setup_line(env_id: str, env_kwargs: dict) -> str:
     return "Setup: " + ", ".join(parts)
 
 
-def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup: str | None = None) -> list[Path]:
+def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup: str | None = None,
+                    provenance: list[str] | None = None) -> list[Path]:
     """Write summary.md, tracking.png, jrf.png, forces.png for an ``EvalResult``; returns the PNG paths."""
     from exo_gym.experiments.evaluate import format_actuators, format_table
 
@@ -105,6 +106,7 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
     md = [f"# {title}", ""] + ([setup, ""] if setup else []) + [
         "```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
     md += [f"![{q.stem}]({q.name})" for q in pngs]
+    md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")
     return pngs
 
@@ -142,5 +144,6 @@ def sweep_report(results_csv: str | Path, out: str | Path, params: list[str]) ->
         pngs.append(p)
     md = [f"# sweep ({len({r['cell'] for r in rows})} cells)", "", f"results: `{Path(results_csv).name}`", ""]
     md += [f"![{q.stem}]({q.name})" for q in pngs]
+    md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")
     return pngs
