@@ -125,6 +125,8 @@ def _parser() -> argparse.ArgumentParser:
     w.add_argument("--backend", default="pool", help="pool (local processes, default) or ray")
     w.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     w.add_argument("--workers", type=int, default=None, help="pool workers (default: one per core)")
+    w.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY=VALUE",
+                   help="fixed env keywords added to the config's env_kwargs (YAML values, e.g. hypertonia=4 patient=passive)")
     w.add_argument("--no-progress", action="store_true")
 
     d = sub.add_parser("optimize-design", help="design optimisation (seed 000's future work): Optuna on tracking, "
@@ -180,6 +182,8 @@ def _parser() -> argparse.ArgumentParser:
     y.add_argument("--bounds-scale", type=float, default=1.0,
                    help="scale of the bounds L_b/U_b around the table design (default 1: +/-15 mm on points, "
                         "+/-20 mm on guide offsets, +/-0.5 on normals, +/-1 rad on the alpha_2 ends)")
+    y.add_argument("--pulley-radius-mm", type=float, default=None,
+                   help="the servo's pulley radius [mm] (default 14): a design whose cable travel exceeds 180 deg of it is refused")
 
     c = sub.add_parser("linkage-check", help="the linkage simulated in MuJoCo against its closed form (eq. 3-12)")
     c.add_argument("--subject", default="TH1", help="TH1 or TH2 (default: %(default)s)")
@@ -518,9 +522,11 @@ def cmd_sweep(args) -> int:
 
     t0 = _time.perf_counter()
     res = run_sweep(args.config, out=args.out, backend=args.backend, workers=args.workers, address=args.address,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, env_kwargs=parse_env_kwargs(args.env_kwargs))
     cfg = load_sweep(args.config)
-    pngs = sweep_report(res, res.parent, sorted(cfg["grid"]))
+    from exo_gym.provenance import provenance_md
+
+    pngs = sweep_report(res, res.parent, sorted(cfg["grid"]), provenance=provenance_md(config=args.config))
     print(f"wrote {res} ({_time.perf_counter() - t0:.1f} s), {res.parent / 'summary.md'} and {', '.join(p.name for p in pngs)}")
     return 0
 
@@ -540,8 +546,9 @@ def cmd_synthesize(args) -> int:
     from exo_gym.linkage.synthesis import run_synthesis
 
     c = check_range("max_error_mm", args.max_error_mm, 0.01, 100.0)
+    r = None if args.pulley_radius_mm is None else check_range("pulley_radius_mm", args.pulley_radius_mm, 2.0, 50.0) * 1e-3
     _, res, rep = run_synthesis(args.subject, args.finger, out=args.out, n=args.samples, max_error_m=c * 1e-3, maxiter=args.maxiter,
-                                endpoint_weight=args.endpoint_weight, bounds_scale=args.bounds_scale)
+                                endpoint_weight=args.endpoint_weight, bounds_scale=args.bounds_scale, pulley_radius_m=r)
     t, s = rep["table_design"], rep["synthesised"]
     print(f"{args.subject} {args.finger}: {rep['gesture']}, {rep['samples']} samples")
     print(f"  table design (Tables 3-4, c2 and alpha_2 range fitted): mean {t['mean_error_mm']:.2f} mm, max {t['max_error_mm']:.2f} mm")

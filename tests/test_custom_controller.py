@@ -108,3 +108,18 @@ def test_missing_file_and_class_are_named(tmp_path, capsys):
     for spec, match in ((f"{tmp_path / 'nope.py'}:C", "does not exist"), (f"{f}:Missing", "has no attribute 'Missing'")):
         assert main(["evaluate", "--controller", spec, "--recovery", "0.15", "--no-progress"]) == 2
         assert match in capsys.readouterr().err
+
+
+def test_sweep_env_kwargs_on_the_command_line(tmp_path, capsys):
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump({"name": "kw", "env": "exo_gym/Sinusoid-v0", "controllers": ["none"], "recoveries": [0.5],
+                                   "grid": {"stiffness": ["low"]}, "env_kwargs": {"task_kwargs": {"duration_s": 0.5}}}))
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "a"), "--env-kwargs", "stiffness=high", "--no-progress"]) == 2
+    assert "is swept by the config" in capsys.readouterr().err
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "b"), "--workers", "1", "--no-progress"]) == 0
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "c"), "--workers", "1", "--no-progress",
+                 "--env-kwargs", "hypertonia=8"]) == 0
+    rows = {k: list(csv.DictReader(open(tmp_path / k / "results.csv"))) for k in "bc"}
+    assert [r["rmse_deg"] for r in rows["b"]] != [r["rmse_deg"] for r in rows["c"]]  # the keyword reached the env
+    # the same folder with other --env-kwargs is another sweep: refused, not mixed
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "c"), "--workers", "1", "--no-progress"]) == 2

@@ -294,6 +294,29 @@ def test_synthesize_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, p.stderr
 
 
+def test_cable_travel_beyond_the_pulley_is_refused(tmp_path, capsys):
+    """The shipped TH2 design needs ~43 mm of cable; 180 deg of an 8 mm pulley reel in 25 mm: synthesize refuses
+    it (exit 2, nothing written), the shipped 14 mm pulley takes it (feasible reports the travel), and the device
+    refuses a pulley too small for its design, naming the smallest radius that works."""
+    from exo_gym.cli import main
+    from exo_gym.errors import ParameterError
+    from exo_gym.registry import make_env
+
+    out = tmp_path / "small"
+    argv = ["synthesize", "--subject", "TH2", "--finger", "index", "--samples", "15", "--maxiter", "150"]
+    assert main([*argv, "--out", str(out), "--pulley-radius-mm", "8"]) == 2
+    err = capsys.readouterr().err
+    assert "mm of cable travel, more than the servo's pulley reels in (25.1 mm" in err and err.count("\n") == 1
+    assert not (out / "linkage_TH2_index.json").exists()
+    assert main([*argv, "--out", str(tmp_path / "ok")]) == 0
+    import json
+
+    rep = json.loads((tmp_path / "ok" / "synthesis_TH2_index.json").read_text())["synthesised"]
+    assert rep["cable_travel_mm"] < rep["pulley_travel_mm"] == pytest.approx(180 * 14 * np.pi / 180)
+    with pytest.raises(ParameterError, match=r"valid: pulley_radius_m >= 0\.01"):
+        make_env("exo_gym/LinkageOpen-v0", pulley_radius_m=0.01)
+
+
 def test_segment_distance_and_clearance():
     a, b = np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]])
     assert K.segment_distance(a, b, np.array([[0.5, 0.3]]), np.array([[0.5, 1.0]]))[0] == pytest.approx(0.3)

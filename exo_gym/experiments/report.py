@@ -111,8 +111,9 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
     return pngs
 
 
-def sweep_report(results_csv: str | Path, out: str | Path, params: list[str]) -> list[Path]:
-    """summary.md + one metric-vs-parameter PNG per swept parameter."""
+def sweep_report(results_csv: str | Path, out: str | Path, params: list[str], provenance: list[str] | None = None) -> list[Path]:
+    """summary.md (the results table: one row per cell, metrics averaged over the joints) + one metric-vs-parameter
+    PNG per swept parameter."""
     plt = _plt()
     out = Path(out)
     with open(results_csv, newline="") as f:
@@ -143,6 +144,26 @@ def sweep_report(results_csv: str | Path, out: str | Path, params: list[str]) ->
         plt.close(fig)
         pngs.append(p)
     md = [f"# sweep ({len({r['cell'] for r in rows})} cells)", "", f"results: `{Path(results_csv).name}`", ""]
+    cells: dict[str, list[dict]] = defaultdict(list)
+    for r in rows:
+        cells[r["cell"]].append(r)
+
+    def num(rs, k):
+        v = [float(r[k]) for r in rs if r.get(k) not in (None, "", "nan")]
+        return f"{np.mean(v):.3f}" if v else "-"
+
+    head = ["controller", "recovery", "seed", *params, "RMSE [deg]", "max error [deg]", "JRF RMS [N]", "JRF peak [N]",
+            "exotendon force [N]", "unstable"]
+    md += ["Per cell, mean over MCP, PIP, DIP (forces: summed mean tension):", "", "| " + " | ".join(head) + " |",
+           "|" + "---|" * len(head)]
+    order = sorted(cells.values(), key=lambda rs: (rs[0]["controller"], float(rs[0]["recovery"]), rs[0]["seed"],
+                                                   *[rs[0].get(p, "") for p in params]))
+    for rs in order:
+        r0 = rs[0]
+        md.append("| " + " | ".join([r0["controller"], r0["recovery"], r0["seed"], *[r0.get(p, "") for p in params],
+                                     num(rs, "rmse_deg"), num(rs, "max_error_deg"), num(rs, "jrf_rms_n"), num(rs, "jrf_peak_n"),
+                                     num(rs, "exotendon_force_n"), str(max(int(float(r.get("unstable") or 0)) for r in rs))]) + " |")
+    md += [""]
     md += [f"![{q.stem}]({q.name})" for q in pngs]
     md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")

@@ -176,9 +176,16 @@ def done_cells(path: Path, n_joints: int = 3) -> set[str]:
 
 
 def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = "pool", workers: int | None = None,
-              address: str | None = None, progress: bool = True, max_cells: int | None = None) -> Path:
-    """Run (or complete) a sweep; returns the path of results.csv."""
+              address: str | None = None, progress: bool = True, max_cells: int | None = None,
+              env_kwargs: dict | None = None) -> Path:
+    """Run (or complete) a sweep; returns the path of results.csv. ``env_kwargs`` (the CLI's ``--env-kwargs``) are
+    fixed env keywords added to the config's (they are part of its fingerprint)."""
     cfg = load_sweep(config)
+    if env_kwargs:
+        clash = sorted(set(env_kwargs) & (set(cfg["grid"]) | {"recovery", "recovery_range"}))
+        if clash:
+            raise ParameterError(f"--env-kwargs {clash[0]}=... is swept by the config (its grid or recoveries); drop it")
+        cfg["env_kwargs"] = {**cfg["env_kwargs"], **env_kwargs}
     if backend not in ("pool", "ray"):
         raise ParameterError(f"backend={backend!r} is unknown; valid values are 'pool', 'ray'")
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS):

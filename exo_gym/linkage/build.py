@@ -88,6 +88,9 @@ class ServoParams:
     ki: float = 5000.0
     #: spool travel [m] beyond the cable's working range on either side [OWN]
     travel_margin_m: float = 0.005
+    #: the servo's rotation range [rad] [OWN]: ~180 deg, a standard hobby servo's (the SH-0254's datasheet gives
+    #: its speed and torque, not its range); cable travel = this x pulley radius
+    rotation_rad: float = math.pi
 
     def __post_init__(self) -> None:
         check_range("voltage", self.voltage, 4.8, 6.0)
@@ -96,6 +99,7 @@ class ServoParams:
         check_range("kp", self.kp, 0.0, 1e6)
         check_range("ki", self.ki, 0.0, 1e7)
         check_range("travel_margin_m", self.travel_margin_m, 0.0, 0.05)
+        check_range("rotation_rad", self.rotation_rad, 0.1, 100.0)
 
     def _interp(self, k: int) -> float:
         lo, hi = SAVOX_RATINGS[4.8][k], SAVOX_RATINGS[6.0][k]
@@ -114,6 +118,11 @@ class ServoParams:
     @property
     def max_tension_n(self) -> float:
         return self.stall_torque_nm / self.pulley_radius_m
+
+    @property
+    def max_travel_m(self) -> float:
+        """Cable the spool can reel in over the servo's rotation [m] (44 mm with the 14 mm pulley)."""
+        return self.rotation_rad * self.pulley_radius_m
 
     @property
     def max_wire_speed_m_s(self) -> float:
@@ -245,6 +254,12 @@ class LinkageDevice:
         a = lk.alpha2_range_rad
         self.L_closed = float(lk.cable_length(a[1])[0])
         self.L_open = float(lk.cable_length(a[0])[0])
+        travel, cap = abs(self.L_closed - self.L_open), lp.servo.max_travel_m
+        if travel > cap:
+            raise ParameterError(f"the design's cable travel {travel * 1e3:.1f} mm exceeds what the servo's pulley reels in "
+                                 f"({cap * 1e3:.1f} mm = {math.degrees(lp.servo.rotation_rad):.0f} deg x "
+                                 f"{lp.servo.pulley_radius_m * 1e3:g} mm); valid: pulley_radius_m >= "
+                                 f"{travel / lp.servo.rotation_rad:.4f}")
 
     # -------------------------------------------------------------------------------- bodies
     def add_bodies(self, spec: mujoco.MjSpec, bodies, hand=None) -> None:

@@ -84,7 +84,8 @@ def run_check(subject: str = "TH1", finger: str = "index", out=None) -> dict:
             for i, c in enumerate(CHECKED):
                 ax.semilogy(np.degrees(v["alpha2"]), np.maximum(v["deviation"][:, i] * 1e3, 1e-9), ".-", label=c)
             ax.axhline(0.1, color="k", ls="--", lw=1, label="0.1 mm")
-            ax.set_title(f"{k}: max {summary[k]:.2g} mm")
+            # the largest deviation plotted (every checked point, F included), then A-E's
+            ax.set_title(f"{k}: max {float(v['deviation'][:, :len(CHECKED)].max()) * 1e3:.2g} mm (A-E {summary[k]:.2g} mm)")
             ax.set_xlabel("alpha_2 [deg]")
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("|MuJoCo - closed form| [mm]")

@@ -460,7 +460,8 @@ def clearance_mm(lk: Linkage, subject: str, finger: str, n: int = 41) -> float:
 
 def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int = 41, max_error_m: float = 0.010,
                   maxiter: int = 600, enc: Encumbrance | None = None,
-                  endpoint_weight: float = 1.0, bounds_scale: float = 1.0) -> tuple[Linkage, SynthesisResult, dict]:
+                  endpoint_weight: float = 1.0, bounds_scale: float = 1.0,
+                  pulley_radius_m: float | None = None) -> tuple[Linkage, SynthesisResult, dict]:
     """``exo-gym synthesize``: table design -> full synthesis (all 16 R entries + alpha_2 range) on the
     subject's (virtual) opening gesture. Writes ``linkage_<S>_<F>.json``, ``synthesis_<S>_<F>.md`` and
     ``synthesis_<S>_<F>.png`` to ``out`` if given. Returns the design, the result and the report dict."""
@@ -476,6 +477,11 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
                      weights=endpoint_weights(len(des.q_des), endpoint_weight))
     lk = Linkage(R=tuple(res.R), branch=start.branch, mount_m=start.mount_m, alpha2_range_rad=res.alpha2_range,
                  cable_exit_m=start.cable_exit_m, cable_anchor4_m=start.cable_anchor4_m, name=f"synth_{subject}_{finger}")
+    from exo_gym.linkage.build import ServoParams
+
+    servo = ServoParams() if pulley_radius_m is None else ServoParams(pulley_radius_m=pulley_radius_m)
+    a2 = lk.alpha2_range_rad
+    travel = float(abs(lk.cable_length(a2[1])[0] - lk.cable_length(a2[0])[0]))
     table_err = errors_mm(des.q_des, _q_sim(start, des))
     P = lk.points_in_finger_frame(lk.grid(41))
     open_x = [P[k][0, 0] for k in "ABCDEF"]
@@ -487,7 +493,9 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
         "table_design": {"mean_error_mm": table_err[0], "max_error_mm": table_err[1]},
         "synthesised": {"mean_error_mm": res.mean_error_mm, "max_error_mm": res.max_error_mm,
                         "max_abs_component_mm": res.max_abs_component_mm, "max_error_constraint_C_mm": max_error_m * 1e3,
-                        "encumbrance_margin_mm": res.encumbrance_margin_mm, "feasible": res.success,
+                        "encumbrance_margin_mm": res.encumbrance_margin_mm,
+                        "cable_travel_mm": travel * 1e3, "pulley_travel_mm": servo.max_travel_m * 1e3,
+                        "feasible": bool(res.success and travel <= servo.max_travel_m),
                         "iterations": res.n_iter, "optimizer_message": res.message,
                         "bounds_scale": float(bounds_scale), "at_bounds": list(res.at_bounds)},
         "alpha2_open_closed_deg": [math.degrees(v) for v in res.alpha2_range],
@@ -497,6 +505,11 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
         **size,
         "clearance_mm": clearance_mm(lk, subject, finger),
     }
+    if travel > servo.max_travel_m:  # the servo could not reel the cable in: refused, nothing written
+        raise ParameterError(f"the synthesised {subject} {finger} design needs {travel * 1e3:.1f} mm of cable travel, more "
+                             f"than the servo's pulley reels in ({servo.max_travel_m * 1e3:.1f} mm = "
+                             f"{math.degrees(servo.rotation_rad):.0f} deg x {servo.pulley_radius_m * 1e3:g} mm); valid: "
+                             f"--pulley-radius-mm >= {travel / servo.rotation_rad * 1e3:.2f}")
     if out is not None:
         _write_outputs(out, lk, start, res, report, enc)
     return lk, res, report
@@ -527,7 +540,8 @@ def _write_outputs(out, lk: Linkage, start: Linkage, res: SynthesisResult, repor
         f"| synthesised (eq. 15-19, trust-constr) | {s['mean_error_mm']:.2f} | {s['max_error_mm']:.2f} |",
         "",
         f"Max |component| error {s['max_abs_component_mm']:.2f} mm (constraint C = {s['max_error_constraint_C_mm']:.1f} mm); "
-        f"encumbrance margin min(h(C_x) - C_y) = {s['encumbrance_margin_mm']:.2f} mm; feasible: {s['feasible']}; "
+        f"encumbrance margin min(h(C_x) - C_y) = {s['encumbrance_margin_mm']:.2f} mm; cable travel "
+        f"{s['cable_travel_mm']:.1f} mm of the pulley's {s['pulley_travel_mm']:.1f} mm; feasible: {s['feasible']}; "
         f"{s['iterations']} iterations ({s['optimizer_message']}). On a bound L_b / U_b "
         f"(bounds x {s['bounds_scale']:g}): {', '.join(s['at_bounds']) or 'none'}"
         + (" - the bounds, not the data, limit the fit (`exo-gym synthesize --bounds-scale` widens them)."
