@@ -414,6 +414,8 @@ def cmd_view(args) -> int:
     controllers = args.controller or ["pid"]
     recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
     kw = _env_kwargs(args)
+    if "recovery" in kw or "recovery_range" in kw:
+        raise ParameterError("--env-kwargs must not set the recovery: view runs each --recovery level (repeat --recovery)")
     probe = make_env(args.env, recovery=recoveries[0], **kw)
     ctrls = [make_controller(c, probe) for c in controllers]
     from exo_gym.controllers.base import check_actions

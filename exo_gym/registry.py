@@ -78,8 +78,12 @@ def check_env_id(env_id) -> str:
 
 
 def make_env(env_id: str, **kwargs) -> gym.Env:
-    """``gymnasium.make(env_id, **kwargs)`` with one-line errors for an unknown id or keyword."""
+    """``gymnasium.make(env_id, **kwargs)`` with one-line errors for an unknown id or keyword. A fixed ``recovery``
+    and a drawn ``recovery_range`` together are refused (the range would silently win)."""
     check_env_id(env_id)
+    if kwargs.get("recovery") is not None and kwargs.get("recovery_range") is not None:
+        raise ParameterError(f"recovery={kwargs['recovery']!r} and recovery_range={kwargs['recovery_range']!r} are both given; "
+                             "give one (a fixed level, or a range drawn per episode)")
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:  # a keyword the entry point does not take

@@ -136,7 +136,12 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
         fm.close()
         fa.close()
     summary = summarize(rows_m, rows_a)
-    (outp / "summary.md").write_text(f"# {cfg['name']}\n\n{cfg.get('description', '')}\n\n```\n{summary}\n```\n")
+    pngs = experiment_figures(rows_m, rows_a, outp, cfg["name"])
+    from exo_gym.provenance import provenance_md
+
+    figs = "".join(f"![{p.stem}]({p.name})\n\n" for p in pngs)
+    (outp / "summary.md").write_text(f"# {cfg['name']}\n\n{cfg.get('description', '')}\n\n```\n{summary}\n```\n\n{figs}"
+                                     + "\n".join(provenance_md(config=str(path))) + "\n")
     return {"metrics": rows_m, "actuators": rows_a, "out": outp, "summary": summary, "config": cfg}
 
 
@@ -162,3 +167,70 @@ def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
             f" {mean('jrf_peak_n'):10.2f}  {mus:9.2f} {exo:9.2f} {1e3 * max(r['reserve_rms_nm'] for r in jm):11.2f}"
         )
     return "\n".join(lines)
+
+
+def experiment_figures(rows_m: list[dict], rows_a: list[dict], outp: Path, name: str) -> list[Path]:
+    """The paper's figures from an experiment's rows: with several variants (seed 000 Figs. 8-9, the spring sets)
+    ``variants.png``: RMSE, exo-link angle RMS and JRF RMS per joint, one bar per variant and controller; with
+    several recovery levels (Fig. 10) ``force_distribution.png``: each actuator's mean tension against the
+    recovery level, finger muscles solid and exotendons dashed, with the two sums. Legends sit outside the axes."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = []
+    variants = list(dict.fromkeys(r["variant"] for r in rows_m))
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows_m))
+    recs = sorted({float(r["recovery"]) for r in rows_m})
+    joints = list(dict.fromkeys(r["joint"] for r in rows_m))
+    if len(variants) > 1:
+        fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+        keys = [(v, c) for v in variants for c in ctrls]
+        width = 0.8 / len(keys)
+        r0 = recs[0]
+        for ax, (key, label) in zip(axes, (("rmse_deg", "finger RMSE [deg]"), ("exo_rms_deg", "exo-link angle RMS [deg]"),
+                                           ("jrf_rms_n", "JRF RMS [N]"))):
+            for i, (v, c) in enumerate(keys):
+                vals = [next((float(r[key]) for r in rows_m if (r["variant"], r["controller"], r["joint"]) == (v, c, j)
+                              and float(r["recovery"]) == r0), np.nan) for j in joints]
+                ax.bar(np.arange(len(joints)) + (i - (len(keys) - 1) / 2) * width, vals, width, label=f"{v} / {c}")
+            ax.set_xticks(range(len(joints)), [j.upper() for j in joints])
+            ax.set_title(label)
+        axes[-1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, title="variant / controller")
+        fig.suptitle(f"{name}: recovery {r0:g}" + (f" (of {len(recs)} levels)" if len(recs) > 1 else ""))
+        fig.tight_layout()
+        out.append(outp / "variants.png")
+        fig.savefig(out[-1], dpi=110)
+        plt.close(fig)
+    if len(recs) > 1:
+        acts = list(dict.fromkeys(r["actuator"] for r in rows_a))
+        from exo_gym.model.params import EXOTENDONS
+
+        fig, axes = plt.subplots(1, len(variants) * len(ctrls), figsize=(6.5 * len(variants) * len(ctrls), 4.0), squeeze=False)
+        for ax, (v, c) in zip(axes[0], [(v, c) for v in variants for c in ctrls]):
+            def series(a):
+                return [next((float(r["force_mean_n"]) for r in rows_a if (r["variant"], r["controller"], r["actuator"]) == (v, c, a)
+                              and float(r["recovery"]) == rec), np.nan) for rec in recs]
+            mus = np.zeros(len(recs))
+            exo = np.zeros(len(recs))
+            for i, a in enumerate(acts):
+                y = np.asarray(series(a))
+                is_exo = a in EXOTENDONS
+                ax.plot(recs, y, ls="--" if is_exo else "-", marker="o", ms=3, lw=1.2, color=f"C{i % 10}", label=a)
+                if is_exo:
+                    exo += np.nan_to_num(y)
+                else:
+                    mus += np.nan_to_num(y)
+            ax.plot(recs, mus, color="k", lw=2.2, label="finger muscles (sum)")
+            ax.plot(recs, exo, color="k", lw=2.2, ls="--", label="exotendons (sum)")
+            ax.set_xlabel("recovery level (cap u_max on finger-muscle excitation)")
+            ax.set_ylabel("mean tension [N]")
+            ax.set_title(f"{v} / {c}")
+        axes[0, -1].legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
+        fig.suptitle(f"{name}: force distribution against recovery (seed 000 Fig. 10)")
+        fig.tight_layout()
+        out.append(outp / "force_distribution.png")
+        fig.savefig(out[-1], dpi=110)
+        plt.close(fig)
+    return out
