@@ -71,6 +71,10 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
     v.add_argument("--serve", action="store_true", help="serve the web viewer (bound to localhost)")
     v.add_argument("--open", default=None, metavar="FILE.rrd", help="open a saved recording in the viewer")
+    v.add_argument("--video", default=None, metavar="OUT.mp4",
+                   help="render the rollouts side by side, labelled, to an mp4 (headless: MUJOCO_GL=egl, set if unset)")
+    v.add_argument("--fps", type=int, default=50, help="video frame rate: 100, 50, 25, 20 or 10 (default: %(default)s; "
+                   "a frame every 1-10 control steps)")
 
     t = sub.add_parser("train", help="train an agent with stable-baselines3 (PPO, SAC, TD3)")
     t.add_argument("--algo", default=None, help="ppo, sac or td3 (default: ppo; a resume keeps the run's)")
@@ -390,6 +394,8 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_view(args) -> int:
+    if args.video and "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads it on import
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
     from exo_gym.errors import ParameterError, check_range
@@ -409,8 +415,14 @@ def cmd_view(args) -> int:
             raise ParameterError(f"open={args.open!r} is not a Rerun recording (.rrd; write one with `exo-gym view --save`)")
         exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
         return subprocess.call([exe, "--bind", "127.0.0.1", args.open])  # its server listens on this machine only
-    if not (args.save or args.spawn or args.serve):
-        raise ParameterError("view needs an output: --save FILE.rrd, --spawn or --serve (or --open FILE.rrd)")
+    if not (args.save or args.spawn or args.serve or args.video):
+        raise ParameterError("view needs an output: --save FILE.rrd, --spawn, --serve or --video OUT.mp4 (or --open FILE.rrd)")
+    stride = None
+    if args.video:
+        if not str(args.video).lower().endswith(".mp4"):
+            raise ParameterError(f"video={args.video!r} must be an .mp4 file name")
+        if Path(args.video).is_dir() or not os.access(Path(args.video).parent if str(Path(args.video).parent) else ".", os.W_OK):
+            raise ParameterError(f"video={args.video!r} cannot be written (a folder, or its folder is missing or not writable)")
     controllers = args.controller or ["pid"]
     recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
     kw = _env_kwargs(args)
@@ -433,13 +445,40 @@ def cmd_view(args) -> int:
             raise ParameterError(f"save={args.save!r} cannot be written: {str(e).split(': ', 1)[-1]}") from None
         if not os.access(Path(args.save).parent or ".", os.W_OK):
             raise ParameterError(f"save={args.save!r} cannot be written (its folder is not writable)")
-    runs = []
+    if args.video:
+        dt = probe.unwrapped.control_dt
+        stride = round(1.0 / (args.fps * dt)) if args.fps > 0 else 0
+        if stride < 1 or abs(stride * dt * args.fps - 1.0) > 1e-6:
+            raise ParameterError(f"fps={args.fps!r} must divide the control rate {1 / dt:g} Hz: valid "
+                                 f"{', '.join(str(round(1 / (k * dt))) for k in (1, 2, 4, 5, 10))}")
+    runs, clips = [], []
     for ctrl in ctrls:
         for r in recoveries:
             env = make_env(args.env, recovery=r, **kw)
             cap = Capture.for_sim(env.unwrapped.sim)
-            ro = rollout(env, ctrl, seed=args.seed, on_step=cap)
+            grab = None
+            if args.video:
+                from exo_gym.viz.video import FrameGrabber
+
+                grab = FrameGrabber(env.unwrapped.sim, stride=stride)
+
+            def on_step(sim, cap=cap, grab=grab):
+                cap(sim)
+                if grab is not None:
+                    grab(sim)
+
+            ro = rollout(env, ctrl, seed=args.seed, on_step=on_step)
             runs.append((f"{ctrl.name}_r{r:g}".replace(".", "p"), ro, cap, env.unwrapped.sim))
+            if grab is not None:
+                clips.append((f"{ctrl.name}, recovery {r:g}", grab.frames))
+                grab.close()
+    if args.video:
+        from exo_gym.viz.video import write_video
+
+        n, dur = write_video(args.video, clips, fps=args.fps)
+        print(f"wrote {args.video} ({len(clips)} rollouts side by side, {n} frames, {dur:.2f} s at {args.fps} fps)")
+        if not (args.save or args.spawn or args.serve):
+            return 0
     save = args.save
     if args.serve and not save:
         save = "runs/view/latest.rrd"

@@ -8,6 +8,8 @@ import sys
 from collections import defaultdict
 from pathlib import Path
 
+import numpy as np
+
 RERUN = str(Path(sys.executable).with_name("rerun"))
 
 
@@ -53,3 +55,47 @@ def test_view_needs_an_output_and_validates_input(tmp_path):
     p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--env", "exo_gym/Nope-v0", "--save", str(tmp_path / "x.rrd")],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "is unknown" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_rollouts_sit_side_by_side_in_3d(tmp_path):
+    """Each rollout's world is shifted by OFFSET_M along y (a static transform), read back from the .rrd."""
+    from exo_gym.viz.rerun_log import OFFSET_M
+
+    rrd = tmp_path / "o.rrd"
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--controller", "pid", "--controller", "none",
+                        "--recovery", "0.15", "--env-kwargs", "task_kwargs={duration_s: 0.3}", "--save", str(rrd)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    out = subprocess.run([RERUN, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True, check=True).stdout
+    found = {}
+    for root in ("/pid_r0p15", "/none_r0p15"):
+        blocks = [b.split("Chunk(", 1)[0] for b in out.split(f"- {root}/world - ")[1:]]
+        block = next(b for b in blocks if "Translation3D" in b)
+        found[root] = [float(x) for x in re.findall(r"\[\[([^\]]+)\]\]", block)[-1].split(",")]
+    assert found["/pid_r0p15"] == [0.0, 0.0, 0.0]
+    assert found["/none_r0p15"] == [0.0, OFFSET_M, 0.0]
+
+
+def test_view_writes_a_playable_side_by_side_video(tmp_path):
+    import imageio.v2 as imageio
+
+    from exo_gym.viz.video import TILE_H, TILE_W
+
+    mp4 = tmp_path / "v.mp4"
+    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--controller", "pid", "--controller", "none",
+                        "--recovery", "0.15", "--env-kwargs", "task_kwargs={duration_s: 0.6}", "--video", str(mp4),
+                        "--fps", "25"], capture_output=True, text=True, env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    assert p.returncode == 0, p.stderr
+    r = imageio.get_reader(str(mp4))
+    meta = r.get_meta_data()
+    frames = [f for f in r]
+    assert len(frames) == 15 and meta["fps"] == 25 and abs(meta["duration"] - 0.6) < 0.05  # 60 steps, one frame per 4
+    assert frames[0].shape == (TILE_H, 2 * TILE_W, 3)
+    left, right = frames[-1][:, :TILE_W].astype(float), frames[-1][:, TILE_W:].astype(float)
+    assert left.std() > 5 and right.std() > 5  # both tiles rendered a scene
+    assert np.abs(left - right).mean() > 0.1  # and they differ: PID moves the finger, the passive device does not
+    bad = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--video", str(tmp_path / "x.mp4"), "--fps", "30"],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "fps=30" in bad.stderr and not (tmp_path / "x.mp4").exists()
+    bad = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--video", str(tmp_path / "x.avi")], capture_output=True, text=True)
+    assert bad.returncode == 2 and ".mp4" in bad.stderr

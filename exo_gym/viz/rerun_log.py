@@ -14,7 +14,8 @@ recovery levels share one timeline (``time``, seconds):
 
 All data are sent with ``send_columns`` after the rollout, so logging costs a few column builds per
 entity rather than a call per step (``exo-gym bench`` measures the overhead). A default blueprint opens
-a 3-D view beside angle, JRF and tension plots.
+a 3-D view (the rollouts side by side, ``OFFSET_M`` apart) beside one plot per joint (every rollout's actual and
+reference angle) and the JRF, tension and activation plots.
 """
 
 from __future__ import annotations
@@ -131,12 +132,19 @@ def _strips_arrow(cap: Capture, tid: int):
     return pa.ListArray.from_arrays(pa.array(offsets), points).cast(pa.list_(pa.field("item", pa.list_(pa.field("item", pa.float32(), nullable=False), 3), nullable=False)))
 
 
-def log_rollout(rec, label: str, ro, cap: Capture, sim) -> None:
-    """Send one rollout (and its capture) to recording ``rec`` under ``/<label>``."""
+#: spacing [m] of the rollouts in 3-D (``record``): beside one another along the finger's width (y), a finger
+#: length apart, so several controllers or recovery levels do not overlap
+OFFSET_M = 0.12
+
+
+def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
+    """Send one rollout (and its capture) to recording ``rec`` under ``/<label>``, its 3-D world shifted by
+    ``offset`` [m] (a static transform of ``/<label>/world``)."""
     import rerun as rr
 
     t = rr.TimeColumn("time", duration=ro.t)
     root = f"/{label}"
+    rec.log(f"{root}/world", rr.Transform3D(translation=list(offset)), static=True)
     # 3-D: static capsules in each body frame (MuJoCo capsule axis = geom z; our fromto geoms lie along x)
     geo = _geometry(sim)
     q_z_to_x = [0.0, np.sin(np.pi / 4), 0.0, np.cos(np.pi / 4)]  # xyzw: +90 deg about y maps z to x
@@ -184,12 +192,15 @@ def blueprint(labels: list[str]):
     def ts(name: str, what: str):
         return rrb.TimeSeriesView(name=name, origin="/", contents=[f"/{lab}/{what}/**" for lab in labels])
 
+    # one plot per joint: every rollout's actual and reference angle
+    joints = [ts(f"{jn.upper()} angle [deg]: actual vs reference", f"angles/{jn}") for jn in JOINTS]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="finger + exoskeleton", origin="/", contents=[f"/{lab}/world/**" for lab in labels]),
-            rrb.Vertical(ts("joint angles [deg]", "angles"), ts("joint reaction forces [N]", "jrf"),
-                         ts("tensions [N]", "tension"), ts("activations", "activation")),
-            column_shares=[2, 3],
+            rrb.Spatial3DView(name="finger + exoskeleton (rollouts side by side)", origin="/",
+                              contents=[f"/{lab}/world/**" for lab in labels]),
+            rrb.Vertical(*joints),
+            rrb.Vertical(ts("joint reaction forces [N]", "jrf"), ts("tensions [N]", "tension"), ts("activations", "activation")),
+            column_shares=[2, 2, 2],
         ),
         collapse_panels=True,
     )
@@ -206,7 +217,7 @@ def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | N
         rec.save(str(save), default_blueprint=bp)
     if spawn:
         rec.spawn(default_blueprint=bp)
-    for label, ro, cap, sim in runs:
-        log_rollout(rec, label, ro, cap, sim)
+    for k, (label, ro, cap, sim) in enumerate(runs):
+        log_rollout(rec, label, ro, cap, sim, offset=(0.0, OFFSET_M * k, 0.0))
     rec.flush()
     return rec
