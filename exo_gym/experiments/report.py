@@ -72,9 +72,15 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
                         ax.set_ylabel(f"{JOINTS[j].upper()} JRF [N]")
             axes[0, ci].set_title(c)
             axes[-1, ci].set_xlabel("time [s]")
-        axes[0, 0].legend(fontsize=7, loc="best")
+            # recovery levels whose curves coincide are said to (they are drawn on top of one another)
+            same = _coinciding(res, c, recs, kind)
+            if same:  # in the title, off the data
+                axes[0, ci].set_title(f"{c}\n(curves coincide: {'; '.join(same)})", fontsize=8)
+        # the legend below the axes, never over the data
+        handles, labels = axes[0, 0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
         fig.suptitle(f"{title}: {'joint angles' if kind == 'tracking' else 'joint reaction forces'}")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         p = out / f"{kind}.png"
         fig.savefig(p)
         plt.close(fig)
@@ -97,7 +103,7 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
     ax.set_ylabel("sum of mean tensions [N]")
     ax.set_title("force distribution (seed 000 Fig. 10 view)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     p = out / "forces.png"
     fig.savefig(p)
@@ -109,6 +115,25 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
     md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")
     return pngs
+
+
+def _coinciding(res, c: str, recs: list[float], kind: str, tol: float = 1e-3) -> list[str]:
+    """Groups of recovery levels whose curves for controller ``c`` coincide (max difference < ``tol`` x the curve's
+    range), e.g. a passive patient whose recovery level does not matter."""
+    curves = {}
+    for r in recs:
+        ro = res.rollouts.get((c, r))
+        if ro is not None and ro.n:
+            curves[r] = np.degrees(ro.q) if kind == "tracking" else np.linalg.norm(ro.jrf, axis=2)
+    groups, left = [], list(curves)
+    while left:
+        r0 = left.pop(0)
+        g = [r0] + [r for r in left if curves[r].shape == curves[r0].shape and np.abs(curves[r] - curves[r0]).max()
+                    <= tol * max(np.ptp(curves[r0]), 1e-9)]
+        left = [r for r in left if r not in g]
+        if len(g) > 1:
+            groups.append("recovery " + ", ".join(f"{r:g}" for r in g))
+    return groups
 
 
 def sweep_report(results_csv: str | Path, out: str | Path, params: list[str], provenance: list[str] | None = None) -> list[Path]:

@@ -236,6 +236,11 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
     tmp.write_text(yaml.safe_dump({**cfg, "fingerprint": fp}, sort_keys=False))
     os.replace(tmp, outp / "config.yaml")
     todo = [c for c in cells(cfg) if c["cell"] not in done]
+    if not todo:
+        import sys
+
+        sys.stderr.write(f"exo-gym: all {len(done)} cells of this sweep are already in {res_path}; nothing to run "
+                         "(the reports are rewritten)\n")
     if max_cells is not None:
         todo = todo[:max_cells]
     new_file = not res_path.is_file()
