@@ -67,6 +67,24 @@ def test_controller_objects_and_module_paths_in_the_api(my_ctl, tmp_path, monkey
     assert {r["controller"] for r in res_obj.metrics} == {"pid", "flex_ext_p"}
 
 
+def test_controller_objects_in_the_sweep_api(my_ctl, tmp_path, monkeypatch):
+    """An object goes to the pool's workers pickled; its rows equal the same class run from its file spec."""
+    from exo_gym.experiments.sweep import run_sweep
+
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("my_ctl", None)
+    import my_ctl as mod
+
+    cfg = tmp_path / "sweep.yaml"
+    cfg.write_text(yaml.safe_dump({"name": "obj", "env": "exo_gym/Sinusoid-v0", "controllers": ["none"], "recoveries": [0.15],
+                                   "env_kwargs": {"task_kwargs": {"duration_s": 1.0}}}))
+    a = run_sweep(cfg, out=tmp_path / "obj", workers=1, progress=False, controllers=[mod.FlexExtP(), "pid"])
+    b = run_sweep(cfg, out=tmp_path / "spec", workers=1, progress=False, controllers=[f"{my_ctl}:FlexExtP"])
+    ra, rb = (list(csv.DictReader(open(p))) for p in (a, b))
+    assert {r["controller"] for r in ra} == {"flex_ext_p", "pid"}
+    assert sorted(r["rmse_deg"] for r in ra if r["controller"] == "flex_ext_p") == sorted(r["rmse_deg"] for r in rb)
+
+
 def test_custom_controller_in_a_sweep(my_ctl, tmp_path):
     from exo_gym.experiments.sweep import run_sweep
 

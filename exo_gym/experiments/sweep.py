@@ -112,7 +112,7 @@ def cells(cfg: dict) -> list[dict]:
     return out
 
 
-def run_cell(env_id: str, env_kwargs: dict, params: dict) -> list[dict]:
+def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> list[dict]:
     """One episode of one cell -> its per-joint metric rows (runs in a worker)."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import exo_gym  # noqa: F401
@@ -126,7 +126,7 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict) -> list[dict]:
     grid_kw = {k: v for k, v in params.items() if k not in ("controller", "recovery", "seed", "cell")}
     kw.update({k: (tuple(v) if isinstance(v, list) else v) for k, v in grid_kw.items()})
     env = make_env(env_id, recovery=params["recovery"], **kw)
-    ctrl = make_controller(params["controller"], env)
+    ctrl = make_controller(controller if controller is not None else params["controller"], env)
     ro = rollout(env, ctrl, seed=params["seed"])
     m = joint_metrics(ro)
     mean_tension = ro.tension.clip(min=0).mean(axis=0)
@@ -177,10 +177,29 @@ def done_cells(path: Path, n_joints: int = 3) -> set[str]:
 
 def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = "pool", workers: int | None = None,
               address: str | None = None, progress: bool = True, max_cells: int | None = None,
-              env_kwargs: dict | None = None) -> Path:
+              env_kwargs: dict | None = None, controllers: list | None = None) -> Path:
     """Run (or complete) a sweep; returns the path of results.csv. ``env_kwargs`` (the CLI's ``--env-kwargs``) are
-    fixed env keywords added to the config's (they are part of its fingerprint)."""
+    fixed env keywords added to the config's (they are part of its fingerprint). ``controllers`` (the API's)
+    replaces the config's list: names, specs or controller objects (each object is pickled to the workers, so its
+    class must be importable there, e.g. from a module or ``file.py``; its rows are labelled by its ``name``)."""
     cfg = load_sweep(config)
+    objects: dict = {}
+    if controllers is not None:
+        from exo_gym.controllers.base import as_controller
+
+        if not isinstance(controllers, (list, tuple)) or not controllers:
+            raise ParameterError(f"controllers={controllers!r} must be a non-empty list of names, specs or controller objects")
+        labels = []
+        for c in controllers:
+            if isinstance(c, str):
+                labels.append(c)
+            else:
+                obj = as_controller(c)
+                labels.append(obj.name)
+                objects[obj.name] = obj
+        if len(set(labels)) != len(labels):
+            raise ParameterError(f"controllers have duplicate names {labels!r}; give each its own `name`")
+        cfg["controllers"] = labels
     if env_kwargs:
         clash = sorted(set(env_kwargs) & (set(cfg["grid"]) | {"recovery", "recovery_range"}))
         if clash:
@@ -199,7 +218,9 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
     from exo_gym.registry import make_env
 
     for c in cfg["controllers"]:
-        make_controller(c)
+        if c not in objects:
+            make_controller(c)
+    cfg["_objects"] = objects
     try:
         for vals in itertools.product(*cfg["grid"].values()):  # every grid point builds before anything runs
             kw = {**cfg["env_kwargs"], **{k: (tuple(v) if isinstance(v, list) else v) for k, v in zip(cfg["grid"], vals)}}
@@ -233,7 +254,7 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
                                  f"config {fp}); use another --out, or the same config to resume it")
     done = done_cells(res_path)
     tmp = outp / "config.yaml.tmp"
-    tmp.write_text(yaml.safe_dump({**cfg, "fingerprint": fp}, sort_keys=False))
+    tmp.write_text(yaml.safe_dump({**{k: v for k, v in cfg.items() if not k.startswith("_")}, "fingerprint": fp}, sort_keys=False))
     os.replace(tmp, outp / "config.yaml")
     todo = [c for c in cells(cfg) if c["cell"] not in done]
     if not todo:
@@ -297,7 +318,7 @@ def _run_pool(cfg, todo, write, workers):
     n = workers or os.cpu_count() or 1
     with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
                              initargs=(os.getpid(),)) as ex:
-        futs = [ex.submit(run_cell, cfg["env"], cfg["env_kwargs"], c) for c in todo]
+        futs = [ex.submit(run_cell, cfg["env"], cfg["env_kwargs"], c, cfg["_objects"].get(c["controller"])) for c in todo]
         try:
             for fut in as_completed(futs):
                 write(fut.result())
@@ -318,7 +339,7 @@ def _run_ray(cfg, todo, write, address):
         started = True
     try:
         remote = ray.remote(num_cpus=1)(run_cell)
-        pending = [remote.remote(cfg["env"], cfg["env_kwargs"], c) for c in todo]
+        pending = [remote.remote(cfg["env"], cfg["env_kwargs"], c, cfg["_objects"].get(c["controller"])) for c in todo]
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
             write(ray.get(ready[0]))
