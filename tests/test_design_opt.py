@@ -251,3 +251,29 @@ def test_shipped_small_config_on_ray(tmp_path):
     again = score_design(core, {k: float(rows[0][k]) for k in cfg["variables"]})
     for r in cfg["recoveries"]:
         assert float(rows[0][f"tracking@{r:g}"]) == pytest.approx(again["levels"][f"{r:g}"]["tracking"], rel=1e-4)
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--trials", "0"], "trials=0"),
+    (["--workers", "0"], "workers=0"),
+    (["--backend", "slurm"], "backend='slurm'"),
+    (["--address", "ray://x:1"], "applies to backend='ray'"),
+])
+def test_bad_flags_exit_2_before_anything_is_written(tmp_path, capsys, argv, match):
+    out = tmp_path / "out"
+    assert main(["optimize-design", str(_cfg(tmp_path)), "--out", str(out), "--no-progress", *argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_missing_and_malformed_configs(tmp_path, capsys):
+    assert main(["optimize-design", str(tmp_path / "nope.yaml")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("variables: [1, 2\n")
+    assert main(["optimize-design", str(bad)]) == 2
+    assert "not valid YAML" in capsys.readouterr().err
+    bad.write_text(yaml.safe_dump({**SMALL, "colour": "red"}))
+    assert main(["optimize-design", str(bad)]) == 2
+    assert "unknown keys ['colour']" in capsys.readouterr().err
