@@ -57,7 +57,7 @@ def learning_curves(runs: list[Path], png: Path, title: str = "", relative: bool
     ax.set_ylabel("eval return - return at step 0" if relative else "mean evaluation return")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=7)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7)  # beside the axes, off the data
     fig.tight_layout()
     png.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png)

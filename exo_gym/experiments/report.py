@@ -161,7 +161,7 @@ def sweep_report(results_csv: str | Path, out: str | Path, params: list[str], pr
             ax.set_xticklabels(values)
             ax.set_xlabel(prm)
             ax.grid(alpha=0.3)
-        axes[0].legend(fontsize=7)
+        axes[-1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the axes, off the data
         fig.suptitle(f"sweep: metrics vs {prm} (means over MCP/PIP/DIP and seeds)")
         fig.tight_layout()
         p = out / f"sweep_{prm}.png"

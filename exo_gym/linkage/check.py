@@ -82,14 +82,16 @@ def run_check(subject: str = "TH1", finger: str = "index", out=None) -> dict:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
         for ax, (k, v) in zip(axes, res.items()):
             for i, c in enumerate(CHECKED):
-                ax.semilogy(np.degrees(v["alpha2"]), np.maximum(v["deviation"][:, i] * 1e3, 1e-9), ".-", label=c)
+                exact = float(v["deviation"][:, i].max()) * 1e3 < 1e-9  # coincides with the others on the floor: say so
+                ax.semilogy(np.degrees(v["alpha2"]), np.maximum(v["deviation"][:, i] * 1e3, 1e-9), ".-",
+                            label=f"{c} (0: drawn at 1e-9)" if exact else c)
             ax.axhline(0.1, color="k", ls="--", lw=1, label="0.1 mm")
             # the largest deviation plotted (every checked point, F included), then A-E's
             ax.set_title(f"{k}: max {float(v['deviation'][:, :len(CHECKED)].max()) * 1e3:.2g} mm (A-E {summary[k]:.2g} mm)")
             ax.set_xlabel("alpha_2 [deg]")
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("|MuJoCo - closed form| [mm]")
-        axes[0].legend(fontsize=8)
+        axes[-1].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # beside the axes, off the data
         fig.suptitle(f"{subject} {finger}: simulated chain vs eq. 3-12")
         fig.tight_layout()
         fig.savefig(outp / f"linkage_check_{tag}.png", dpi=100)
