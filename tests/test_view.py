@@ -76,7 +76,21 @@ def test_rollouts_sit_side_by_side_in_3d(tmp_path):
     assert found["/none_r0p15"] == [0.0, OFFSET_M, 0.0]
 
 
+def _can_render() -> str | None:
+    """None if MuJoCo can render headless here (MUJOCO_GL=egl, in a fresh process), else the reason."""
+    code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"0.1\"/></worldbody></mujoco>');"
+            "r = mujoco.Renderer(m, 16, 16); r.update_scene(mujoco.MjData(m)); r.render()")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    return None if p.returncode == 0 else (p.stderr.strip().splitlines() or ["?"])[-1]
+
+
 def test_view_writes_a_playable_side_by_side_video(tmp_path):
+    import pytest
+
+    why = _can_render()
+    if why:  # pragma: no cover - machines without an EGL GL stack
+        pytest.skip(f"no headless OpenGL here: {why}")
     import imageio.v2 as imageio
 
     from exo_gym.viz.video import TILE_H, TILE_W
