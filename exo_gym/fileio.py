@@ -81,3 +81,32 @@ def output_lock(folder: str | Path, name: str = "out"):
         del _HELD[key]
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+
+
+def load_object(spec: str, what: str, missing_ok: bool = False):
+    """The attribute ``Name`` of ``module:Name`` or ``path/file.py:Name`` (one-line errors naming ``what=spec``; a
+    missing attribute is None with ``missing_ok``). Shared by user devices and user controllers."""
+    import importlib
+    import importlib.util
+    from pathlib import Path
+
+    mod_name, _, attr = spec.rpartition(":")
+    try:
+        if mod_name.endswith(".py"):
+            path = Path(mod_name)
+            if not path.is_file():
+                raise ParameterError(f"{what}={spec!r}: file {mod_name!r} does not exist")
+            ms = importlib.util.spec_from_file_location(f"exo_gym_user_{what}_{path.stem}", path)
+            mod = importlib.util.module_from_spec(ms)
+            ms.loader.exec_module(mod)
+        else:
+            mod = importlib.import_module(mod_name)
+    except ParameterError:
+        raise
+    except Exception as e:  # an import error, or any error the user's module raises while it loads
+        raise ParameterError(f"{what}={spec!r}: cannot import {mod_name!r} ({type(e).__name__}: {e})") from None
+    if not hasattr(mod, attr):
+        if missing_ok:
+            return None
+        raise ParameterError(f"{what}={spec!r}: {mod_name!r} has no attribute {attr!r}")
+    return getattr(mod, attr)

@@ -18,6 +18,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from exo_gym.errors import ParameterError
+from exo_gym.fileio import load_object
 
 
 @runtime_checkable
@@ -58,37 +59,11 @@ def _cmc(**kw):
 CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
-def _load_object(spec: str, what: str):
-    """The attribute ``Name`` of ``module:Name`` or ``path/file.py:Name`` (one-line errors naming ``spec``)."""
-    import importlib
-    import importlib.util
-    from pathlib import Path
-
-    mod_name, _, attr = spec.rpartition(":")
-    try:
-        if mod_name.endswith(".py"):
-            path = Path(mod_name)
-            if not path.is_file():
-                raise ParameterError(f"{what}={spec!r}: file {mod_name!r} does not exist")
-            ms = importlib.util.spec_from_file_location(f"exo_gym_user_{path.stem}", path)
-            mod = importlib.util.module_from_spec(ms)
-            ms.loader.exec_module(mod)
-        else:
-            mod = importlib.import_module(mod_name)
-    except ParameterError:
-        raise
-    except Exception as e:  # an import error, or any error the user's module raises while it loads
-        raise ParameterError(f"{what}={spec!r}: cannot import {mod_name!r} ({type(e).__name__}: {e})") from None
-    if not hasattr(mod, attr):
-        raise ParameterError(f"{what}={spec!r}: {mod_name!r} has no attribute {attr!r}")
-    return getattr(mod, attr)
-
-
 def load_controller(spec: str, **kw) -> Controller:
     """A user's controller from ``module:Class`` or ``path/file.py:Class``: the class is instantiated with
     ``kw`` (none from the CLI) and must have ``reset(env)`` and ``act(obs, env)``; its ``name`` (default: the
     class name) labels its rows."""
-    obj = _load_object(spec, "controller")
+    obj = load_object(spec, "controller")
     if isinstance(obj, type) or (callable(obj) and not _is_controller(obj)):  # a class or a factory
         try:
             obj = obj(**kw)

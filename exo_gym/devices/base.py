@@ -225,24 +225,10 @@ register_device(Device)
 
 def load_device_class(spec: str) -> type[Device]:
     """A Device subclass from ``module:Class`` or ``path/file.py:Class``, registered under its ``name``."""
-    import importlib
-    import importlib.util
-    from pathlib import Path
+    from exo_gym.fileio import load_object
 
     mod_name, _, cls_name = spec.rpartition(":")
-    try:
-        if mod_name.endswith(".py"):
-            path = Path(mod_name)
-            if not path.is_file():
-                raise ParameterError(f"device={spec!r}: file {mod_name!r} does not exist")
-            ms = importlib.util.spec_from_file_location(f"exo_gym_user_device_{path.stem}", path)
-            mod = importlib.util.module_from_spec(ms)
-            ms.loader.exec_module(mod)
-        else:
-            mod = importlib.import_module(mod_name)
-    except ImportError as e:
-        raise ParameterError(f"device={spec!r}: cannot import {mod_name!r} ({e})") from None
-    cls = getattr(mod, cls_name, None)
+    cls = load_object(spec, "device", missing_ok=True)
     if not (isinstance(cls, type) and issubclass(cls, Device)):
         raise ParameterError(f"device={spec!r}: {cls_name!r} is not an exo_gym.devices.Device subclass in {mod_name!r}")
     return register_device(cls)

@@ -430,7 +430,7 @@ def _open_study(cfg: dict, folder: Path, h: str, create: bool):
     return study
 
 
-def _stored_hash(folder: Path, name: str) -> str | None:
+def _stored_hash(folder: Path) -> str | None:
     """The config hash recorded in ``folder`` (config.yaml, else the study), or None for a fresh folder."""
     p = folder / "config.yaml"
     if p.is_file():
@@ -477,7 +477,7 @@ def optimize_design(config: str | Path, out: str | Path | None = None, backend: 
     h = config_hash(cfg)
     folder = Path(out) if out else Path("runs") / "design_opt" / cfg["name"]
     if folder.is_dir():
-        old = _stored_hash(folder, cfg["name"])
+        old = _stored_hash(folder)
         if old is not None and old != h:
             raise ParameterError(f"out={str(folder)!r} holds a study of another config (hash {old}, this config {h}); "
                                  "use another --out, or the same config to resume it")
