@@ -86,7 +86,7 @@ def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOff
     if key in _CACHE:
         _CACHE.move_to_end(key)
         return _CACHE[key]
-    b = _CACHE[key] = build_model(hand_from_options(hand, subject, finger, timestep, paths, muscles), device.copy())
+    b = _CACHE[key] = build_model(hand_from_options(hand, subject, finger, timestep, paths, muscles), device.copy(), prune=True)
     if len(_CACHE) > _CACHE_SIZE:
         _CACHE.popitem(last=False)
     return b

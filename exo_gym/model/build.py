@@ -15,7 +15,7 @@ The compiled model's actuators are the hand's muscles, then the device's actuato
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -24,6 +24,7 @@ from exo_gym.errors import ParameterError
 from exo_gym.errors import route_mujoco_warnings
 from exo_gym.model.hands.parametric import ParametricHand
 from exo_gym.model.params import ModelParams
+from exo_gym.model.prune import prune_constant_paths
 
 
 @dataclass(frozen=True)
@@ -35,14 +36,19 @@ class BuiltModel:
     rest_qpos: np.ndarray
     hand: object = None
     device: object = None
+    #: tendon name -> the constant length [m] its simulated path leaves out (:mod:`exo_gym.model.prune`; empty:
+    #: the full paths); its full length is ``ten_length + offset``
+    path_offsets_m: dict = field(default_factory=dict)
 
 
-def build_model(hand=None, device=None) -> BuiltModel:
+def build_model(hand=None, device=None, prune: bool = False) -> BuiltModel:
     """Compile ``hand`` (a hand object, or a :class:`ModelParams` for the parametric hand; default: the
     parametric hand's defaults) wearing ``device`` (a device-build object; None: the bare hand).
 
     Pass 1 compiles the bodies and paths; the hand and the device then add what needs the compiled
-    geometry (actuators, rest lengths); pass 2 compiles the whole.
+    geometry (actuators, rest lengths); pass 2 compiles the whole. With ``prune`` (the environments' models),
+    the constant-length parts of the tendon paths are then removed (:mod:`exo_gym.model.prune`: the same
+    forces and moment arms, ~10 % less physics time) and the model compiled once more.
     """
     route_mujoco_warnings()
     if hand is None or isinstance(hand, ModelParams):
@@ -55,11 +61,15 @@ def build_model(hand=None, device=None) -> BuiltModel:
     dev.finalize(spec, m1, hand)
     dev.add_actuators(spec, m1, hand)
     model = spec.compile()
+    offsets = prune_constant_paths(spec, model) if prune else {}
+    if offsets:
+        model = spec.compile()
     names = tuple(model.actuator(i).name for i in range(model.nu))
     expected = tuple(hand.muscles) + tuple(dev.actuator_names)
     if names != expected:  # pragma: no cover - a hand or device that breaks the protocol
         raise ParameterError(f"build_model: actuators {names!r}; the protocol expects {expected!r} (muscles, then the device's)")
-    return BuiltModel(model=model, params=hand.params, rest_qpos=hand.rest_qpos(model), hand=hand, device=device)
+    return BuiltModel(model=model, params=hand.params, rest_qpos=hand.rest_qpos(model), hand=hand, device=device,
+                      path_offsets_m=offsets)
 
 
 class _NoDevice:
