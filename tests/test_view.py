@@ -139,3 +139,63 @@ def test_tendon_strips_gathered_at_once_equal_step_by_step():
         if name == "EDC":
             counts = {len(w) for w in want}
     assert len(counts) > 1  # the varying case is exercised
+
+
+def _chunks(rrd: Path) -> dict:
+    """(entity, column, static) -> (Arrow type, values, field metadata) of every data column in a recording."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for ch in RrdReader(str(rrd)).stream().to_chunks():
+        if not ch.entity_path.startswith("/r"):
+            continue
+        rb = ch.to_record_batch()
+        for f in rb.schema:
+            if f.name.startswith("rerun.controls"):  # row ids: fresh in every recording
+                continue
+            col = rb.column(f.name)
+            col = col.cast(pa.int64()) if pa.types.is_duration(col.type) else col
+            out[(ch.entity_path, f.name, ch.is_static)] = (str(col.type), col.to_pylist(), dict(f.metadata or {}))
+    return out
+
+
+def test_one_record_batch_makes_the_chunks_rerun_s_archetype_api_makes(tmp_path):
+    """The rollout's columns go to Rerun as one record batch (rerun_log._Columns): the same entities, types,
+    values, times and component metadata as one send_columns / log per entity (Rerun's own API)."""
+    import rerun as rr
+
+    from exo_gym.viz.rerun_log import _Columns, _fixed, _rgba
+
+    rng = np.random.default_rng(0)
+    t = np.arange(50) * 0.01  # times that are not whole nanoseconds in binary: both must truncate alike
+    pos, quat, y = rng.normal(size=(50, 3)).astype(np.float32), rng.normal(size=(50, 4)).astype(np.float32), rng.normal(size=50)
+
+    def api(rec):
+        tc = rr.TimeColumn("time", duration=t)
+        rr.send_columns("/r/body", indexes=[tc], columns=rr.Transform3D.columns(translation=pos, quaternion=quat), recording=rec)
+        rr.send_columns("/r/angle", indexes=[tc], columns=rr.Scalars.columns(scalars=y), recording=rec)
+        rec.log("/r/tendon", rr.LineStrips3D.from_fields(colors=[(200, 40, 40)], radii=[0.0005]), static=True)
+
+    def batch(rec):
+        import pyarrow as pa
+
+        cols, style = _Columns(t), _Columns(None)
+        cols.add("/r/body", "Transform3D", "translation", _fixed(pos, 3))
+        cols.add("/r/body", "Transform3D", "quaternion", _fixed(quat, 4))
+        cols.add("/r/angle", "Scalars", "scalars", pa.array(y))
+        style.add("/r/tendon", "LineStrips3D", "colors", pa.array([_rgba((200, 40, 40))], type=pa.uint32()))
+        style.add("/r/tendon", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
+        style.send(rec)
+        cols.send(rec)
+
+    got = {}
+    for name, fn in (("api", api), ("batch", batch)):
+        rec = rr.RecordingStream("exo_gym_test")
+        rec.save(str(tmp_path / f"{name}.rrd"))
+        fn(rec)
+        rec.flush()
+        del rec
+        got[name] = _chunks(tmp_path / f"{name}.rrd")
+    assert len(got["api"]) >= 7
+    assert got["batch"] == got["api"]

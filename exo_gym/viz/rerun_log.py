@@ -12,8 +12,8 @@ recovery levels share one timeline (``time``, seconds):
   (the device's ``layout.link_joints``), ``.../reserve/<joint>`` [N m], ``.../signals/<name>`` (the device's
   declared signals, e.g. the linkage's bushing forces [N]).
 
-All data are sent with ``send_columns`` after the rollout, so logging costs a few column builds per
-entity rather than a call per step (``exo-gym bench`` measures the overhead). A default blueprint opens
+All time series are sent after the rollout as one Arrow record batch (``send_record_batch``; Rerun
+cuts it into a chunk per entity), so logging costs one column build per entity rather than a call per step (``exo-gym bench`` measures the overhead). A default blueprint opens
 a 3-D view (the rollouts side by side, ``OFFSET_M`` apart) beside one plot per joint (every rollout's actual and
 reference angle) and the JRF, tension and activation plots.
 """
@@ -43,6 +43,7 @@ class Capture:
     pos: list = field(default_factory=list)
     quat: list = field(default_factory=list)
     paths: list = field(default_factory=list)
+    _views: tuple | None = field(default=None, repr=False)
 
     @classmethod
     def for_sim(cls, sim) -> "Capture":
@@ -54,12 +55,14 @@ class Capture:
         return cls(body_ids=ids, tendon_names=tuple(m.tendon(i).name for i in spatial))
 
     def __call__(self, sim) -> None:
-        """Copy this step's body poses and all tendon path points (three array copies per step)."""
-        d = sim.data
-        self.pos.append(d.xpos[self.body_ids].copy())
-        self.quat.append(d.xquat[self.body_ids].copy())
-        n = int(d.ten_wrapnum.sum())
-        self.paths.append((d.wrap_xpos.reshape(-1, 3)[:n].astype(np.float32), d.ten_wrapadr.copy(), d.ten_wrapnum.copy()))
+        """Copy this step's body poses and all tendon path points (five small array copies per step)."""
+        if self._views is None or self._views[0] is not sim.data:
+            d = sim.data  # MuJoCo's arrays as views, fetched once: each attribute access builds a new one
+            self._views = (d, d.xpos, d.xquat, d.wrap_xpos.reshape(-1, 3), d.ten_wrapadr, d.ten_wrapnum)
+        _, xpos, xquat, wrap_xpos, adr, num = self._views
+        self.pos.append(xpos[self.body_ids])  # fancy indexing copies
+        self.quat.append(xquat[self.body_ids])
+        self.paths.append((wrap_xpos[:int(num.sum())].astype(np.float32), adr.copy(), num.copy()))
 
 
 def _has_body(m, name: str) -> bool:
@@ -137,9 +140,8 @@ def _strips_arrow(cap: Capture, tid: int, stacked=None):
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     # index of every point: its step's start plus its position within the strip
     idx = np.repeat(start[:, tid] - offsets[:-1], lengths) + np.arange(offsets[-1])
-    flat = pts[idx].astype(np.float32).ravel()
-    points = pa.FixedSizeListArray.from_arrays(pa.array(flat, type=pa.float32()), 3)
-    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), points).cast(pa.list_(pa.field("item", pa.list_(pa.field("item", pa.float32(), nullable=False), 3), nullable=False)))
+    points = _fixed(pts[idx], 3)
+    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), points, type=pa.list_(pa.field("item", points.type, nullable=False)))
 
 
 #: spacing [m] of the rollouts in 3-D (``record``): beside one another along the finger's width (y), a finger
@@ -150,9 +152,9 @@ OFFSET_M = 0.12
 def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
     """Send one rollout (and its capture) to recording ``rec`` under ``/<label>``, its 3-D world shifted by
     ``offset`` [m] (a static transform of ``/<label>/world``)."""
+    import pyarrow as pa
     import rerun as rr
 
-    t = rr.TimeColumn("time", duration=ro.t)
     root = f"/{label}"
     rec.log(f"{root}/world", rr.Transform3D(translation=list(offset)), static=True)
     # 3-D: static capsules in each body frame (MuJoCo capsule axis = geom z; our fromto geoms lie along x)
@@ -163,19 +165,19 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
                 translations=[centre - np.array([length / 2, 0, 0])], quaternions=[q_z_to_x]), static=True)
     for name, segs in _linkage_segments(sim).items():  # the linkage's bars, static in each body frame
         rec.log(f"{root}/world/{name}/geom", rr.LineStrips3D(segs, colors=[GREY], radii=[0.0012]), static=True)
-    pos = np.array(cap.pos)
-    quat = np.array(cap.quat)  # wxyz
+    pos = np.array(cap.pos, dtype=np.float32)
+    quat = np.array(cap.quat, dtype=np.float32)[:, :, [1, 2, 3, 0]]  # MuJoCo's wxyz -> Rerun's xyzw
+    cols = _Columns(ro.t)
     for k, bid in enumerate(cap.body_ids):
         name = sim.model.body(int(bid)).name
-        rr.send_columns(f"{root}/world/{name}", indexes=[t],
-                        columns=rr.Transform3D.columns(translation=pos[:, k], quaternion=quat[:, k][:, [1, 2, 3, 0]]),
-                        recording=rec)
+        cols.add(f"{root}/world/{name}", "Transform3D", "translation", _fixed(pos[:, k], 3))
+        cols.add(f"{root}/world/{name}", "Transform3D", "quaternion", _fixed(quat[:, k], 4))
     stacked = _stacked_paths(cap)
+    style = _Columns(None)  # the tendons' colours and widths: static, one batch
     for name in cap.tendon_names:
-        rec.log(f"{root}/world/tendons/{name}", rr.LineStrips3D.from_fields(colors=[_tendon_colour(name)], radii=[0.0005]), static=True)
-        rr.send_columns(f"{root}/world/tendons/{name}", indexes=[t],
-                        columns=rr.LineStrips3D.columns(strips=_strips_arrow(cap, sim.model.tendon(name).id, stacked)).partition([1] * ro.n),
-                        recording=rec)
+        style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "colors", pa.array([_rgba(_tendon_colour(name))], type=pa.uint32()))
+        style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
+        cols.add(f"{root}/world/tendons/{name}", "LineStrips3D", "strips", _strips_arrow(cap, sim.model.tendon(name).id, stacked))
     # time series
     series = {}
     for j, jn in enumerate(JOINTS):
@@ -194,7 +196,66 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
         if ro.activation is not None and a < ro.activation.shape[1]:
             series[f"activation/{an}"] = ro.activation[:, a]
     for path, vals in series.items():
-        rr.send_columns(f"{root}/{path}", indexes=[t], columns=rr.Scalars.columns(scalars=vals), recording=rec)
+        cols.add(f"{root}/{path}", "Scalars", "scalars", pa.array(np.asarray(vals, dtype=np.float64)))
+    style.send(rec)
+    cols.send(rec)
+
+
+def _rgba(colour) -> int:
+    """(r, g, b) 0-255 -> Rerun's packed 0xRRGGBBAA (opaque)."""
+    r, g, b = colour
+    return (r << 24) | (g << 16) | (b << 8) | 0xFF
+
+
+def _fixed(x: np.ndarray, n: int):
+    """Rows of ``n`` float32 (an (T, n) array) as an Arrow fixed-size list array."""
+    import pyarrow as pa
+
+    return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(x, dtype=np.float32).ravel(), type=pa.float32()),
+                                             type=pa.list_(pa.field("item", pa.float32(), nullable=False), n))
+
+
+class _Columns:
+    """Columns of many entities in one Arrow record batch, sent with one ``send_record_batch``: Rerun splits
+    it into one chunk per entity. (A ``send_columns`` or ``log`` per entity cost ~0.3-0.5 ms of Python each,
+    for 60-80 entities most of the recording's cost.) Each column carries the metadata the archetype API
+    would give it (entity path, archetype, component, component type), so the recording holds the same
+    chunks. ``t``: the rows' times [s] (``time`` timeline); None: static (one row)."""
+
+    #: archetype -> field -> Rerun component type
+    TYPES = {"Scalars": {"scalars": "Scalar"}, "Transform3D": {"translation": "Translation3D", "quaternion": "RotationQuat"},
+             "LineStrips3D": {"strips": "LineStrip3D", "colors": "Color", "radii": "Radius"}}
+
+    def __init__(self, t: np.ndarray | None):
+        import pyarrow as pa
+
+        self.static = t is None
+        self.fields, self.arrays = [], []
+        if not self.static:
+            self.fields.append(pa.field("time", pa.duration("ns"), metadata={b"rerun:kind": b"index", b"rerun:index_name": b"time"}))
+            # seconds -> ns as rr.TimeColumn(duration=...) converts them (truncated), so the times are the same
+            self.arrays.append(pa.array((np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64), type=pa.duration("ns")))
+
+    def add(self, entity: str, archetype: str, field: str, array) -> None:
+        import pyarrow as pa
+
+        meta = {b"rerun:entity_path": entity.encode(), b"rerun:archetype": f"rerun.archetypes.{archetype}".encode(),
+                b"rerun:component": f"{archetype}:{field}".encode(),
+                b"rerun:component_type": f"rerun.components.{self.TYPES[archetype][field]}".encode()}
+        # one component batch of one instance per row (a list of length 1), as send_columns makes it; static:
+        # one row holding the whole batch
+        ends = np.array([0, len(array)]) if self.static else np.arange(len(array) + 1)
+        rows = pa.ListArray.from_arrays(pa.array(ends.astype(np.int32)), array, type=pa.list_(pa.field("item", array.type)))
+        self.fields.append(pa.field(f"{entity}:{archetype}:{field}", rows.type, metadata=meta))
+        self.arrays.append(rows)
+
+    def send(self, rec) -> None:
+        import pyarrow as pa
+        import rerun as rr
+
+        if self.arrays:
+            rr.send_record_batch(pa.RecordBatch.from_arrays(self.arrays, schema=pa.schema(self.fields)), recording=rec,
+                                 index=None if self.static else "time")
 
 
 def blueprint(labels: list[str]):
