@@ -82,6 +82,37 @@ def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary", h
     }
 
 
+def bench_pruning(steps: int = 1000, rounds: int = 7, timestep: float = 0.001) -> dict:
+    """The default plant's physics (``mj_step``, 10 ms of simulated time per call) on its full tendon paths and
+    on the environments' pruned ones (:mod:`exo_gym.model.prune`), timed in alternation ``rounds`` times: the
+    median of the per-round ratios."""
+    from exo_gym.devices import make_device
+    from exo_gym.env import built_model
+    from exo_gym.model.build import build_model
+    from exo_gym.model.hands import hand_from_options
+
+    pruned = built_model(timestep=timestep)
+    full = build_model(hand_from_options("mobl", "TH1", "index", timestep, None, None), make_device("serial"))
+    nsub = int(round(0.01 / timestep))
+    runs = []
+    for b in (full, pruned):
+        d = mujoco.MjData(b.model)
+        d.qpos[:] = b.rest_qpos
+        d.ctrl[:] = 0.3
+        runs.append((b.model, d))
+    us = {"full": [], "pruned": []}
+    for _ in range(rounds):
+        for key, (m, d) in zip(us, runs):
+            t0 = time.perf_counter()
+            for _ in range(steps):
+                mujoco.mj_step(m, d, nstep=nsub)
+            us[key].append((time.perf_counter() - t0) / steps * 1e6)
+    ratios = np.array(us["full"]) / np.array(us["pruned"])
+    return {"timestep_s": timestep, "wrap_elements_full": int(full.model.nwrap), "wrap_elements_pruned": int(pruned.model.nwrap),
+            "full_us_per_control_step": float(np.median(us["full"])), "pruned_us_per_control_step": float(np.median(us["pruned"])),
+            "full_over_pruned": float(np.median(ratios)), "rounds": rounds}
+
+
 def bench_cmc(repeats: int = 3, timestep: float = 0.001) -> dict:
     """CMC in joint control on the sinusoid (4 s, 100 Hz control, 1 ms physics: the settings of the
     published metrics) against the same env driven by a zero-cost controller, in one run."""
@@ -371,6 +402,7 @@ def run_bench(steps: int = 2000, myosuite_python: str | None = None) -> dict:
                     "mujoco": mujoco.__version__, "cpus": os.cpu_count()},
         "env": env,
         "env_2ms": env2,
+        "pruning": bench_pruning(),
         # ours and MyoSuite in alternation, so that the machine's drift between the two stays small
         **({"myosuite": bench_vs_myosuite(myosuite_python)} if myosuite_python else {}),
         "env_passive_patient": bench_env(steps=steps, patient="passive"),
@@ -425,6 +457,12 @@ def format_report(rep: dict) -> str:
         f"    everything else        {e['env_overhead_us']:8.1f} us  -> overhead {100 * e['env_overhead_ratio_vs_physics']:.1f} % of physics"
         f" ({100 * e['env_overhead_ratio_vs_raw']:.1f} % of the raw loop)",
     ]
+    pr = rep.get("pruning")
+    if pr:
+        lines.append(
+            f"  physics on the full tendon paths ({pr['wrap_elements_full']} wrap elements) vs the envs' pruned ones"
+            f" ({pr['wrap_elements_pruned']}): {pr['full_us_per_control_step']:.1f} vs {pr['pruned_us_per_control_step']:.1f} us per"
+            f" control step -> {pr['full_over_pruned']:.2f}x (median of {pr['rounds']} alternating rounds)")
     e2 = rep.get("env_2ms")
     if e2:
         lines.append(
