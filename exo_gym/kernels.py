@@ -174,19 +174,42 @@ def box_qp(H, f, lo, hi, x):
     """min 1/2 x'Hx + f'x s.t. lo <= x <= hi for a symmetric positive definite H (a handful of variables):
     a primal active-set method from the clipped unconstrained solution, exact at termination (the KKT
     conditions to round-off). Writes the solution into ``x`` and returns the number of iterations."""
+    return box_qp_from(H, f, lo, hi, x, np.zeros(f.shape[0], dtype=np.int64))
+
+
+@_jit
+def box_qp_from(H, f, lo, hi, x, state):
+    """:func:`box_qp` started from the active set ``state`` (per variable 0 free, -1 at lo, +1 at hi; all 0:
+    from the unconstrained solution, as ``box_qp``): the subspace solution with those bounds held, clipped.
+    On return ``state`` holds the solution's active set, so the next call of a slowly changing problem (CMC's,
+    from one control step to the next) starts where this one ended: the same optimum (H is positive
+    definite, so it is unique), in fewer iterations."""
     n = f.shape[0]
-    state = np.zeros(n, dtype=np.int64)  # 0 free, -1 at lo, +1 at hi
     free = np.empty(n, dtype=np.int64)
     rhs = np.empty(n)
     sol = np.empty(n)
     L = np.empty((n, n))
     cand = np.empty(n)
+    nf = 0
     for i in range(n):
-        free[i] = i
-        rhs[i] = -f[i]
-    _solve_spd(H, free, n, rhs, L, sol)
-    for i in range(n):
-        x[i] = sol[i]
+        if state[i] == -1:
+            x[i] = lo[i]
+        elif state[i] == 1:
+            x[i] = hi[i]
+        else:
+            free[nf] = i
+            nf += 1
+    for a in range(nf):
+        i = free[a]
+        s = -f[i]
+        for j in range(n):
+            if state[j] != 0:
+                s -= H[i, j] * x[j]
+        rhs[a] = s
+    _solve_spd(H, free, nf, rhs, L, sol)
+    for a in range(nf):
+        i = free[a]
+        x[i] = sol[a]
         if x[i] <= lo[i]:
             x[i], state[i] = lo[i], -1
         elif x[i] >= hi[i]:
@@ -311,16 +334,17 @@ def patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity
 
 @_jit
 def cmc_allocate(qacc0, B, a_now, target, W, D, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi,
-                 x, a_lo, a_hi, u, qacc_pred):
+                 x, a_lo, a_hi, u, qacc_pred, state):
     """The CMC controller's step 3-4 (:mod:`exo_gym.controllers.cmc_qp`) after its affine map: the activations
     reachable within the look-ahead ``T`` (capped at ``umax``), the QP
 
         min  sum_i D_i x_i^2 + sum_k W_k (q''_k(x) - target_k)^2,  q''(x) = qacc0 + B (x - [a_now, 0]),
         s.t. [a_lo, r_lo] <= x <= [a_hi, r_hi]
 
-    (x: activations, then reserves) by :func:`box_qp`, the excitations ``u`` that drive each activation to its
-    optimum in ``T`` (before the reflex correction and the clip) and the predicted accelerations. Writes x,
-    a_lo, a_hi, u and qacc_pred; returns the QP's iteration count."""
+    (x: activations, then reserves) by :func:`box_qp_from` the active set ``state`` (the last step's: the
+    bounds that held then mostly hold now), the excitations ``u`` that drive each activation to its optimum in
+    ``T`` (before the reflex correction and the clip) and the predicted accelerations. Writes x, a_lo, a_hi, u,
+    qacc_pred and state; returns the QP's iteration count."""
     nv, nx = B.shape
     na = a_now.shape[0]
     e_up = np.empty(na)
@@ -350,7 +374,7 @@ def cmc_allocate(qacc0, B, a_now, target, W, D, umax, tau_act, tau_deact, is_mus
     _normal_equations(B, W, c, 2.0, H, f)
     for r in range(nx):
         H[r, r] += 2.0 * D[r]
-    it = box_qp(H, f, lo, hi, x)
+    it = box_qp_from(H, f, lo, hi, x, state)
     for i in range(na):
         e = e_up[i] if x[i] > a_now[i] else e_dn[i]
         u[i] = (x[i] - a_now[i] * e) / (1.0 - e)

@@ -210,7 +210,7 @@ def test_layout_names_every_actuator_and_matches_the_model():
 def test_build_model_runs_every_step_of_the_device_protocol():
     """build_model(hand, device) calls the device's finalize on the first compile: the serial springs rest at
     their length in the hand's rest posture and the exo pivots' stops get the finger's limit stiffness; the
-    env builds the same model."""
+    env builds the same model, with its constant path parts pruned."""
     from exo_gym.devices.serial import SerialDevice
     from exo_gym.model.build import build_model
     from exo_gym.model.hands.parametric import limit_solref
@@ -229,7 +229,10 @@ def test_build_model_runs_every_step_of_the_device_protocol():
         np.testing.assert_allclose(m.jnt_solref[m.joint(j).id], [k, -ExoParams().stop_damping * iw], rtol=1e-6)
     assert tuple(m.actuator(i).name for i in range(m.nu)) == ("FDP", "FDS", "EDC", "EIP", "TFD", "TFP", "TE")
     b = gym.make("exo_gym/Sinusoid-v0", hand="parametric").unwrapped.sim.model
-    for f in ("body_mass", "jnt_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref"):
+    mp = build_model(None, SerialDevice(), prune=True).model  # the env's: its constant path parts pruned
+    for f in ("body_mass", "jnt_stiffness", "tendon_lengthspring", "actuator_gainprm", "jnt_solref", "wrap_objid"):
+        np.testing.assert_array_equal(getattr(mp, f), getattr(b, f))
+    for f in ("body_mass", "jnt_stiffness", "actuator_gainprm", "jnt_solref"):
         np.testing.assert_array_equal(getattr(m, f), getattr(b, f))
 
 

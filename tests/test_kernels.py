@@ -59,6 +59,32 @@ def test_box_qp_is_exact():
         assert np.all(np.abs(g[inside]) <= tol)
 
 
+def test_box_qp_from_any_active_set_reaches_the_same_optimum_and_hands_back_its_active_set():
+    """box_qp_from (CMC's warm start): from a random start set (free, at lo, at hi) the same x as the cold
+    box_qp to round-off, and ``state`` comes back as the solution's active set; started from that set it
+    takes a single iteration (nothing left to move or release)."""
+    rng = np.random.default_rng(2)
+    for trial in range(300):
+        n = int(rng.integers(1, 17))  # up to CMC's joint-mode size (10 actuators + 6 reserves)
+        A = rng.normal(size=(int(rng.integers(1, 8)), n)) * rng.uniform(0.1, 100.0)
+        H = A.T @ A + (1e-4 * np.mean(A * A) + 1e-12) * np.eye(n)
+        f = rng.normal(size=n) * rng.uniform(0.1, 100.0)
+        lo = rng.uniform(-1.0, 0.0, n)
+        hi = lo + rng.uniform(0.01, 1.0, n)
+        cold = np.empty(n)
+        kernels.box_qp(H, f, lo, hi, cold)
+        state = rng.integers(-1, 2, n).astype(np.int64)
+        warm = np.empty(n)
+        assert kernels.box_qp_from(H, f, lo, hi, warm, state) > 0
+        assert np.allclose(warm, cold, rtol=0, atol=1e-9 * (1 + np.abs(cold).max())), trial
+        want = np.where(np.isclose(warm, lo, rtol=0, atol=1e-12), -1, np.where(np.isclose(warm, hi, rtol=0, atol=1e-12), 1, 0))
+        assert np.array_equal(state[want == 0], want[want == 0]), trial  # nothing inside is held at a bound
+        assert np.all(state[state != 0] == want[state != 0]), trial  # and what is held sits at that bound
+        again = np.empty(n)
+        assert kernels.box_qp_from(H, f, lo, hi, again, state) == 1
+        assert np.allclose(again, cold, rtol=0, atol=1e-9 * (1 + np.abs(cold).max()))
+
+
 @pytest.mark.parametrize("kw", [{"recovery": 0.5}, {"recovery": 1.0, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0},
                                 {"recovery": 0.5, "hand": "parametric"}], ids=str)
 def test_compiled_patient_equals_the_numpy_path(kw):

@@ -160,6 +160,7 @@ class CMCController:
                           self.is_muscle.astype(np.int64))
         nx = na + nr
         self._k_out = (np.zeros(nx), np.zeros(na), np.zeros(na), np.zeros(na), np.zeros(nv))
+        self._k_state = np.zeros(nx, dtype=np.int64)  # the QP's active set, carried from step to step
 
     # ------------------------------------------------------------------ one control step
     def affine_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -210,11 +211,12 @@ class CMCController:
             x, a_lo, a_hi, u, qacc_pred = self._k_out
             t0 = perf_counter()
             it = kernels.cmc_allocate(qacc0, np.ascontiguousarray(B), a_now, target, self.W, self.D, self.umax, *self._k_arrays,
-                                      self.T, self.r_lo, self.r_hi, x, a_lo, a_hi, u, qacc_pred)
+                                      self.T, self.r_lo, self.r_hi, x, a_lo, a_hi, u, qacc_pred, self._k_state)
             self.solve_times_s.append(perf_counter() - t0)  # bounds, QP set-up and solve: more than the solve alone
             if it > 0:
                 return self._finish(env, x.copy(), a_lo.copy(), a_hi.copy(), u.copy(), qacc_pred.copy(), target)
             # not seen: the kernel's active set did not terminate; numpy and DAQP below decide
+            self._k_state[:] = 0
         na = self.na
         # reachable activations within the look-ahead, capped at u_max
         e_up, e_dn = self._decay(a_now)
