@@ -36,13 +36,14 @@ SKIN, GREY, RED, BLUE, ORANGE, GREEN = (230, 190, 165), (80, 80, 90), (200, 40, 
 
 @dataclass
 class Capture:
-    """Per-step body poses and tendon paths of one rollout (filled by ``rollout(..., on_step=capture)``)."""
+    """Per-step body poses and tendon paths of one rollout (filled by ``rollout(..., on_step=capture)``), in
+    arrays grown by doubling: ``pos`` / ``quat`` (steps x bodies x 3 / 4, MuJoCo's wxyz) and, per step, all of
+    MuJoCo's tendon path points (``wrap_xpos``, float32) with each tendon's start and count in them."""
 
     body_ids: np.ndarray
     tendon_names: tuple[str, ...]
-    pos: list = field(default_factory=list)
-    quat: list = field(default_factory=list)
-    paths: list = field(default_factory=list)
+    n: int = 0
+    _buf: tuple | None = field(default=None, repr=False)
     _views: tuple | None = field(default=None, repr=False)
 
     @classmethod
@@ -55,14 +56,46 @@ class Capture:
         return cls(body_ids=ids, tendon_names=tuple(m.tendon(i).name for i in spatial))
 
     def __call__(self, sim) -> None:
-        """Copy this step's body poses and all tendon path points (five small array copies per step)."""
+        """Copy this step's body poses and all tendon path points into the buffers (five copies, no allocation)."""
         if self._views is None or self._views[0] is not sim.data:
             d = sim.data  # MuJoCo's arrays as views, fetched once: each attribute access builds a new one
             self._views = (d, d.xpos, d.xquat, d.wrap_xpos.reshape(-1, 3), d.ten_wrapadr, d.ten_wrapnum)
         _, xpos, xquat, wrap_xpos, adr, num = self._views
-        self.pos.append(xpos[self.body_ids])  # fancy indexing copies
-        self.quat.append(xquat[self.body_ids])
-        self.paths.append((wrap_xpos[:int(num.sum())].astype(np.float32), adr.copy(), num.copy()))
+        if self._buf is None or self.n == len(self._buf[0]):
+            self._grow(max(512, 2 * self.n), len(wrap_xpos), len(adr))
+        k = self.n
+        pos, quat, pts, adrs, nums = self._buf
+        np.take(xpos, self.body_ids, axis=0, out=pos[k])
+        np.take(xquat, self.body_ids, axis=0, out=quat[k])
+        pts[k] = wrap_xpos
+        adrs[k] = adr
+        nums[k] = num
+        self.n = k + 1
+
+    def _grow(self, size: int, n_points: int, n_tendons: int) -> None:
+        nb = len(self.body_ids)
+        new = (np.zeros((size, nb, 3)), np.zeros((size, nb, 4)), np.zeros((size, n_points, 3), np.float32),
+               np.zeros((size, n_tendons), np.int64), np.zeros((size, n_tendons), np.int64))
+        if self._buf is not None:
+            for a, b in zip(new, self._buf):
+                a[: self.n] = b[: self.n]
+        self._buf = new
+
+    def _part(self, j: int) -> np.ndarray:
+        return self._buf[j][: self.n] if self._buf is not None else np.zeros((0,))
+
+    @property
+    def pos(self) -> np.ndarray:
+        return self._part(0)
+
+    @property
+    def quat(self) -> np.ndarray:
+        return self._part(1)
+
+    @property
+    def paths(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per step: (the path points in use, each tendon's start in them, each tendon's count)."""
+        return [(p[: int(nm.sum())], a, nm) for p, a, nm in zip(self._part(2), self._part(3), self._part(4))]
 
 
 def _has_body(m, name: str) -> bool:
@@ -121,27 +154,37 @@ def _tendon_colour(name: str):
 
 def _stacked_paths(cap: Capture):
     """(all steps' path points in one (N, 3) array, per-step start of each tendon's points in it (T x
-    ntendon), per-step point counts (T x ntendon)): the capture's paths gathered once for every tendon."""
-    pts = np.concatenate([p for p, _, _ in cap.paths]) if cap.paths else np.zeros((0, 3), np.float32)
-    base = np.cumsum([0] + [len(p) for p, _, _ in cap.paths[:-1]])
-    adr = np.array([a for _, a, _ in cap.paths]).reshape(len(cap.paths), -1)
-    num = np.array([n for _, _, n in cap.paths]).reshape(len(cap.paths), -1)
-    return pts, base[:, None] + adr, num
+    ntendon), per-step point counts (T x ntendon)): the capture's buffers, flattened once for every tendon."""
+    if cap.n == 0:
+        return np.zeros((0, 3), np.float32), np.zeros((0, 0), np.int64), np.zeros((0, 0), np.int64)
+    pts, adr, num = cap._part(2), cap._part(3), cap._part(4)
+    return pts.reshape(-1, 3), np.arange(cap.n)[:, None] * pts.shape[1] + adr, num
 
 
 def _strips_arrow(cap: Capture, tid: int, stacked=None):
-    """One LineStrip3D per step for tendon ``tid``, built directly as an Arrow list array (converting 400
-    small numpy strips one by one costs Rerun ~8 ms per tendon; gathering them step by step in Python
-    ~3 ms, so the points are gathered by one index array)."""
+    """One LineStrip3D per step for tendon ``tid`` as an Arrow list array (:func:`_all_strips` for one tendon)."""
+    return _all_strips(cap, [tid], stacked)[0]
+
+
+def _all_strips(cap: Capture, tids: list[int], stacked=None) -> list:
+    """For each tendon in ``tids``, one LineStrip3D per step, built directly as Arrow list arrays: every
+    tendon's points of every step gathered by one index array into one point array, each tendon's strips a
+    zero-copy slice of it (converting 400 small numpy strips one by one cost Rerun ~8 ms per tendon)."""
     import pyarrow as pa
 
     pts, start, num = stacked if stacked is not None else _stacked_paths(cap)
-    lengths = num[:, tid].astype(np.int64)
+    T = num.shape[0]
+    lengths = num[:, tids].T.ravel().astype(np.int64)  # tendon-major: tendon j's steps are rows j T .. (j + 1) T
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     # index of every point: its step's start plus its position within the strip
-    idx = np.repeat(start[:, tid] - offsets[:-1], lengths) + np.arange(offsets[-1])
+    idx = np.repeat(start[:, tids].T.ravel() - offsets[:-1], lengths) + np.arange(offsets[-1])
     points = _fixed(pts[idx], 3)
-    return pa.ListArray.from_arrays(pa.array(offsets.astype(np.int32)), points, type=pa.list_(pa.field("item", points.type, nullable=False)))
+    typ = pa.list_(pa.field("item", points.type, nullable=False))
+    out = []
+    for j in range(len(tids)):
+        o = offsets[j * T:(j + 1) * T + 1]
+        out.append(pa.ListArray.from_arrays(pa.array((o - o[0]).astype(np.int32)), points.slice(int(o[0]), int(o[-1] - o[0])), type=typ))
+    return out
 
 
 #: spacing [m] of the rollouts in 3-D (``record``): beside one another along the finger's width (y), a finger
@@ -165,19 +208,19 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
                 translations=[centre - np.array([length / 2, 0, 0])], quaternions=[q_z_to_x]), static=True)
     for name, segs in _linkage_segments(sim).items():  # the linkage's bars, static in each body frame
         rec.log(f"{root}/world/{name}/geom", rr.LineStrips3D(segs, colors=[GREY], radii=[0.0012]), static=True)
-    pos = np.array(cap.pos, dtype=np.float32)
-    quat = np.array(cap.quat, dtype=np.float32)[:, :, [1, 2, 3, 0]]  # MuJoCo's wxyz -> Rerun's xyzw
+    pos = cap.pos.astype(np.float32)
+    quat = cap.quat.astype(np.float32)[:, :, [1, 2, 3, 0]]  # MuJoCo's wxyz -> Rerun's xyzw
     cols = _Columns(ro.t)
     for k, bid in enumerate(cap.body_ids):
         name = sim.model.body(int(bid)).name
         cols.add(f"{root}/world/{name}", "Transform3D", "translation", _fixed(pos[:, k], 3))
         cols.add(f"{root}/world/{name}", "Transform3D", "quaternion", _fixed(quat[:, k], 4))
-    stacked = _stacked_paths(cap)
+    strips = _all_strips(cap, [sim.model.tendon(name).id for name in cap.tendon_names])
     style = _Columns(None)  # the tendons' colours and widths: static, one batch
-    for name in cap.tendon_names:
+    for name, strip in zip(cap.tendon_names, strips):
         style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "colors", pa.array([_rgba(_tendon_colour(name))], type=pa.uint32()))
         style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
-        cols.add(f"{root}/world/tendons/{name}", "LineStrips3D", "strips", _strips_arrow(cap, sim.model.tendon(name).id, stacked))
+        cols.add(f"{root}/world/tendons/{name}", "LineStrips3D", "strips", strip)
     # time series
     series = {}
     for j, jn in enumerate(JOINTS):
