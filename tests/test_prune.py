@@ -61,6 +61,36 @@ def test_pruned_paths_are_the_full_ones_less_a_constant_with_the_same_moment_arm
     np.testing.assert_allclose(mp.actuator_lengthrange[muscle] + off[mp.actuator_trnid[muscle, 0], None],
                                mf.actuator_lengthrange[muscle], atol=1e-12)
     assert constant_elements(mp) == {}  # nothing constant left
+    # every other tendon property came through the rebuild unchanged
+    for f in dir(mf):
+        if f.startswith("tendon_") and f not in ("tendon_adr", "tendon_num", "tendon_lengthspring", "tendon_length0"):
+            np.testing.assert_array_equal(getattr(mp, f), getattr(mf, f), err_msg=f)
+    np.testing.assert_allclose(mp.tendon_lengthspring + off[:, None] * (mf.tendon_lengthspring != -1), mf.tendon_lengthspring,
+                               atol=1e-12)
+
+
+def test_tendons_whose_absolute_length_matters_are_left_whole():
+    """A length limit, a length sensor or a length term in an actuator's gain would see the offset: such
+    tendons keep their full paths (and a path wholly on one body keeps its two sites)."""
+    spec = mujoco.MjSpec()
+    w = spec.worldbody
+    b = w.add_body(name="b", pos=[0.1, 0, 0])
+    b.add_joint(name="j", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
+    b.add_geom(size=[0.01, 0, 0], mass=0.1)
+    for k, p in enumerate([[0, 0, 0], [0.01, 0, 0], [0.02, 0, 0]]):
+        w.add_site(name=f"w{k}", pos=p)
+    b.add_site(name="b0", pos=[0, 0, 0.01])
+    names = ("free", "limited", "sensed", "affine", "one_body")
+    for name in names:
+        t = spec.add_tendon(name=name)
+        for site in (("w0", "w1") if name == "one_body" else ("w0", "w1", "w2", "b0")):
+            t.wrap_site(site)
+    spec.tendon("limited").limited, spec.tendon("limited").range = True, [0.0, 1.0]
+    spec.add_sensor(type=mujoco.mjtSensor.mjSENS_TENDONPOS, objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="sensed")
+    spec.add_actuator(name="a", target="affine", trntype=mujoco.mjtTrn.mjTRN_TENDON, gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
+                      gainprm=[1.0, -5.0] + [0.0] * 8)
+    m = spec.compile()
+    assert {m.tendon(t).name for t in constant_elements(m)} == {"free"}
 
 
 def test_the_default_plant_loses_the_forearm_and_palm_parts_of_its_paths():

@@ -172,11 +172,13 @@ def test_one_record_batch_makes_the_chunks_rerun_s_archetype_api_makes(tmp_path)
     rng = np.random.default_rng(0)
     t = np.arange(50) * 0.01  # times that are not whole nanoseconds in binary: both must truncate alike
     pos, quat, y = rng.normal(size=(50, 3)).astype(np.float32), rng.normal(size=(50, 4)).astype(np.float32), rng.normal(size=50)
+    strips = [rng.normal(size=(int(rng.integers(2, 6)), 3)).astype(np.float32) for _ in range(50)]  # one strip per step
 
     def api(rec):
         tc = rr.TimeColumn("time", duration=t)
         rr.send_columns("/r/body", indexes=[tc], columns=rr.Transform3D.columns(translation=pos, quaternion=quat), recording=rec)
         rr.send_columns("/r/angle", indexes=[tc], columns=rr.Scalars.columns(scalars=y), recording=rec)
+        rr.send_columns("/r/tendon", indexes=[tc], columns=rr.LineStrips3D.columns(strips=strips).partition([1] * 50), recording=rec)
         rec.log("/r/tendon", rr.LineStrips3D.from_fields(colors=[(200, 40, 40)], radii=[0.0005]), static=True)
 
     def batch(rec):
@@ -186,6 +188,10 @@ def test_one_record_batch_makes_the_chunks_rerun_s_archetype_api_makes(tmp_path)
         cols.add("/r/body", "Transform3D", "translation", _fixed(pos, 3))
         cols.add("/r/body", "Transform3D", "quaternion", _fixed(quat, 4))
         cols.add("/r/angle", "Scalars", "scalars", pa.array(y))
+        offsets = np.concatenate([[0], np.cumsum([len(p) for p in strips])]).astype(np.int32)
+        points = _fixed(np.concatenate(strips), 3)
+        cols.add("/r/tendon", "LineStrips3D", "strips",
+                 pa.ListArray.from_arrays(pa.array(offsets), points, type=pa.list_(pa.field("item", points.type, nullable=False))))
         style.add("/r/tendon", "LineStrips3D", "colors", pa.array([_rgba((200, 40, 40))], type=pa.uint32()))
         style.add("/r/tendon", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
         style.send(rec)

@@ -198,6 +198,9 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
     import pyarrow as pa
     import rerun as rr
 
+    if cap.n != ro.n:
+        raise ValueError(f"log_rollout: the capture holds {cap.n} steps and the rollout {ro.n}; capture each rollout with "
+                         "a Capture of its own (Capture.for_sim(sim), passed as rollout(..., on_step=capture))")
     root = f"/{label}"
     rec.log(f"{root}/world", rr.Transform3D(translation=list(offset)), static=True)
     # 3-D: static capsules in each body frame (MuJoCo capsule axis = geom z; our fromto geoms lie along x)
