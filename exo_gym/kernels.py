@@ -170,6 +170,27 @@ def _solve_spd(H, idx, nf, rhs, L, out):
 
 
 @_jit
+def _subspace_minimum(H, f, x, state, free, rhs, L, sol):
+    """The minimum of 1/2 x'Hx + f'x over the free variables (``state`` 0) with the others held at their
+    values in ``x``: their indices into ``free[:nf]``, their values into ``sol[:nf]``; returns nf."""
+    n = f.shape[0]
+    nf = 0
+    for i in range(n):
+        if state[i] == 0:
+            free[nf] = i
+            nf += 1
+    for a in range(nf):
+        i = free[a]
+        s = -f[i]
+        for j in range(n):
+            if state[j] != 0:
+                s -= H[i, j] * x[j]
+        rhs[a] = s
+    _solve_spd(H, free, nf, rhs, L, sol)
+    return nf
+
+
+@_jit
 def box_qp(H, f, lo, hi, x):
     """min 1/2 x'Hx + f'x s.t. lo <= x <= hi for a symmetric positive definite H (a handful of variables):
     a primal active-set method from the clipped unconstrained solution, exact at termination (the KKT
@@ -190,23 +211,12 @@ def box_qp_from(H, f, lo, hi, x, state):
     sol = np.empty(n)
     L = np.empty((n, n))
     cand = np.empty(n)
-    nf = 0
     for i in range(n):
         if state[i] == -1:
             x[i] = lo[i]
         elif state[i] == 1:
             x[i] = hi[i]
-        else:
-            free[nf] = i
-            nf += 1
-    for a in range(nf):
-        i = free[a]
-        s = -f[i]
-        for j in range(n):
-            if state[j] != 0:
-                s -= H[i, j] * x[j]
-        rhs[a] = s
-    _solve_spd(H, free, nf, rhs, L, sol)
+    nf = _subspace_minimum(H, f, x, state, free, rhs, L, sol)
     for a in range(nf):
         i = free[a]
         x[i] = sol[a]
@@ -215,23 +225,11 @@ def box_qp_from(H, f, lo, hi, x, state):
         elif x[i] >= hi[i]:
             x[i], state[i] = hi[i], 1
     for it in range(1, 20 * n + 2):
-        nf = 0
         for i in range(n):
             cand[i] = x[i]
-            if state[i] == 0:
-                free[nf] = i
-                nf += 1
-        if nf:
-            for a in range(nf):
-                i = free[a]
-                s = -f[i]
-                for j in range(n):
-                    if state[j] != 0:
-                        s -= H[i, j] * x[j]
-                rhs[a] = s
-            _solve_spd(H, free, nf, rhs, L, sol)
-            for a in range(nf):
-                cand[free[a]] = sol[a]
+        nf = _subspace_minimum(H, f, x, state, free, rhs, L, sol)
+        for a in range(nf):
+            cand[free[a]] = sol[a]
         # step towards the candidate as far as the bounds allow; a blocking bound joins the active set
         alpha, block = 1.0, -1
         for a in range(nf):

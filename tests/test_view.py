@@ -123,7 +123,7 @@ def test_tendon_strips_gathered_at_once_equal_step_by_step():
 
     from exo_gym.controllers import make_controller
     from exo_gym.rollout import rollout
-    from exo_gym.viz.rerun_log import Capture, _all_strips, _strips_arrow
+    from exo_gym.viz.rerun_log import Capture, _all_strips
 
     env = gym.make("exo_gym/StepHold-v0", recovery=0.0)
     cap = Capture.for_sim(env.unwrapped.sim)
@@ -134,7 +134,7 @@ def test_tendon_strips_gathered_at_once_equal_step_by_step():
     together = _all_strips(cap, tids)  # all tendons in one gather, as log_rollout builds them
     for name, tid, strips in zip(cap.tendon_names, tids, together):
         got = strips.to_pylist()
-        assert got == _strips_arrow(cap, tid).to_pylist()
+        assert got == _all_strips(cap, [tid])[0].to_pylist()  # the same as gathered alone
         want = [p[int(a[tid]):int(a[tid]) + int(n[tid])] for p, a, n in cap.paths]
         assert len(got) == len(want) == len(cap.paths)
         assert all(np.array_equal(np.asarray(g, dtype=np.float32).reshape(-1, 3), w) for g, w in zip(got, want)), name

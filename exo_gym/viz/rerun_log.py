@@ -161,18 +161,13 @@ def _stacked_paths(cap: Capture):
     return pts.reshape(-1, 3), np.arange(cap.n)[:, None] * pts.shape[1] + adr, num
 
 
-def _strips_arrow(cap: Capture, tid: int, stacked=None):
-    """One LineStrip3D per step for tendon ``tid`` as an Arrow list array (:func:`_all_strips` for one tendon)."""
-    return _all_strips(cap, [tid], stacked)[0]
-
-
-def _all_strips(cap: Capture, tids: list[int], stacked=None) -> list:
+def _all_strips(cap: Capture, tids: list[int]) -> list:
     """For each tendon in ``tids``, one LineStrip3D per step, built directly as Arrow list arrays: every
     tendon's points of every step gathered by one index array into one point array, each tendon's strips a
     zero-copy slice of it (converting 400 small numpy strips one by one cost Rerun ~8 ms per tendon)."""
     import pyarrow as pa
 
-    pts, start, num = stacked if stacked is not None else _stacked_paths(cap)
+    pts, start, num = _stacked_paths(cap)
     T = num.shape[0]
     lengths = num[:, tids].T.ravel().astype(np.int64)  # tendon-major: tendon j's steps are rows j T .. (j + 1) T
     offsets = np.concatenate([[0], np.cumsum(lengths)])
