@@ -47,6 +47,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
@@ -290,6 +291,15 @@ class ExoEnv(gym.Env):
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
+        #: the compiled observation's inputs (:meth:`_compiled_observation`), None where the Python path runs
+        self._compiled = self._compiled_observation()
+        self._drives = hasattr(self.patient, "drive")  # the voluntary patient writes its excitations itself
+        #: where the compiled action goes in the MjData buffer view (the device actuators' ``ctrl``), None where
+        #: the Python path runs (joint control, a device whose ``apply`` or ``effort`` is its own code)
+        self._compiled_apply = None
+        if (self._compiled is not None and self._is_device and type(dev).apply is Device.apply
+                and type(dev).effort is Device.effort):
+            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in self.sim.idx.act_exo], dtype=np.int64)
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in the physics
 
@@ -336,7 +346,9 @@ class ExoEnv(gym.Env):
             self._plan = (ref.q, ref.qd, ref.qdd)
         k = np.arange(self._n_steps + 1)
         blocks = [ref.q[k], ref.qd[k]] + [ref.q[k + p] for p in self._preview_k]
-        self._ref_rows = np.concatenate(blocks, axis=1).tolist()
+        rows = np.concatenate(blocks, axis=1)
+        self._ref_rows = rows.tolist()
+        self._ref_arr = np.ascontiguousarray(rows, dtype=np.float64)
 
     def current_reference(self) -> Reference:
         """The reference at the current control step (q, q', q'' in rad, rad/s, rad/s^2)."""
@@ -391,23 +403,33 @@ class ExoEnv(gym.Env):
         self.device.advance(self, self.n_substeps)
         self.physics_time_s += perf_counter() - t0
 
-    def _begin_step(self, action) -> list[float]:
+    def _begin_step(self, action) -> list[float] | float:
         """The part of ``step`` before the physics: the action checked, the patient's excitations and the
-        device's commands written to ``ctrl``, the reserves applied. Returns what the actuators were given (the
-        effort term's input). :class:`exo_gym.vector.ExoVectorEnv` runs it, the physics of all its plants in
-        threads, then :meth:`_end_step`: the same code as ``step``, so the same transitions."""
-        vals = self._check_action(action)
+        device's commands written to ``ctrl``, the reserves applied. Returns the effort term's input: what the
+        actuators were given, or the effort itself where one compiled call applied the action
+        (:func:`exo_gym.kernels.apply_action`). :class:`exo_gym.vector.ExoVectorEnv` runs it, the physics of all
+        its plants in threads, then :meth:`_end_step`: the same code as ``step``, so the same transitions."""
         sim, dev = self.sim, self.device
         d = sim.data
-        u = self._u
+        ctrl_at = self._compiled_apply
+        if (ctrl_at is not None and type(action) is np.ndarray and action.dtype.kind == "f" and action.shape == self._act_shape
+                and self._steps < self._n_steps):
+            used = kernels.apply_action(action, self._compiled[0], ctrl_at)  # the effort, or -1 (nothing written)
+            if used < 0.0:
+                self._check_action(action)  # raises, naming the non-finite values
+            vals = None
+        else:
+            vals = self._check_action(action)
         if self._is_device:
             t0 = perf_counter()
             k = self._steps
-            mus = self.patient.excitation(Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+            if not self._drives or not self.patient.drive(k):  # drive: the excitations written to ctrl in one call
+                d.ctrl[self._act_muscle] = self.patient.excitation(Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
             self.patient_time_s += perf_counter() - t0
-            d.ctrl[self._act_muscle] = mus
-            used = dev.apply(self, vals)
+            if vals is not None:
+                used = dev.apply(self, vals)
         else:
+            u = self._u
             a = np.array(vals)
             nm = self._nm
             umax = self.impairment.u_max
@@ -442,38 +464,67 @@ class ExoEnv(gym.Env):
             d.time = self._steps * self.control_dt
             obs, reward, info = self._observe_and_reward(used)
         info["unstable"] = unstable
-        info["outside_envelope"] = not unstable and self.outside_envelope(self._fin_state)
+        info["outside_envelope"] = not unstable and self._outside
         truncated = unstable or self._steps >= self._n_steps
         return obs, reward, False, truncated, info
 
     def _observation(self) -> np.ndarray:
         return self._observe_and_reward([0.0])[0]
 
+    def _compiled_observation(self) -> tuple | None:
+        """The inputs of :func:`exo_gym.kernels.observe_reward` (a view of MjData's buffer, the offsets and
+        constants, the output row), or None where the Python path runs: Numba off, or a device whose
+        ``observe`` is its own code (:meth:`Device.observe_spec`)."""
+        spec = self.device.observe_spec(self) if kernels.enabled() else None
+        if spec is None:
+            return None
+        state, act = spec
+        m = self.sim.model
+        D, off = kernels.arena(self.sim.data, ("qpos", "qvel", "ctrl", "sensordata", "actuator_force"))
+        self._ctrl_at = off["ctrl"]
+        at = [off["qpos"] + i if i < m.nq else off["qvel"] + i - m.nq for i in self._fin_idx + list(state)]
+        ints = [len(at), len(act), off["sensordata"] + self._jrf_adr, off["qvel"], m.nv]
+        I = np.array(ints + at + [off["actuator_force"] + a for a, _ in act], dtype=np.int64)
+        F = np.array([x for lo_hi in self._envelope for x in lo_hi] + [ENVELOPE_SPEED_RAD_S] + [k for _, k in act])
+        assert len(ints) == kernels.OBS_HEADER and len(F) == kernels.OBS_FLOATS + len(act)
+        return D, I, F, np.zeros(7)
+
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
-        """Observation, reward and its terms in one pass over Python floats (cheaper than numpy for the
-        handful of numbers involved; this is most of the env's overhead over physics)."""
-        qpos, qvel, sensordata = self._views
-        qv = qvel.tolist()
-        s = qpos.tolist() + qv
-        self._fin_state = st = [s[i] for i in self._fin_idx]
-        self._vmax = max(max(qv), -min(qv))
-        ref = self._ref_rows[self._steps]
-        dev_state, dev_act = self.device.observe(self, s)
-        obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
+        """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)
+        or, without it, in one pass over Python floats (cheaper than numpy for the handful of numbers involved);
+        both give the same values (``tests/test_kernels.py``). This is most of the env's overhead over physics."""
+        if self._compiled is not None:
+            D, I, F, S = self._compiled
+            obs = kernels.observe_reward(D, self._ref_arr, self._steps, I, F, self.impairment.recovery, S)
+            e0, e1, e2_, e2, jrf_mean, self._vmax, outside = S.tolist()
+            self._outside = outside != 0.0
+        else:
+            qpos, qvel, sensordata = self._views
+            qv = qvel.tolist()
+            s = qpos.tolist() + qv
+            st = [s[i] for i in self._fin_idx]
+            self._vmax = max(max(qv), -min(qv))
+            ref = self._ref_rows[self._steps]
+            dev_state, dev_act = self.device.observe(self, s)
+            obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
+            self._outside = self.outside_envelope(st)
+            e0, e1, e2_ = st[0] - ref[0], st[1] - ref[1], st[2] - ref[2]
+            e2 = (e0 * e0 + e1 * e1 + e2_ * e2_) / 3.0
+            f = sensordata.tolist()
+            a = self._jrf_adr
+            jrf_mean = (
+                math.sqrt(f[a] ** 2 + f[a + 1] ** 2 + f[a + 2] ** 2)
+                + math.sqrt(f[a + 3] ** 2 + f[a + 4] ** 2 + f[a + 5] ** 2)
+                + math.sqrt(f[a + 6] ** 2 + f[a + 7] ** 2 + f[a + 8] ** 2)
+            ) / 3.0
         if self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
-        e0, e1, e2_ = st[0] - ref[0], st[1] - ref[1], st[2] - ref[2]
-        e2 = (e0 * e0 + e1 * e1 + e2_ * e2_) / 3.0
-        f = sensordata.tolist()
-        a = self._jrf_adr
-        jrf_mean = (
-            math.sqrt(f[a] ** 2 + f[a + 1] ** 2 + f[a + 2] ** 2)
-            + math.sqrt(f[a + 3] ** 2 + f[a + 4] ** 2 + f[a + 5] ** 2)
-            + math.sqrt(f[a + 6] ** 2 + f[a + 7] ** 2 + f[a + 8] ** 2)
-        ) / 3.0
         w_track, w_eff, w_jrf = self.w
         r_track = -w_track * e2 / TRACK_SCALE_RAD**2
-        effort = self.device.effort(self, used) if self._is_device else mean_square(used)
+        if used.__class__ is float:  # the compiled action's effort
+            effort = used
+        else:
+            effort = self.device.effort(self, used) if self._is_device else mean_square(used)
         r_eff = -w_eff * effort
         r_jrf = -w_jrf * jrf_mean / JRF_SCALE_N
         info = {

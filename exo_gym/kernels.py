@@ -390,3 +390,132 @@ def muscle_gains(act_length, act_velocity, lengthrange, acc0, gainprm, biasprm, 
     for m in range(act_ids.shape[0]):
         a = act_ids[m]
         out[m] = muscle_tension(act_length[a], act_velocity[a], lengthrange[a], acc0[a], gainprm[a], biasprm[a])[0]
+
+
+def arena(obj, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
+    """One float64 view of the stretch of MuJoCo's buffer that holds the arrays ``names`` of ``obj`` (an
+    ``MjData`` or ``MjModel``: MuJoCo allocates all of their fixed-size arrays in one block, ``nbuffer`` bytes),
+    and each array's offset in it [elements]. A compiled kernel then takes one array instead of one per field:
+    Numba's dispatch costs ~0.3 us per argument, as much as the arithmetic of a step's observation. The view
+    does not own the memory: whoever holds it must hold ``obj`` too (the env and the patient hold their Sim)."""
+    import ctypes
+
+    arrs = [getattr(obj, n) for n in names]
+    addr = [a.__array_interface__["data"][0] for a in arrs]
+    lo = min(addr)
+    hi = max(p + a.nbytes for p, a in zip(addr, arrs))
+    for n, a, p in zip(names, arrs, addr):
+        if a.dtype != np.float64 or not a.flags.c_contiguous or (p - lo) % 8:  # pragma: no cover - MuJoCo's layout
+            raise RuntimeError(f"{type(obj).__name__}.{n} is not a contiguous float64 array in MuJoCo's buffer")
+    if hi - lo > int(obj.nbuffer):  # pragma: no cover - the arrays are not in one block
+        raise RuntimeError(f"the arrays {names} of {type(obj).__name__} are not in one buffer")
+    view = np.frombuffer((ctypes.c_double * ((hi - lo) // 8)).from_address(lo), dtype=np.float64)
+    return view, {n: (p - lo) // 8 for n, p in zip(names, addr)}
+
+
+#: the layout of :func:`observe_reward`'s integer parameters: (state count, actuator-block count, offset of the
+#: joint reaction force sensors, offset of qvel, nv), then the state's offsets, then the actuator forces' offsets
+OBS_HEADER = 5
+#: :func:`observe_reward`'s float parameters: the envelope's bounds (q lo, hi per finger joint), its speed
+#: bound, then the actuator blocks' scales
+OBS_FLOATS = 7
+
+
+@_jit
+def observe_reward(D, R, k, I, F, recovery, S):
+    """The environment's observation at control step ``k`` (:meth:`exo_gym.env.ExoEnv._observe_and_reward`'s
+    Python path, the same float32 values) from ``D``, a view of MjData's buffer (:func:`arena`): the finger and
+    device state, row k of the reference block ``R``, the device's actuator blocks (force x scale), ``recovery``.
+    Into ``S``: the finger's errors q - q_ref (3), their mean square, the mean joint reaction force [N] (norm of
+    each of the three force sensors), max |qvel| and 1.0 if the finger is outside its envelope (else 0.0)."""
+    ns, na, jrf, qv, nv = I[0], I[1], I[2], I[3], I[4]
+    nref = R.shape[1]
+    obs = np.empty(ns + nref + na + 1, dtype=np.float32)
+    for i in range(ns):
+        obs[i] = D[I[OBS_HEADER + i]]
+    for j in range(nref):
+        obs[ns + j] = R[k, j]
+    for j in range(na):
+        obs[ns + nref + j] = D[I[OBS_HEADER + ns + j]] * F[OBS_FLOATS + j]
+    obs[ns + nref + na] = recovery
+    e2 = 0.0
+    outside = 0.0
+    for i in range(3):
+        q = D[I[OBS_HEADER + i]]
+        e = q - R[k, i]
+        S[i] = e
+        e2 += e * e
+        qd = D[I[OBS_HEADER + 3 + i]]
+        if not (F[2 * i] <= q <= F[2 * i + 1] and -F[6] <= qd <= F[6]):
+            outside = 1.0
+    S[3] = e2 / 3.0
+    f = 0.0
+    for j in range(3):
+        a = jrf + 3 * j
+        f += np.sqrt(D[a] * D[a] + D[a + 1] * D[a + 1] + D[a + 2] * D[a + 2])
+    S[4] = f / 3.0
+    vmax = 0.0
+    for i in range(nv):
+        v = abs(D[qv + i])
+        if v > vmax or v != v:  # a NaN counts as infinitely fast (the env's instability check)
+            vmax = v if v == v else np.inf
+    S[5] = vmax
+    S[6] = outside
+    return obs
+
+
+#: :func:`patient_drive`'s integer header: MjData offsets (qpos, qvel, qfrc_bias, ten_J, actuator_length,
+#: actuator_velocity, ctrl), MjModel offsets (actuator_lengthrange, actuator_acc0, actuator_gainprm,
+#: actuator_biasprm), then nq, nv, nJ (ten_J's size), nu, the parameter row's length, finger dofs nj,
+#: muscles nm and whether to write ``ctrl`` (1) or not (0); then dof (nj), qpos addresses (nj), the muscles'
+#: actuator ids (nm) and the Jacobian map (nm x nj, :func:`jacobian_map`)
+DRIVE_HEADER = 19
+
+
+@_jit
+def patient_drive(M, D, Mo, P, k, I, prm, out):
+    """:func:`patient_excitation` with MuJoCo's arrays as two buffer views (``D`` of MjData, ``Mo`` of MjModel,
+    :func:`arena`) and the plan packed as ``P`` = (q, q', q'', feed-forward) x steps x joints: eight arguments
+    instead of twenty-two. With I[18] = 1 the excitations also go straight into ``ctrl`` at the muscles'
+    actuators. Returns the QP's iteration count (< 0: it did not terminate, and ``ctrl`` is left as it was)."""
+    h = DRIVE_HEADER
+    nq, nv, nJ, nu, npr, nj, nm = I[11], I[12], I[13], I[14], I[15], I[16], I[17]
+    qpos = D[I[0]:I[0] + nq]
+    qvel = D[I[1]:I[1] + nv]
+    qfrc_bias = D[I[2]:I[2] + nv]
+    ten_J = D[I[3]:I[3] + nJ]
+    act_length = D[I[4]:I[4] + nu]
+    act_velocity = D[I[5]:I[5] + nu]
+    lengthrange = Mo[I[7]:I[7] + 2 * nu].reshape((nu, 2))
+    acc0 = Mo[I[8]:I[8] + nu]
+    gainprm = Mo[I[9]:I[9] + npr * nu].reshape((nu, npr))
+    biasprm = Mo[I[10]:I[10] + npr * nu].reshape((nu, npr))
+    dof = I[h:h + nj]
+    qadr = I[h + nj:h + 2 * nj]
+    act_ids = I[h + 2 * nj:h + 2 * nj + nm]
+    jmap = I[h + 2 * nj + nm:h + 2 * nj + nm + nm * nj].reshape((nm, nj))
+    it = patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity, lengthrange, acc0, gainprm, biasprm,
+                            P[0], P[1], P[2], P[3], k, dof, qadr, act_ids, jmap, prm, out)
+    if it >= 0 and I[18] == 1:
+        for m in range(nm):
+            D[I[6] + act_ids[m]] = out[m]
+    return it
+
+
+@_jit
+def apply_action(a, D, ctrl_at):
+    """Device control's action ``a`` (clipped to [-1, 1]) as excitations (a + 1) / 2 into ``D`` (a view of
+    MjData's buffer, :func:`arena`) at the offsets ``ctrl_at`` of the device's actuators in ``ctrl``
+    (:meth:`exo_gym.devices.Device.apply`); returns their mean square (the effort term,
+    :func:`exo_gym.devices.mean_square`), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
+    for i in range(a.shape[0]):
+        x = float(a[i])
+        if x != x or x == np.inf or x == -np.inf:
+            return -1.0
+    s = 0.0
+    n = ctrl_at.shape[0]
+    for i in range(n):
+        u = 0.5 * min(max(float(a[i]), -1.0), 1.0) + 0.5
+        D[ctrl_at[i]] = u
+        s += u * u
+    return s / n if n else 0.0

@@ -135,6 +135,16 @@ class VoluntaryPatient:
         self._prm = np.array([kp, kd, lam, 0.0], dtype=np.float64)  # (kp, kd, lam, u_max at the call)
         self._out = np.zeros(self._nm)
         self._plan = None
+        self._packed_plan: np.ndarray | None = None
+        # :meth:`drive`'s inputs: MjData's and MjModel's buffers as one view each, every offset and index in one array
+        self._D, od = kernels.arena(d, ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl"))
+        self._Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
+        dof_i, qadr_i, act_i, jmap = self._k_idx
+        head = ([od[n] for n in ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl")]
+                + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
+                + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm, 1])
+        assert len(head) == kernels.DRIVE_HEADER
+        self._drive_idx = np.concatenate([np.array(head, dtype=np.int64), dof_i, qadr_i, act_i, jmap.ravel()])
 
     def reset(self, plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         """Start an episode: the plan's per-step feed-forward b q'_ref - tau_passive(q_ref), with the current
@@ -144,6 +154,22 @@ class VoluntaryPatient:
         self._ff = None if plan is None else self._feedforward(np.asarray(plan[0], dtype=float), np.asarray(plan[1], dtype=float))
         # the kernel reads the plan's rows itself (C-contiguous float64, as it was compiled for)
         self._plan = None if plan is None else tuple(np.ascontiguousarray(x, dtype=np.float64) for x in plan[:3])
+        self._packed_plan = None if plan is None else np.ascontiguousarray(np.stack(self._plan + (self._ff,)), dtype=np.float64)
+
+    def drive(self, k: int) -> bool:
+        """Write the excitations of control step ``k`` of the plan straight into ``ctrl`` (the muscles'
+        actuators) in one compiled call, :func:`exo_gym.kernels.patient_drive`: the same values as
+        :meth:`excitation` gives. Returns False, having written nothing, where that call does not apply (Numba
+        off, no plan or ``k`` outside it, u_max = 0, spasticity, whose reflex is added in Python): then use
+        :meth:`excitation`."""
+        P = self._packed_plan
+        imp = self.imp
+        umax = imp.u_max
+        if not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]:
+            return False
+        mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
+        self._prm[3] = umax
+        return kernels.patient_drive(self._M, self._D, self._Mo, P, k, self._drive_idx, self._prm, self._out) >= 0
 
     def _feedforward(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
         """b q'_ref - tau_passive(q_ref) [N m]: the part of tau* that depends only on the reference (one step,

@@ -13,6 +13,7 @@ import exo_gym  # noqa: F401
 from exo_gym import kernels
 from exo_gym.controllers import make_controller
 from exo_gym.rollout import rollout
+from exo_gym.tasks import Reference
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not installed (the numpy path runs)")
 
@@ -106,9 +107,26 @@ def test_compiled_patient_equals_the_numpy_path(kw):
         worst[0] = max(worst[0], float(np.abs(u - u_np).max()))
         return u
 
-    p.excitation = both
+    drive, driven = p.drive, [0]
+    ctrl, muscles = env.unwrapped.sim.data.ctrl, env.unwrapped.sim.idx.act_muscle
+
+    def drive_both(k):  # the env's own call: the packed kernel writes ctrl itself
+        if not drive(k):
+            return False
+        driven[0] += 1
+        p.compiled = False
+        try:
+            plan = env.unwrapped._plan  # the env hands the patient its plan's row k
+            u_np = fast(Reference(plan[0][k], plan[1][k], plan[2][k]), k)
+        finally:
+            p.compiled = True
+        worst[0] = max(worst[0], float(np.abs(ctrl[muscles] - u_np).max()))
+        return True
+
+    p.excitation, p.drive = both, drive_both
     ro = rollout(env, make_controller("pid"))
     assert ro.n == env.unwrapped._n_steps and worst[0] < 1e-9, worst[0]
+    assert (driven[0] > 0) is (not kw.get("spasticity")), driven[0]  # spastic patients take excitation (the reflex)
 
 
 @pytest.mark.parametrize("env_id, kw", [("exo_gym/SinusoidJoint-v0", {"recovery": 0.5, "spasticity": 2.0}),

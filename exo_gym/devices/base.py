@@ -178,6 +178,13 @@ class Device:
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         return [], []
 
+    def observe_spec(self, env) -> tuple[list[int], list[tuple[int, float]]] | None:
+        """What :meth:`observe` gathers, so that the env can compute its observation in one compiled call
+        (:func:`exo_gym.kernels.observe_reward`): the state block's indices into qpos + qvel and, for each entry
+        of the actuator blocks, (actuator index, scale) of ``actuator_force`` x scale. None where ``observe`` is
+        a device's own code: the env then calls it every step."""
+        return ([], []) if type(self).observe is Device.observe else None
+
     def effort(self, env, used: list[float]) -> float:
         """Mean squared excitation of the commanded device actuators (0 with none)."""
         return mean_square(used)

@@ -111,3 +111,6 @@ class SerialDevice(Device):
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         fa = self._force.tolist()
         return [s[i] for i in self._state], [fa[i] * k for i, k in self._tension_scale]
+
+    def observe_spec(self, env) -> tuple[list[int], list[tuple[int, float]]] | None:
+        return (list(self._state), list(self._tension_scale)) if type(self).observe is SerialDevice.observe else None

@@ -1,0 +1,111 @@
+"""The compiled step (issue 13, goal 3): the action, the patient's excitations and the observation with its
+reward terms, each in one compiled call on views of MuJoCo's buffers, give exactly what the Python path gives."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from exo_gym import kernels
+from exo_gym.env import ExoEnv
+from exo_gym.errors import ParameterError
+
+pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not installed (the Python path runs)")
+
+
+def _python_path(env: ExoEnv) -> ExoEnv:
+    env._compiled = env._compiled_apply = None
+    env._drives = False
+    return env
+
+
+def _episode(env: ExoEnv, steps: int, seed: int = 0):
+    """Observations, rewards, infos and ctrl of ``steps`` steps of random actions, a third of them outside
+    [-1, 1] (clipped), in float32 and float64."""
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed + 1)
+    out, rew, infos, ctrl = [obs], [], [], []
+    for k in range(steps):
+        a = rng.uniform(-1.5, 1.5, env.action_space.shape).astype(np.float32 if k % 2 else np.float64)
+        o, r, _, trunc, info = env.step(a)
+        out.append(o), rew.append(r), infos.append(info), ctrl.append(env.sim.data.ctrl.copy())
+        if trunc:
+            break
+    return np.array(out), np.array(rew), infos, np.array(ctrl)
+
+
+@pytest.mark.parametrize("kw", [{}, {"device": "none"}, {"control": "joint"}, {"hand": "parametric", "recovery": 0.85},
+                                {"task": "step_hold", "recovery": 0.0}, {"spasticity": 20.0, "recovery": 1.0},
+                                {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0}, {"patient": "passive"}], ids=str)
+def test_the_compiled_step_gives_exactly_the_python_paths_transitions(kw):
+    fast = ExoEnv(**kw)
+    assert fast._compiled is not None
+    assert (fast._compiled_apply is not None) is (kw.get("control") != "joint")
+    a, b = _episode(fast, 150), _episode(_python_path(ExoEnv(**kw)), 150)
+    assert len(a[1]) == 150
+    np.testing.assert_array_equal(a[0], b[0])  # observations, bit for bit
+    np.testing.assert_array_equal(a[3], b[3])  # every actuator's ctrl
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-13, atol=0)  # rewards (the effort summed in another order)
+    for x, y in zip(a[2], b[2]):
+        assert x.keys() == y.keys()
+        for key in x:
+            assert x[key] == pytest.approx(y[key], rel=1e-13, abs=0), key
+
+
+def test_devices_with_their_own_observe_or_apply_take_the_python_path():
+    link = ExoEnv(device="linkage", task="open")
+    assert link._compiled is None and link._compiled_apply is None
+    # a device of one's own with the base observe and apply (tests/glove_device.py) is compiled, and equal
+    kw = {"device": "tests/glove_device.py:DorsalSpringGlove", "hand": "parametric"}
+    glove = ExoEnv(**kw)
+    assert glove._compiled is not None and glove._compiled_apply is not None
+    a, b = _episode(glove, 60), _episode(_python_path(ExoEnv(**kw)), 60)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[3], b[3])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_action_is_refused_with_nothing_written(bad):
+    env = ExoEnv()
+    env.reset(seed=0)
+    env.step(np.zeros(3, dtype=np.float32))
+    before, t = env.sim.data.ctrl.copy(), env.sim.data.time
+    with pytest.raises(ParameterError, match="non-finite values; valid range is"):
+        env.step(np.array([0.2, bad, 0.1], dtype=np.float32))
+    np.testing.assert_array_equal(env.sim.data.ctrl, before)
+    assert env.sim.data.time == t
+
+
+def test_a_step_after_the_episode_ended_is_refused_on_the_compiled_path_too():
+    env = ExoEnv(task_kwargs={"duration_s": 0.02})
+    env.reset(seed=0)
+    for _ in range(2):
+        env.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(ParameterError, match="after the episode ended"):
+        env.step(np.zeros(3, dtype=np.float32))
+
+
+def test_an_arena_is_a_live_view_of_mujocos_arrays():
+    env = ExoEnv()
+    d = env.sim.data
+    names = ("qpos", "qvel", "ctrl", "sensordata", "actuator_force", "ten_J")
+    D, off = kernels.arena(d, names)
+    mujoco.mj_step(env.sim.model, d, nstep=3)
+    for n in names:
+        a = getattr(d, n).ravel()
+        np.testing.assert_array_equal(D[off[n]:off[n] + a.size], a)
+    D[off["ctrl"] + 1] = 0.25  # writes land in MuJoCo's array
+    assert d.ctrl[1] == 0.25
+    Mo, om = kernels.arena(env.sim.model, ("actuator_gainprm", "actuator_lengthrange"))
+    np.testing.assert_array_equal(Mo[om["actuator_lengthrange"]:om["actuator_lengthrange"] + 2 * env.sim.model.nu].reshape(-1, 2),
+                                  env.sim.model.actuator_lengthrange)
+
+
+def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
+    env = ExoEnv()
+    env.reset(seed=0)
+    D, I, F, S = env._compiled
+    env.sim.data.qvel[2] = np.nan
+    kernels.observe_reward(D, env._ref_arr, 0, I, F, 0.5, S)
+    assert S[5] == np.inf
