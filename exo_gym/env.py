@@ -294,12 +294,20 @@ class ExoEnv(gym.Env):
         #: the compiled observation's inputs (:meth:`_compiled_observation`), None where the Python path runs
         self._compiled = self._compiled_observation()
         self._drives = hasattr(self.patient, "drive")  # the voluntary patient writes its excitations itself
-        #: where the compiled action goes in the MjData buffer view (the device actuators' ``ctrl``), None where
-        #: the Python path runs (joint control, a device whose ``apply`` or ``effort`` is its own code)
+        #: where the compiled action goes in the MjData buffer view: device control, the device actuators' ``ctrl``
+        #: (:func:`exo_gym.kernels.apply_action`); joint control, every actuator's ``ctrl``, the muscles' velocities
+        #: and optimal lengths (:func:`exo_gym.kernels.apply_joint`). None where the Python path runs: a device
+        #: whose ``apply`` or ``effort`` is its own code, actuators out of the order the action has
         self._compiled_apply = None
-        if (self._compiled is not None and self._is_device and type(dev).apply is Device.apply
-                and type(dev).effort is Device.effort):
-            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in self.sim.idx.act_exo], dtype=np.int64)
+        i = self.sim.idx
+        if self._compiled is None:
+            pass
+        elif self._is_device and type(dev).apply is Device.apply and type(dev).effort is Device.effort:
+            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in i.act_exo], dtype=np.int64)
+        elif not self._is_device and np.array_equal(i.act_muscle, np.arange(self._nm)) and self.sim.model.nu == n_act:
+            self._compiled_apply = (np.arange(n_act, dtype=np.int64) + self._ctrl_at,
+                                    np.arange(self._nm, dtype=np.int64) + self._vel_at,
+                                    np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in the physics
 
@@ -414,7 +422,11 @@ class ExoEnv(gym.Env):
         ctrl_at = self._compiled_apply
         if (ctrl_at is not None and type(action) is np.ndarray and action.dtype.kind == "f" and action.shape == self._act_shape
                 and self._steps < self._n_steps):
-            used = kernels.apply_action(action, self._compiled[0], ctrl_at)  # the effort, or -1 (nothing written)
+            if self._is_device:  # the effort, or -1 (nothing written)
+                used = kernels.apply_action(action, self._compiled[0], ctrl_at)
+            else:
+                imp = self.impairment
+                used = kernels.apply_joint(action, self._compiled[0], *ctrl_at, imp.u_max, imp.spasticity, imp.reflex_threshold)
             if used < 0.0:
                 self._check_action(action)  # raises, naming the non-finite values
             vals = None
@@ -428,7 +440,7 @@ class ExoEnv(gym.Env):
             self.patient_time_s += perf_counter() - t0
             if vals is not None:
                 used = dev.apply(self, vals)
-        else:
+        elif vals is not None:
             u = self._u
             a = np.array(vals)
             nm = self._nm
@@ -480,8 +492,8 @@ class ExoEnv(gym.Env):
             return None
         state, act = spec
         m = self.sim.model
-        D, off = kernels.arena(self.sim.data, ("qpos", "qvel", "ctrl", "sensordata", "actuator_force"))
-        self._ctrl_at = off["ctrl"]
+        D, off = kernels.arena(self.sim.data, ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force"))
+        self._ctrl_at, self._vel_at = off["ctrl"], off["actuator_velocity"]
         at = [off["qpos"] + i if i < m.nq else off["qvel"] + i - m.nq for i in self._fin_idx + list(state)]
         ints = [len(at), len(act), off["sensordata"] + self._jrf_adr, off["qvel"], m.nv]
         I = np.array(ints + at + [off["actuator_force"] + a for a, _ in act], dtype=np.int64)

@@ -400,6 +400,7 @@ def arena(obj, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
     does not own the memory: whoever holds it must hold ``obj`` too (the env and the patient hold their Sim)."""
     import ctypes
 
+    names = tuple(n for n in names if getattr(obj, n).size)  # an empty array has no place in the buffer
     arrs = [getattr(obj, n) for n in names]
     addr = [a.__array_interface__["data"][0] for a in arrs]
     lo = min(addr)
@@ -516,6 +517,73 @@ def apply_action(a, D, ctrl_at):
     n = ctrl_at.shape[0]
     for i in range(n):
         u = 0.5 * min(max(float(a[i]), -1.0), 1.0) + 0.5
+        D[ctrl_at[i]] = u
+        s += u * u
+    return s / n if n else 0.0
+
+
+#: :func:`record_row`'s integer header: counts (finger joints, device link joints, actuators), MjData offsets
+#: (qpos, qvel, ctrl, act, sensordata, site_xmat, actuator_force), na; then the finger's qpos addresses and
+#: dofs, the links' qpos addresses, the joint reaction force sensors' addresses and their joint-centre sites,
+#: the actuators (muscles, then the device's)
+RECORD_HEADER = 11
+
+
+@_jit
+def record_row(D, I, k, Q, QD, QE, F, TEN, U, ACT):
+    """Row ``k`` of a rollout's time series (:func:`exo_gym.rollout.rollout`) from ``D``, a view of MjData's
+    buffer (:func:`arena`), for a device whose actuators MuJoCo models in full (:class:`exo_gym.sim.DeviceState`):
+    finger angles and velocities, link angles, the joint reaction forces in the world frame (each sensor's
+    local force rotated by its joint-centre site's frame), actuator tensions (-force) and excitations (ctrl),
+    activations."""
+    nf, nl, nu = I[0], I[1], I[2]
+    o_qpos, o_qvel, o_ctrl, o_act, o_sens, o_xmat, o_force, na = I[3], I[4], I[5], I[6], I[7], I[8], I[9], I[10]
+    p = RECORD_HEADER
+    for i in range(nf):
+        Q[k, i] = D[o_qpos + I[p + i]]
+        QD[k, i] = D[o_qvel + I[p + nf + i]]
+    p += 2 * nf
+    for i in range(nl):
+        QE[k, i] = D[o_qpos + I[p + i]]
+    p += nl
+    for j in range(nf):
+        a = o_sens + I[p + j]
+        x = o_xmat + 9 * I[p + nf + j]
+        for r in range(3):
+            s = 0.0
+            for c in range(3):
+                s += D[x + 3 * r + c] * D[a + c]
+            F[k, j, r] = s
+    p += 2 * nf
+    for i in range(nu):
+        TEN[k, i] = -D[o_force + I[p + i]]
+        U[k, i] = D[o_ctrl + I[p + i]]
+    for i in range(na):
+        ACT[k, i] = D[o_act + i]
+
+
+@_jit
+def apply_joint(a, D, ctrl_at, vel_at, L0, umax, spasticity, threshold):
+    """Joint control's action ``a`` (clipped to [-1, 1]) into ``ctrl`` (offsets ``ctrl_at`` in ``D``, a view
+    of MjData's buffer, every actuator in order): the muscles (the first ``L0.shape[0]``) get
+    min(u_max (a + 1) / 2, u_max) plus the stretch reflex spasticity max(v / L0 - threshold, 0) (v their
+    lengthening velocities, at ``vel_at``), clipped to [0, 1]; the device's actuators (a + 1) / 2, as
+    :meth:`exo_gym.env.ExoEnv._begin_step`'s Python path. Returns the mean square of what went to ``ctrl``
+    (the effort term), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
+    for i in range(a.shape[0]):
+        x = float(a[i])
+        if x != x or x == np.inf or x == -np.inf:
+            return -1.0
+    nm = L0.shape[0]
+    n = ctrl_at.shape[0]
+    s = 0.0
+    for i in range(n):
+        x = min(max(float(a[i]), -1.0), 1.0)
+        if i < nm:
+            r = spasticity * max(D[vel_at[i]] / L0[i] - threshold, 0.0) if spasticity != 0.0 else 0.0
+            u = min(max(min(umax * 0.5 * (x + 1.0), umax) + r, 0.0), 1.0)
+        else:
+            u = 0.5 * (x + 1.0)
         D[ctrl_at[i]] = u
         s += u * u
     return s / n if n else 0.0

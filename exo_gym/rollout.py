@@ -7,8 +7,10 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
+from exo_gym import kernels
 from exo_gym.controllers.base import Controller
 from exo_gym.model.params import ACTUATORS, JOINTS
+from exo_gym.sim import DeviceState
 
 
 @dataclass
@@ -49,6 +51,22 @@ class Rollout:
         return len(self.t)
 
 
+def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
+    """The inputs of :func:`exo_gym.kernels.record_row` for this env, or None where the Python accessors run
+    (Numba off, or a device with its own tension or excitation accessors, e.g. the linkage's servo)."""
+    sim = base.sim
+    if not kernels.enabled() or type(sim.dev) is not DeviceState:
+        return None
+    d, i = sim.data, sim.idx
+    D, off = kernels.arena(d, ("qpos", "qvel", "ctrl", "act", "sensordata", "site_xmat", "actuator_force"))
+    acts = np.concatenate([i.act_muscle, i.act_exo])
+    head = [len(i.qpos_fin), len(i.qpos_exo), len(acts)] + [off.get(n, 0) for n in ("qpos", "qvel", "ctrl", "act", "sensordata",
+                                                                                    "site_xmat", "actuator_force")] + [sim.model.na]
+    assert len(head) == kernels.RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
+    I = np.concatenate([head, i.qpos_fin, i.dof_fin, i.qpos_exo, i.jrf_sensor_adr, i.jc_site, acts]).astype(np.int64)
+    return D, I
+
+
 def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_steps: int | None = None, on_step=None) -> Rollout:
     """Reset ``env`` with ``seed``, run ``controller`` until the episode ends; return the time series.
 
@@ -73,6 +91,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     R = np.zeros(n_max)
     terms: dict[str, list] = {k: [] for k in base.reward_terms}
     signals: dict[str, list] = {k: [] for k in base.signal_names}
+    rec = _compiled_recorder(base)
     q0 = sim.joint_angles()
     unstable = outside = False
     n = 0
@@ -86,15 +105,18 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         n = k + 1
         outside = outside or bool(info.get("outside_envelope"))
         T[k] = (k + 1) * base.control_dt
-        Q[k] = sim.joint_angles()
-        QD[k] = sim.joint_velocities()
         QR[k] = base.ref_q[k + 1]
-        QE[k] = sim.exo_angles()
-        F[k] = sim.joint_reaction_forces()
-        TEN[k] = sim.actuator_tensions()
-        U[k] = sim.excitations()
         RES[k] = base.last_reserve
-        ACT[k] = sim.data.act
+        if rec is not None:  # the rest of the row in one compiled call: the same values
+            kernels.record_row(rec[0], rec[1], k, Q, QD, QE, F, TEN, U, ACT)
+        else:
+            Q[k] = sim.joint_angles()
+            QD[k] = sim.joint_velocities()
+            QE[k] = sim.exo_angles()
+            F[k] = sim.joint_reaction_forces()
+            TEN[k] = sim.actuator_tensions()
+            U[k] = sim.excitations()
+            ACT[k] = sim.data.act
         if on_step is not None:
             on_step(sim)
         R[k] = r

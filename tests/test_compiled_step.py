@@ -35,13 +35,14 @@ def _episode(env: ExoEnv, steps: int, seed: int = 0):
     return np.array(out), np.array(rew), infos, np.array(ctrl)
 
 
-@pytest.mark.parametrize("kw", [{}, {"device": "none"}, {"control": "joint"}, {"hand": "parametric", "recovery": 0.85},
+@pytest.mark.parametrize("kw", [{}, {"device": "none"}, {"control": "joint"}, {"control": "joint", "spasticity": 10.0, "recovery": 0.7},
+                                {"hand": "parametric", "recovery": 0.85},
                                 {"task": "step_hold", "recovery": 0.0}, {"spasticity": 20.0, "recovery": 1.0},
                                 {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0}, {"patient": "passive"}], ids=str)
 def test_the_compiled_step_gives_exactly_the_python_paths_transitions(kw):
     fast = ExoEnv(**kw)
     assert fast._compiled is not None
-    assert (fast._compiled_apply is not None) is (kw.get("control") != "joint")
+    assert fast._compiled_apply is not None
     a, b = _episode(fast, 150), _episode(_python_path(ExoEnv(**kw)), 150)
     assert len(a[1]) == 150
     np.testing.assert_array_equal(a[0], b[0])  # observations, bit for bit
@@ -109,3 +110,32 @@ def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
     env.sim.data.qvel[2] = np.nan
     kernels.observe_reward(D, env._ref_arr, 0, I, F, 0.5, S)
     assert S[5] == np.inf
+
+
+@pytest.mark.parametrize("env_id, kw, controller", [("exo_gym/Sinusoid-v0", {}, "cmc"), ("exo_gym/SinusoidJoint-v0", {"spasticity": 5.0}, "cmc"),
+                                                    ("exo_gym/StepHold-v0", {"device": "none"}, "none")], ids=str)
+def test_a_rollout_recorded_in_one_compiled_call_per_step_equals_the_python_accessors(env_id, kw, controller, monkeypatch):
+    import gymnasium as gym
+
+    import exo_gym.rollout as R
+    from exo_gym.controllers import make_controller
+
+    env = gym.make(env_id, recovery=0.5, **kw)
+    assert R._compiled_recorder(env.unwrapped) is not None
+    fast = R.rollout(env, make_controller(controller), seed=0)
+    monkeypatch.setattr(R, "_compiled_recorder", lambda base: None)
+    slow = R.rollout(env, make_controller(controller), seed=0)
+    assert fast.n == slow.n == env.unwrapped._n_steps
+    for f in ("t", "q", "qd", "q_ref", "q_exo", "tension", "excitation", "reward", "reserve", "activation"):
+        np.testing.assert_array_equal(getattr(fast, f), getattr(slow, f), err_msg=f)
+    # the joint reaction forces' rotation sums its three products in another order than numpy's einsum
+    np.testing.assert_allclose(fast.jrf, slow.jrf, rtol=0, atol=1e-12)
+    assert np.abs(fast.jrf).max() > 1.0  # and they are there
+
+
+def test_the_linkage_records_through_its_own_accessors():
+    import gymnasium as gym
+
+    import exo_gym.rollout as R
+
+    assert R._compiled_recorder(gym.make("exo_gym/LinkageOpen-v0").unwrapped) is None
