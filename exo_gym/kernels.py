@@ -587,3 +587,113 @@ def apply_joint(a, D, ctrl_at, vel_at, L0, umax, spasticity, threshold):
         D[ctrl_at[i]] = u
         s += u * u
     return s / n if n else 0.0
+
+
+#: :func:`cmc_rhs` / :func:`cmc_control`'s integer header: MjData offsets (qpos, qvel, qacc, act,
+#: actuator_length, actuator_velocity), MjModel offsets (actuator_lengthrange, actuator_acc0, actuator_gainprm,
+#: actuator_biasprm), nu, the parameter row's length, joint control (1) or not (0), na, nr, nv; then the
+#: controlled actuators (na), whether each is a muscle (na), their activation addresses (na), the finger's
+#: qpos addresses and dofs (3 each), the device links' qpos addresses and dofs (L each, L = (nr - 3))
+CMC_HEADER = 16
+
+
+@_jit
+def cmc_rhs(D, Mo, I, mom, rhs):
+    """The CMC controller's actuator columns of its affine map before M^-1 (:meth:`exo_gym.controllers.cmc_qp.
+    CMCController.affine_map`): row r of ``rhs`` = the moment row of controlled actuator r (``mom``, dense, from
+    ``mju_sparse2dense``) x its force per unit activation: the tension limit ``gainprm[:, 0]`` of an exotendon, in
+    joint control minus each muscle's F0 FL FV (:func:`muscle_tension` at the current state)."""
+    nu, npr, joint, na = I[10], I[11], I[12], I[13]
+    h = CMC_HEADER
+    for r in range(na):
+        a = I[h + r]
+        g = Mo[I[8] + a * npr]
+        if joint == 1 and I[h + na + r] == 1:
+            lr = Mo[I[6] + 2 * a:I[6] + 2 * a + 2]
+            gp = Mo[I[8] + a * npr:I[8] + (a + 1) * npr]
+            bp = Mo[I[9] + a * npr:I[9] + (a + 1) * npr]
+            g = -muscle_tension(D[I[4] + a], D[I[5] + a], lr, Mo[I[7] + a], gp, bp)[0]
+        for c in range(mom.shape[1]):
+            rhs[r, c] = mom[a, c] * g
+    return 0
+
+
+@_jit
+def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
+    """The rest of the CMC controller's step after ``mj_solveM`` turned ``rhs`` into ``cols`` (= (M^-1 rhs')',
+    no joint limit engaged): the desired accelerations at reference row ``k`` of ``R`` = (q, q', q'') x steps x
+    joints with the integral term ``ierr`` (in/out), the allocation (:func:`cmc_allocate`, warm-started from the
+    active set ``state``), the reflex correction and the clip of the excitations, and the env's action for them
+    (``action``, float32: :meth:`exo_gym.env.ExoEnv.action_from_excitations`). ``P`` = (kp, kv, ki, i_max, dt, T,
+    unused, then W (nv), D (nx), u_max (na), tau_act, tau_deact (na), r_lo, r_hi (nr), the muscles' optimal
+    lengths (nm)); ``imp`` = (u_max, spasticity, reflex threshold, reflex-aware) now. Into ``O``: x (nx), a_lo, a_hi, u (na),
+    qacc_pred, target (nv), saturated (1). Returns the QP's iteration count (<= 0: not terminated, nothing
+    decided)."""
+    h = CMC_HEADER
+    joint, na, nr, nv = I[12], I[13], I[14], I[15]
+    nx = na + nr
+    nl = nr - 3
+    act_ids = I[h:h + na]
+    is_muscle = I[h + na:h + 2 * na]
+    actadr = I[h + 2 * na:h + 3 * na]
+    p = h + 3 * na
+    qpos_fin, dof_fin = I[p:p + 3], I[p + 3:p + 6]
+    qpos_exo, dof_exo = I[p + 6:p + 6 + nl], I[p + 6 + nl:p + 6 + 2 * nl]
+    kp, kv, ki, i_max, dt, T, aware = P[0], P[1], P[2], P[3], P[4], P[5], imp[3]
+    q = 7
+    W = P[q:q + nv]
+    Dw = P[q + nv:q + nv + nx]
+    umax = P[q + nv + nx:q + nv + nx + na]
+    tau_act = P[q + nv + nx + na:q + nv + nx + 2 * na]
+    tau_deact = P[q + nv + nx + 2 * na:q + nv + nx + 3 * na]
+    r_lo = P[q + nv + nx + 3 * na:q + nv + nx + 3 * na + nr]
+    r_hi = P[q + nv + nx + 3 * na + nr:q + nv + nx + 3 * na + 2 * nr]
+    L0 = P[q + nv + nx + 3 * na + 2 * nr:]
+    x, a_lo, a_hi, u = O[0:nx], O[nx:nx + na], O[nx + na:nx + 2 * na], O[nx + 2 * na:nx + 3 * na]
+    qacc_pred = O[nx + 3 * na:nx + 3 * na + nv]
+    target = O[nx + 3 * na + nv:nx + 3 * na + 2 * nv]
+    # desired accelerations (CMC's PD law, the integral term in device control)
+    for i in range(nv):
+        target[i] = 0.0
+    for j in range(3):
+        e = R[0, k, j] - D[I[0] + qpos_fin[j]]
+        if ki != 0.0:
+            ierr[j] = min(max(ierr[j] + e * dt, -i_max), i_max)
+        target[dof_fin[j]] = R[2, k, j] + kv * (R[1, k, j] - D[I[1] + dof_fin[j]]) + kp * e + ki * ierr[j]
+    for j in range(nl):
+        target[dof_exo[j]] = -kv * D[I[1] + dof_exo[j]] - kp * D[I[0] + qpos_exo[j]]
+    qacc0 = D[I[2]:I[2] + nv]
+    a_now = np.empty(na)
+    for r in range(na):
+        a_now[r] = D[I[3] + actadr[r]]
+    B = np.empty((nv, nx))
+    for r in range(nx):
+        for c in range(nv):
+            B[c, r] = cols[r, c]
+    it = cmc_allocate(qacc0, B, a_now, target, W, Dw, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi,
+                      x, a_lo, a_hi, u, qacc_pred, state)
+    if it <= 0:
+        return it
+    spas, thr = imp[1], imp[2]
+    m = 0
+    sat = 0.0
+    for r in range(na):
+        if joint == 1 and aware != 0.0 and is_muscle[r] == 1:  # the stretch reflex the env will add
+            if spas != 0.0:
+                u[r] -= spas * max(D[I[5] + act_ids[r]] / L0[m] - thr, 0.0)
+            m += 1
+        u[r] = min(max(u[r], 0.0), umax[r])
+        if x[r] >= a_hi[r] - 1e-9 and a_hi[r] > a_lo[r] + 1e-9:
+            sat = 1.0
+    O[nx + 3 * na + 2 * nv] = sat
+    # the action (device control: 2u - 1; joint control: the muscles' 2u / u_max - 1, all clipped to [-1, 1])
+    for r in range(na):
+        if joint == 1:
+            if is_muscle[r] == 1:
+                a = 2.0 * u[r] / imp[0] - 1.0 if imp[0] > 0 else -1.0
+            else:
+                a = 2.0 * u[r] - 1.0
+            action[r] = min(max(a, -1.0), 1.0)
+        else:
+            action[r] = 2.0 * u[r] - 1.0
+    return it

@@ -133,19 +133,21 @@ def test_compiled_patient_equals_the_numpy_path(kw):
                                         ("exo_gym/StepHold-v0", {"recovery": 0.0}),
                                         ("exo_gym/SinusoidJoint-v0", {"recovery": 1.0, "hand": "parametric"})], ids=str)
 def test_compiled_cmc_equals_numpy_and_daqp(env_id, kw):
-    """Step by step on a CMC rollout (the same state for both): the compiled allocation (bounds, QP, excitations,
-    predicted accelerations) equals the numpy path with DAQP to 1e-9."""
+    """Step by step on a CMC rollout (the same state for both): the compiled step (affine map, desired
+    accelerations with the integral term, bounds, QP, excitations with the reflex correction, predicted
+    accelerations, the action) equals the numpy path with DAQP to 1e-9."""
     env = gym.make(env_id, **kw)
     c = make_controller("cmc")
     act = c.act
     worst = [0.0, 0.0]
 
     def both(obs, e):
+        before = c._ierr.copy()
         a = act(obs, e)
         last = dict(c.last)
         c.compiled = False
         try:
-            c._ierr = c._ierr_before  # the integral term advanced once already: replay it
+            c._ierr = before  # the integral term advanced once already: replay it
             c._sense = None  # DAQP cold: its warm start stops at its own tolerance on ill-conditioned steps
             a_np = act(obs, e)
         finally:
@@ -157,16 +159,18 @@ def test_compiled_cmc_equals_numpy_and_daqp(env_id, kw):
                        float(np.abs(last["qacc_pred"] - c.last["qacc_pred"]).max() / (1.0 + np.abs(c.last["qacc_pred"]).max())))
         return a
 
-    orig_des = c.desired_accelerations
+    compiled_steps = [0]
+    fast_step = c._act_compiled
 
-    def des():
-        c._ierr_before = c._ierr.copy()
-        return orig_des()
+    def counted(e):
+        a = fast_step(e)
+        compiled_steps[0] += a is not None
+        return a
 
-    c.desired_accelerations = des
-    c.act = both
+    c._act_compiled, c.act = counted, both
     ro = rollout(env, c)
     assert ro.n == env.unwrapped._n_steps and worst[0] < 1e-9 and worst[1] < 1e-9, worst
+    assert compiled_steps[0] > 0.9 * ro.n  # the compiled step ran (not where a joint limit was engaged)
 
 
 def test_sim_muscle_gains_compiled_equal_mujocos_one_by_one():

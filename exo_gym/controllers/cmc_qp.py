@@ -161,6 +161,66 @@ class CMCController:
         nx = na + nr
         self._k_out = (np.zeros(nx), np.zeros(na), np.zeros(na), np.zeros(na), np.zeros(nv))
         self._k_state = np.zeros(nx, dtype=np.int64)  # the QP's active set, carried from step to step
+        self._fast = self._fast_inputs(env) if self.compiled else None
+
+    def _fast_inputs(self, env) -> tuple:
+        """The inputs of the compiled step (:func:`exo_gym.kernels.cmc_rhs`, :func:`exo_gym.kernels.cmc_control`):
+        views of MjData's and MjModel's buffers, every index in one integer array, every constant in one float
+        array, the output row."""
+        m, d, sim = self.m, self.d, env.sim
+        D, od = kernels.arena(d, ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity"))
+        Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
+        head = ([od.get(n, 0) for n in ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity")]
+                + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
+                + [m.nu, m.actuator_gainprm.shape[1], 0 if self.device else 1, self.na, self.nr, m.nv])
+        assert len(head) == kernels.CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
+        I = np.concatenate([head, self.act_ids, self.is_muscle.astype(int), self.actadr, self.qpos_fin, self.dof_fin,
+                            self.qpos_exo, self.dof_exo]).astype(np.int64)
+        P = np.concatenate([[self.kp, self.kv, self._ki, self.i_max, float(env.control_dt), self.T, 0.0], self.W, self.D, self.umax,
+                            self.tau_act, self.tau_deact, self.r_lo, self.r_hi, sim.optimal_lengths]).astype(np.float64)
+        self._O = np.zeros(self.na + self.nr + 3 * self.na + 2 * m.nv + 1)
+        self._action = np.zeros(self.na, dtype=np.float32)
+        self._imp = np.zeros(4)
+        self._ierr = np.zeros(3)
+        self._ierr_saved = np.zeros(3)
+        self._ref_src = None
+        return D, Mo, I, P, (d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+
+    def _act_compiled(self, env) -> np.ndarray | None:
+        """One control step in two compiled calls around MuJoCo's ``mj_forward``, ``mju_sparse2dense`` and
+        ``mj_solveM``: the same affine map, desired accelerations, allocation, reflex correction, clip and action
+        as the numpy path (``tests/test_kernels.py``). None where it does not apply (a joint limit engaged: the
+        map then needs (M + J' D J)^-1; or the QP did not terminate), with nothing changed."""
+        m, d = self.m, self.d
+        mujoco.mj_forward(m, d)
+        if d.nefc and np.any(d.efc_state[: d.nefc] == _QUADRATIC):
+            return None
+        D, Mo, I, P, mom_views = self._fast
+        mujoco.mju_sparse2dense(self._mom, *mom_views)
+        kernels.cmc_rhs(D, Mo, I, self._mom, self._rhs)
+        mujoco.mj_solveM(m, d, self._cols, self._rhs)
+        if env.ref_q is not self._ref_src:  # the env drew a new reference at its reset
+            self._ref_src = env.ref_q
+            self._R = np.ascontiguousarray(np.stack([env.ref_q, env.ref_qd, env.ref_qdd]), dtype=np.float64)
+        imp, ierr = self._imp, self._ierr
+        imp[0], imp[1], imp[2], imp[3] = env.u_max, env.impairment.spasticity, env.impairment.reflex_threshold, float(self.reflex_aware)
+        self._ierr_saved[:] = ierr
+        O = self._O
+        t0 = perf_counter()
+        it = kernels.cmc_control(D, I, P, self._cols, self._R, env._steps, ierr, self._k_state, O, self._action, imp)
+        self.solve_times_s.append(perf_counter() - t0)  # desired accelerations, bounds, QP set-up and solve, the clip
+        if it <= 0:  # pragma: no cover - not seen: the numpy path and DAQP decide, from the same integral term
+            ierr[:] = self._ierr_saved
+            self._k_state[:] = 0
+            return None
+        na, nx, nv = self.na, self.na + self.nr, m.nv
+        x = O[:nx].copy()
+        self.last = {"activation": x[:na], "excitation": O[nx + 2 * na:nx + 3 * na].copy(), "reserve": x[na:],
+                     "qacc_target": O[nx + 3 * na + nv:nx + 3 * na + 2 * nv].copy(), "qacc_pred": O[nx + 3 * na:nx + 3 * na + nv].copy(),
+                     "a_lo": O[nx:nx + na].copy(), "a_hi": O[nx + na:nx + 2 * na].copy(), "saturated": bool(O[-1])}
+        self.saturated_steps += int(self.last["saturated"])
+        env.set_reserves(x[na:])
+        return self._action.copy()
 
     # ------------------------------------------------------------------ one control step
     def affine_map(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -205,6 +265,10 @@ class CMCController:
 
     def act(self, obs, env) -> np.ndarray:
         del obs
+        if self.compiled and self._fast is not None:
+            a = self._act_compiled(env)
+            if a is not None:
+                return a
         qacc0, B, a_now = self.affine_map()
         target = self.desired_accelerations()
         if self.compiled:
