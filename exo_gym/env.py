@@ -55,7 +55,7 @@ from exo_gym.model.build import BuiltModel, build_model
 from exo_gym.model.hands import hand_from_options
 from exo_gym.model.params import FINGERS, MAX_TIMESTEP_S, SUBJECTS
 from exo_gym.model.paths import PathOffsets, resolve_path_offsets
-from exo_gym.patient import PATIENTS, movement_plan
+from exo_gym.patient import PATIENTS, VoluntaryPatient, movement_plan
 from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import ROM_DEG, Reference, make_task
 from exo_gym.variability import make_variability
@@ -78,6 +78,10 @@ ENV_TERMS = ("reward_tracking", "reward_effort", "reward_jrf")
 
 _CACHE: OrderedDict[tuple, BuiltModel] = OrderedDict()
 _CACHE_SIZE = 32
+
+
+#: the action dtypes the compiled step takes (native byte order); any other goes through ``_check_action``
+_COMPILED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None,
@@ -293,7 +297,8 @@ class ExoEnv(gym.Env):
         dev.attach(self)
         #: the compiled observation's inputs (:meth:`_compiled_observation`), None where the Python path runs
         self._compiled = self._compiled_observation()
-        self._drives = hasattr(self.patient, "drive")  # the voluntary patient writes its excitations itself
+        # the voluntary patient writes its excitations itself (a subclass with its own excitation does not)
+        self._drives = isinstance(self.patient, VoluntaryPatient) and type(self.patient).excitation is VoluntaryPatient.excitation
         #: where the compiled action goes in the MjData buffer view: device control, the device actuators' ``ctrl``
         #: (:func:`exo_gym.kernels.apply_action`); joint control, every actuator's ``ctrl``, the muscles' velocities
         #: and optimal lengths (:func:`exo_gym.kernels.apply_joint`). None where the Python path runs: a device
@@ -303,7 +308,7 @@ class ExoEnv(gym.Env):
         if self._compiled is None:
             pass
         elif self._is_device and type(dev).apply is Device.apply and type(dev).effort is Device.effort:
-            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in i.act_exo], dtype=np.int64)
+            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in dev._act], dtype=np.int64)  # what apply writes
         elif not self._is_device and np.array_equal(i.act_muscle, np.arange(self._nm)) and self.sim.model.nu == n_act:
             self._compiled_apply = (np.arange(n_act, dtype=np.int64) + self._ctrl_at,
                                     np.arange(self._nm, dtype=np.int64) + self._vel_at,
@@ -420,8 +425,8 @@ class ExoEnv(gym.Env):
         sim, dev = self.sim, self.device
         d = sim.data
         ctrl_at = self._compiled_apply
-        if (ctrl_at is not None and type(action) is np.ndarray and action.dtype.kind == "f" and action.shape == self._act_shape
-                and self._steps < self._n_steps):
+        if (ctrl_at is not None and type(action) is np.ndarray and action.dtype in _COMPILED_DTYPES
+                and action.shape == self._act_shape and self._steps < self._n_steps):
             if self._is_device:  # the effort, or -1 (nothing written)
                 used = kernels.apply_action(action, self._compiled[0], ctrl_at)
             else:
@@ -435,7 +440,9 @@ class ExoEnv(gym.Env):
         if self._is_device:
             t0 = perf_counter()
             k = self._steps
-            if not self._drives or not self.patient.drive(k):  # drive: the excitations written to ctrl in one call
+            p = self.patient
+            # drive: the excitations written to ctrl in one call, where excitation is VoluntaryPatient's own
+            if not self._drives or "excitation" in p.__dict__ or not p.drive(k):
                 d.ctrl[self._act_muscle] = self.patient.excitation(Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
             self.patient_time_s += perf_counter() - t0
             if vals is not None:
@@ -455,7 +462,7 @@ class ExoEnv(gym.Env):
             d.qfrc_applied[self._reserve_dofs] = self.last_reserve
         return used
 
-    def _end_step(self, used: list[float]):
+    def _end_step(self, used: list[float] | float):
         """The part of ``step`` after the physics: reserves cleared, observation, reward, instability check."""
         sim, dev = self.sim, self.device
         d = sim.data
@@ -515,7 +522,8 @@ class ExoEnv(gym.Env):
             qv = qvel.tolist()
             s = qpos.tolist() + qv
             st = [s[i] for i in self._fin_idx]
-            self._vmax = max(max(qv), -min(qv))
+            t = sum(qv)
+            self._vmax = max(max(qv), -min(qv)) if t == t else math.inf  # a NaN: infinitely fast, as compiled
             ref = self._ref_rows[self._steps]
             dev_state, dev_act = self.device.observe(self, s)
             obs = np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)

@@ -40,7 +40,7 @@ _OFF, _ON = ("1", "true", "yes", "on"), ("", "0", "false", "no", "off")
 
 def enabled() -> bool:
     """Whether the compiled paths run: Numba is installed and ``EXO_GYM_NO_NUMBA`` is unset or false. The
-    patient reads it when it is built, CMC at each ``reset``."""
+    env and its patient read it when they are built, CMC at each ``reset``, ``rollout`` at each call."""
     v = os.environ.get(SWITCH, "").strip().lower()
     if v not in _OFF + _ON:
         from exo_gym.errors import ParameterError

@@ -63,6 +63,8 @@ def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
     head = [len(i.qpos_fin), len(i.qpos_exo), len(acts)] + [off.get(n, 0) for n in ("qpos", "qvel", "ctrl", "act", "sensordata",
                                                                                     "site_xmat", "actuator_force")] + [sim.model.na]
     assert len(head) == kernels.RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
+    if len(i.qpos_exo) != len(base.layout.link_joints) or len(acts) != len(sim.actuator_names):  # pragma: no cover
+        return None  # the record's widths are the layout's: a device that differs records through its accessors
     I = np.concatenate([head, i.qpos_fin, i.dof_fin, i.qpos_exo, i.jrf_sensor_adr, i.jc_site, acts]).astype(np.int64)
     return D, I
 

@@ -139,3 +139,64 @@ def test_the_linkage_records_through_its_own_accessors():
     import exo_gym.rollout as R
 
     assert R._compiled_recorder(gym.make("exo_gym/LinkageOpen-v0").unwrapped) is None
+
+
+def test_a_non_finite_action_in_joint_control_is_refused_with_nothing_written():
+    env = ExoEnv(control="joint", spasticity=5.0)
+    env.reset(seed=0)
+    a = np.zeros(env.action_space.shape, dtype=np.float64)
+    env.step(a)
+    before = env.sim.data.ctrl.copy()
+    a[4] = np.inf
+    with pytest.raises(ParameterError, match="non-finite values; valid range is"):
+        env.step(a)
+    np.testing.assert_array_equal(env.sim.data.ctrl, before)
+
+
+@pytest.mark.parametrize("dtype", ["<f2", ">f8", ">f4", np.longdouble, np.int64])
+def test_actions_of_other_dtypes_step_as_on_the_python_path(dtype):
+    fast, slow = ExoEnv(), _python_path(ExoEnv())
+    for env in (fast, slow):
+        env.reset(seed=0)
+    for k in range(5):
+        a = (np.array([0.5, -0.25, 1.0]) * (k % 2)).astype(dtype)
+        np.testing.assert_array_equal(fast.step(a)[0], slow.step(a)[0])
+
+
+def test_a_patched_or_overridden_excitation_is_what_the_env_uses(monkeypatch):
+    import exo_gym.env as E
+    from exo_gym.patient import VoluntaryPatient
+
+    env = ExoEnv(recovery=1.0)
+    env.reset(seed=0)
+    calls = []
+    orig = env.patient.excitation
+    env.patient.excitation = lambda ref, k=None: calls.append(k) or orig(ref, k)  # patched on the instance
+    env.step(np.zeros(3, dtype=np.float32))
+    assert calls == [0]
+
+    class Mine(VoluntaryPatient):  # a subclass with its own excitation
+        def excitation(self, ref, k=None):
+            return np.full(self._nm, 0.125)
+
+    monkeypatch.setitem(E.PATIENTS, "voluntary", Mine)
+    env = ExoEnv(recovery=1.0)
+    env.reset(seed=0)
+    env.step(np.zeros(3, dtype=np.float32))
+    assert not env._drives
+    np.testing.assert_array_equal(env.sim.data.ctrl[env.sim.idx.act_muscle], 0.125)
+
+
+def test_the_switch_turns_every_compiled_step_off(monkeypatch):
+    import gymnasium as gym
+
+    import exo_gym.rollout as R
+    from exo_gym.controllers import make_controller
+
+    monkeypatch.setenv(kernels.SWITCH, "1")
+    env = ExoEnv()
+    assert env._compiled is None and env._compiled_apply is None and not env.patient.compiled
+    assert R._compiled_recorder(env) is None
+    c = make_controller("cmc")
+    c.reset(gym.make("exo_gym/Sinusoid-v0").unwrapped)
+    assert c._fast is None or not c.compiled

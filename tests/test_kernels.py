@@ -123,7 +123,10 @@ def test_compiled_patient_equals_the_numpy_path(kw):
         worst[0] = max(worst[0], float(np.abs(ctrl[muscles] - u_np).max()))
         return True
 
-    p.excitation, p.drive = both, drive_both
+    if kw.get("spasticity"):  # the env takes excitation (the reflex is added in Python)
+        p.excitation = both
+    else:  # the env's drive (a patched excitation would switch drive off)
+        p.drive = drive_both
     ro = rollout(env, make_controller("pid"))
     assert ro.n == env.unwrapped._n_steps and worst[0] < 1e-9, worst[0]
     assert (driven[0] > 0) is (not kw.get("spasticity")), driven[0]  # spastic patients take excitation (the reflex)

@@ -11,6 +11,7 @@ import pytest
 import exo_gym  # noqa: F401
 from exo_gym.controllers import make_controller
 from exo_gym.rollout import rollout
+from exo_gym.tasks import Reference
 
 
 @pytest.mark.parametrize("kw", [{}, {"recovery": 0.85, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0},
@@ -29,9 +30,25 @@ def test_fast_patient_gives_the_direct_formulations_excitations_on_a_recorded_ro
         worst[0] = max(worst[0], float(np.max(np.abs(u - u_ref))))
         return u
 
-    patient.excitation = both
+    drive, driven = patient.drive, [0]
+    ctrl, muscles = base.sim.data.ctrl, base.sim.idx.act_muscle
+
+    def drive_both(k):  # the env's own call where there is no reflex: the kernel writes ctrl itself
+        if not drive(k):
+            return False
+        driven[0] += 1
+        plan = base._plan
+        u_ref = patient.excitation_reference(Reference(plan[0][k], plan[1][k], plan[2][k]))
+        worst[0] = max(worst[0], float(np.max(np.abs(ctrl[muscles] - u_ref))))
+        return True
+
+    if kw.get("spasticity"):
+        patient.excitation = both
+    else:
+        patient.drive = drive_both
     ro = rollout(env, make_controller("pid"))
     assert ro.n == base._n_steps and worst[0] < 1e-9, worst[0]
+    assert (driven[0] == ro.n) is (not kw.get("spasticity")), driven[0]
 
 
 def test_sensors_only_on_the_last_substep_change_nothing():

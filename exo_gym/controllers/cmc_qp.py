@@ -161,12 +161,14 @@ class CMCController:
         nx = na + nr
         self._k_out = (np.zeros(nx), np.zeros(na), np.zeros(na), np.zeros(na), np.zeros(nv))
         self._k_state = np.zeros(nx, dtype=np.int64)  # the QP's active set, carried from step to step
-        self._fast = self._fast_inputs(env) if self.compiled else None
+        # the compiled step reads every actuator's activation state; one without (a plain motor) takes numpy
+        self._fast = self._fast_inputs(env) if self.compiled and np.all(self.actadr >= 0) else None
 
     def _fast_inputs(self, env) -> tuple:
         """The inputs of the compiled step (:func:`exo_gym.kernels.cmc_rhs`, :func:`exo_gym.kernels.cmc_control`):
         views of MjData's and MjModel's buffers, every index in one integer array, every constant in one float
-        array, the output row."""
+        array, the output row. The gains, weights, bounds and look-ahead are read here, at ``reset``: change
+        them between episodes (the numpy path reads them at every step)."""
         m, d, sim = self.m, self.d, env.sim
         D, od = kernels.arena(d, ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity"))
         Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
@@ -212,6 +214,7 @@ class CMCController:
         if it <= 0:  # pragma: no cover - not seen: the numpy path and DAQP decide, from the same integral term
             ierr[:] = self._ierr_saved
             self._k_state[:] = 0
+            self.solve_times_s.pop()  # the numpy path times its own solve
             return None
         na, nx, nv = self.na, self.na + self.nr, m.nv
         x = O[:nx].copy()

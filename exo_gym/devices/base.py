@@ -217,7 +217,10 @@ class Device:
 
 def mean_square(used: list[float]) -> float:
     """Mean of the squared excitations (0 for none): the effort term over the commanded actuators."""
-    return sum(x * x for x in used) / len(used) if used else 0.0
+    s = 0.0
+    for x in used:  # left to right, as the compiled action sums it (sum() compensates from Python 3.12)
+        s += x * x
+    return s / len(used) if used else 0.0
 
 
 DEVICES: dict[str, type[Device]] = {}
