@@ -392,8 +392,9 @@ def muscle_gains(act_length, act_velocity, lengthrange, acc0, gainprm, biasprm, 
         out[m] = muscle_tension(act_length[a], act_velocity[a], lengthrange[a], acc0[a], gainprm[a], biasprm[a])[0]
 
 
-def arena(obj, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
-    """One float64 view of the stretch of MuJoCo's buffer that holds the arrays ``names`` of ``obj`` (an
+def arena(obj, names: tuple[str, ...], dtype=np.float64) -> tuple[np.ndarray, dict[str, int]]:
+    """One ``dtype`` (float64, or int32 for MuJoCo's integer arrays) view of the stretch of MuJoCo's buffer that
+    holds the arrays ``names`` of ``obj`` (an
     ``MjData`` or ``MjModel``: MuJoCo allocates all of their fixed-size arrays in one block, ``nbuffer`` bytes),
     and each array's offset in it [elements]. A compiled kernel then takes one array instead of one per field:
     Numba's dispatch costs ~0.3 us per argument, as much as the arithmetic of a step's observation. The view
@@ -405,13 +406,16 @@ def arena(obj, names: tuple[str, ...]) -> tuple[np.ndarray, dict[str, int]]:
     addr = [a.__array_interface__["data"][0] for a in arrs]
     lo = min(addr)
     hi = max(p + a.nbytes for p, a in zip(addr, arrs))
+    dt = np.dtype(dtype)
+    size = dt.itemsize
+    ctype = {np.dtype(np.float64): ctypes.c_double, np.dtype(np.int32): ctypes.c_int32}[dt]
     for n, a, p in zip(names, arrs, addr):
-        if a.dtype != np.float64 or not a.flags.c_contiguous or (p - lo) % 8:  # pragma: no cover - MuJoCo's layout
-            raise RuntimeError(f"{type(obj).__name__}.{n} is not a contiguous float64 array in MuJoCo's buffer")
+        if a.dtype != dt or not a.flags.c_contiguous or (p - lo) % size:  # pragma: no cover - MuJoCo's layout
+            raise RuntimeError(f"{type(obj).__name__}.{n} is not a contiguous {dt} array in MuJoCo's buffer")
     if hi - lo > int(obj.nbuffer):  # pragma: no cover - the arrays are not in one block
         raise RuntimeError(f"the arrays {names} of {type(obj).__name__} are not in one buffer")
-    view = np.frombuffer((ctypes.c_double * ((hi - lo) // 8)).from_address(lo), dtype=np.float64)
-    return view, {n: (p - lo) // 8 for n, p in zip(names, addr)}
+    view = np.frombuffer((ctype * ((hi - lo) // size)).from_address(lo), dtype=dt)
+    return view, {n: (p - lo) // size for n, p in zip(names, addr)}
 
 
 #: the layout of :func:`observe_reward`'s integer parameters: (state count, actuator-block count, offset of the
@@ -697,3 +701,26 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
         else:
             action[r] = 2.0 * u[r] - 1.0
     return it
+
+
+@_jit
+def capture_row(D, Di, I, k, pos, quat, pts, adrs, nums):
+    """Row ``k`` of a Rerun capture (:class:`exo_gym.viz.rerun_log.Capture`): the bodies' positions and
+    quaternions, every tendon path point (float32) and each tendon's start and count in them, from views of
+    MjData's buffer (``D`` float64: xpos, xquat, wrap_xpos; ``Di`` int32: ten_wrapadr, ten_wrapnum, :func:`arena`).
+    ``I`` = their offsets (5), then the body ids."""
+    nb = pos.shape[1]
+    npt = pts.shape[1]
+    nt = adrs.shape[1]
+    for j in range(nb):
+        b = I[5 + j]
+        for c in range(3):
+            pos[k, j, c] = D[I[0] + 3 * b + c]
+        for c in range(4):
+            quat[k, j, c] = D[I[1] + 4 * b + c]
+    for p in range(npt):
+        for c in range(3):
+            pts[k, p, c] = D[I[2] + 3 * p + c]
+    for t in range(nt):
+        adrs[k, t] = Di[I[3] + t]
+        nums[k, t] = Di[I[4] + t]

@@ -200,3 +200,22 @@ def test_the_switch_turns_every_compiled_step_off(monkeypatch):
     c = make_controller("cmc")
     c.reset(gym.make("exo_gym/Sinusoid-v0").unwrapped)
     assert c._fast is None or not c.compiled
+
+
+@pytest.mark.parametrize("env_id, controller", [("exo_gym/Sinusoid-v0", "pid"), ("exo_gym/LinkageOpen-v0", "none")])
+def test_the_rerun_capture_in_one_compiled_call_equals_the_numpy_copies(env_id, controller):
+    import gymnasium as gym
+
+    from exo_gym.controllers import make_controller
+    from exo_gym.rollout import rollout
+    from exo_gym.viz.rerun_log import Capture
+
+    env = gym.make(env_id)
+    fast, slow = Capture.for_sim(env.unwrapped.sim), Capture.for_sim(env.unwrapped.sim)
+    slow._kernel_inputs = lambda d: None
+    for cap in (fast, slow):
+        rollout(env, make_controller(controller), seed=0, on_step=cap)
+    assert fast._kernel is not None and slow._kernel is None and fast.n == slow.n == env.unwrapped._n_steps
+    for j in range(5):  # positions, quaternions, path points (float32), each tendon's start and count
+        np.testing.assert_array_equal(fast._part(j), slow._part(j))
+    assert np.abs(fast.pos).max() > 0.01 and fast._part(4).sum() > 0

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from exo_gym import kernels
 from exo_gym.model.hands.parametric import SEGMENTS
 from exo_gym.model.params import JOINTS
 
@@ -45,6 +46,7 @@ class Capture:
     n: int = 0
     _buf: tuple | None = field(default=None, repr=False)
     _views: tuple | None = field(default=None, repr=False)
+    _kernel: tuple | None = field(default=None, repr=False)
 
     @classmethod
     def for_sim(cls, sim) -> "Capture":
@@ -60,17 +62,32 @@ class Capture:
         if self._views is None or self._views[0] is not sim.data:
             d = sim.data  # MuJoCo's arrays as views, fetched once: each attribute access builds a new one
             self._views = (d, d.xpos, d.xquat, d.wrap_xpos.reshape(-1, 3), d.ten_wrapadr, d.ten_wrapnum)
+            self._kernel = self._kernel_inputs(d)
         _, xpos, xquat, wrap_xpos, adr, num = self._views
         if self._buf is None or self.n == len(self._buf[0]):
             self._grow(max(512, 2 * self.n), len(wrap_xpos), len(adr))
         k = self.n
         pos, quat, pts, adrs, nums = self._buf
-        np.take(xpos, self.body_ids, axis=0, out=pos[k])
-        np.take(xquat, self.body_ids, axis=0, out=quat[k])
-        pts[k] = wrap_xpos
-        adrs[k] = adr
-        nums[k] = num
+        if self._kernel is not None:  # one compiled call (exo_gym.kernels.capture_row): the same values
+            D, Di, I = self._kernel
+            kernels.capture_row(D, Di, I, k, pos, quat, pts, adrs, nums)
+        else:
+            np.take(xpos, self.body_ids, axis=0, out=pos[k])
+            np.take(xquat, self.body_ids, axis=0, out=quat[k])
+            pts[k] = wrap_xpos
+            adrs[k] = adr
+            nums[k] = num
         self.n = k + 1
+
+    def _kernel_inputs(self, d) -> tuple | None:
+        """Views of MjData's buffer and the offsets :func:`exo_gym.kernels.capture_row` reads, or None where the
+        numpy copies run (Numba off, or a model without tendon paths)."""
+        if not kernels.enabled() or not d.wrap_xpos.size or not d.ten_wrapadr.size or not len(self.body_ids):
+            return None
+        D, off = kernels.arena(d, ("xpos", "xquat", "wrap_xpos"))
+        Di, offi = kernels.arena(d, ("ten_wrapadr", "ten_wrapnum"), dtype=np.int32)
+        head = [off["xpos"], off["xquat"], off["wrap_xpos"], offi["ten_wrapadr"], offi["ten_wrapnum"]]
+        return D, Di, np.concatenate([head, self.body_ids]).astype(np.int64)
 
     def _grow(self, size: int, n_points: int, n_tendons: int) -> None:
         nb = len(self.body_ids)
