@@ -55,7 +55,7 @@ from exo_gym.model.build import BuiltModel, build_model
 from exo_gym.model.hands import hand_from_options
 from exo_gym.model.params import FINGERS, MAX_TIMESTEP_S, SUBJECTS
 from exo_gym.model.paths import PathOffsets, resolve_path_offsets
-from exo_gym.patient import PATIENTS, VoluntaryPatient, movement_plan
+from exo_gym.patient import PATIENTS, movement_plan
 from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import ROM_DEG, Reference, make_task
 from exo_gym.variability import make_variability
@@ -82,6 +82,8 @@ _CACHE_SIZE = 32
 
 #: the action dtypes the compiled step takes (native byte order); any other goes through ``_check_action``
 _COMPILED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+#: the MjData arrays the compiled step reads and writes (one view of the buffer that holds them, ``kernels.arena``)
+_ARENA = ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force")
 
 
 def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None,
@@ -295,24 +297,13 @@ class ExoEnv(gym.Env):
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
+        # the compiled step's view of MjData's buffer and the offsets of what it reads in it (None: Numba off)
+        self._arena = kernels.arena(self.sim.data, _ARENA) if kernels.enabled() else None
         #: the compiled observation's inputs (:meth:`_compiled_observation`), None where the Python path runs
         self._compiled = self._compiled_observation()
-        # the voluntary patient writes its excitations itself (a subclass with its own excitation does not)
-        self._drives = isinstance(self.patient, VoluntaryPatient) and type(self.patient).excitation is VoluntaryPatient.excitation
-        #: where the compiled action goes in the MjData buffer view: device control, the device actuators' ``ctrl``
-        #: (:func:`exo_gym.kernels.apply_action`); joint control, every actuator's ``ctrl``, the muscles' velocities
-        #: and optimal lengths (:func:`exo_gym.kernels.apply_joint`). None where the Python path runs: a device
-        #: whose ``apply`` or ``effort`` is its own code, actuators out of the order the action has
-        self._compiled_apply = None
-        i = self.sim.idx
-        if self._compiled is None:
-            pass
-        elif self._is_device and type(dev).apply is Device.apply and type(dev).effort is Device.effort:
-            self._compiled_apply = np.array([self._ctrl_at + int(a) for a in dev._act], dtype=np.int64)  # what apply writes
-        elif not self._is_device and np.array_equal(i.act_muscle, np.arange(self._nm)) and self.sim.model.nu == n_act:
-            self._compiled_apply = (np.arange(n_act, dtype=np.int64) + self._ctrl_at,
-                                    np.arange(self._nm, dtype=np.int64) + self._vel_at,
-                                    np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
+        #: the compiled action's inputs after the action (:meth:`_compiled_action`), None where the Python path runs
+        self._compiled_apply = self._compiled_action()
+        self._drives = hasattr(self.patient, "drive")  # it writes its excitations itself where it can
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in the physics
 
@@ -362,6 +353,11 @@ class ExoEnv(gym.Env):
         rows = np.concatenate(blocks, axis=1)
         self._ref_rows = rows.tolist()
         self._ref_arr = np.ascontiguousarray(rows, dtype=np.float64)
+
+    @property
+    def control_step(self) -> int:
+        """The index of the current control step (0 after ``reset``; the reference row the next ``step`` starts from)."""
+        return self._steps
 
     def current_reference(self) -> Reference:
         """The reference at the current control step (q, q', q'' in rad, rad/s, rad/s^2)."""
@@ -428,7 +424,7 @@ class ExoEnv(gym.Env):
         if (ctrl_at is not None and type(action) is np.ndarray and action.dtype in _COMPILED_DTYPES
                 and action.shape == self._act_shape and self._steps < self._n_steps):
             if self._is_device:  # the effort, or -1 (nothing written)
-                used = kernels.apply_action(action, self._compiled[0], ctrl_at)
+                used = kernels.apply_action(action, self._compiled[0], *ctrl_at)
             else:
                 imp = self.impairment
                 used = kernels.apply_joint(action, self._compiled[0], *ctrl_at, imp.u_max, imp.spasticity, imp.reflex_threshold)
@@ -440,9 +436,7 @@ class ExoEnv(gym.Env):
         if self._is_device:
             t0 = perf_counter()
             k = self._steps
-            p = self.patient
-            # drive: the excitations written to ctrl in one call, where excitation is VoluntaryPatient's own
-            if not self._drives or "excitation" in p.__dict__ or not p.drive(k):
+            if not self._drives or not self.patient.drive(k):  # drive: the excitations written to ctrl in one call
                 d.ctrl[self._act_muscle] = self.patient.excitation(Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
             self.patient_time_s += perf_counter() - t0
             if vals is not None:
@@ -493,20 +487,58 @@ class ExoEnv(gym.Env):
     def _compiled_observation(self) -> tuple | None:
         """The inputs of :func:`exo_gym.kernels.observe_reward` (a view of MjData's buffer, the offsets and
         constants, the output row), or None where the Python path runs: Numba off, or a device whose
-        ``observe`` is its own code (:meth:`Device.observe_spec`)."""
-        spec = self.device.observe_spec(self) if kernels.enabled() else None
+        ``observe`` is its own code (:meth:`Device.observe_spec`, checked against its observation blocks)."""
+        spec = self.device.observe_spec(self) if self._arena is not None else None
         if spec is None:
             return None
-        state, act = spec
+        state, act = self._checked_observe_spec(spec)
         m = self.sim.model
-        D, off = kernels.arena(self.sim.data, ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force"))
-        self._ctrl_at, self._vel_at = off["ctrl"], off["actuator_velocity"]
+        D, off = self._arena
         at = [off["qpos"] + i if i < m.nq else off["qvel"] + i - m.nq for i in self._fin_idx + list(state)]
         ints = [len(at), len(act), off["sensordata"] + self._jrf_adr, off["qvel"], m.nv]
         I = np.array(ints + at + [off["actuator_force"] + a for a, _ in act], dtype=np.int64)
         F = np.array([x for lo_hi in self._envelope for x in lo_hi] + [ENVELOPE_SPEED_RAD_S] + [k for _, k in act])
         assert len(ints) == kernels.OBS_HEADER and len(F) == kernels.OBS_FLOATS + len(act)
         return D, I, F, np.zeros(7)
+
+    def _checked_observe_spec(self, spec) -> tuple[list[int], list[tuple[int, float]]]:
+        """A device's :meth:`Device.observe_spec` as (state indices, (actuator, scale) pairs), refused by name
+        unless it fills the device's observation blocks with indices inside qpos + qvel and the actuators and
+        finite scales (the compiled observation reads MuJoCo's buffer at these indices unchecked)."""
+        m, dev = self.sim.model, self.device
+        n_state, n_act = sum(b.size for b in dev.state_blocks), sum(b.size for b in dev.actuator_blocks)
+        try:
+            state, act = spec
+            state = [int(i) for i in state]
+            act = [(int(a), float(k)) for a, k in act]
+        except (TypeError, ValueError):
+            raise ParameterError(f"{type(dev).__name__}.observe_spec returned {spec!r}; expected (state indices, "
+                                 "[(actuator index, scale), ...])") from None
+        if len(state) != n_state or len(act) != n_act or any(not 0 <= i < m.nq + m.nv for i in state) \
+                or any(not 0 <= a < m.nu or not math.isfinite(k) for a, k in act):
+            raise ParameterError(f"{type(dev).__name__}.observe_spec returned {spec!r}; expected {n_state} indices in "
+                                 f"[0, {m.nq + m.nv}) (qpos + qvel) and {n_act} (actuator in [0, {m.nu}), finite scale) pairs, "
+                                 "as its state_blocks and actuator_blocks declare")
+        return state, act
+
+    def _compiled_action(self) -> tuple | None:
+        """The arguments after the action of the compiled action: device control, the offsets of the device
+        actuators' ``ctrl`` that ``Device.apply`` writes (:func:`exo_gym.kernels.apply_action`); joint control,
+        every actuator's ``ctrl``, the muscles' velocities and optimal lengths (:func:`exo_gym.kernels.apply_joint`).
+        None where the Python path runs: Numba off, a device whose ``apply`` or ``effort`` is its own code,
+        actuators out of the action's order."""
+        if self._compiled is None:
+            return None
+        dev, i, off = self.device, self.sim.idx, self._arena[1]
+        if self._is_device:
+            if type(dev).apply is not Device.apply or type(dev).effort is not Device.effort:
+                return None
+            return (np.array([off["ctrl"] + int(a) for a in dev._act], dtype=np.int64),)
+        n_act = self._act_shape[0]
+        if not np.array_equal(i.act_muscle, np.arange(self._nm)) or self.sim.model.nu != n_act:
+            return None
+        return (np.arange(n_act, dtype=np.int64) + off["ctrl"], np.arange(self._nm, dtype=np.int64) + off["actuator_velocity"],
+                np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
 
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
         """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)

@@ -396,12 +396,15 @@ def arena(obj, names: tuple[str, ...], dtype=np.float64) -> tuple[np.ndarray, di
     """One ``dtype`` (float64, or int32 for MuJoCo's integer arrays) view of the stretch of MuJoCo's buffer that
     holds the arrays ``names`` of ``obj`` (an
     ``MjData`` or ``MjModel``: MuJoCo allocates all of their fixed-size arrays in one block, ``nbuffer`` bytes),
-    and each array's offset in it [elements]. A compiled kernel then takes one array instead of one per field:
-    Numba's dispatch costs ~0.3 us per argument, as much as the arithmetic of a step's observation. The view
-    does not own the memory: whoever holds it must hold ``obj`` too (the env and the patient hold their Sim)."""
+    and each array's offset in it [elements] (an empty array, which has no place in the buffer and is never
+    read: 0). A compiled kernel then takes one array instead of one per field: Numba's dispatch costs ~0.3 us per
+    argument (measured on the 2-core VM: a 9-array call 2.6 us, 6.9 us right after a physics step), as much as
+    the arithmetic of a step's observation. The view does not own the memory: whoever holds it must hold ``obj``
+    too (the env and the patient hold their Sim)."""
     import ctypes
 
-    names = tuple(n for n in names if getattr(obj, n).size)  # an empty array has no place in the buffer
+    empty = {n: 0 for n in names if not getattr(obj, n).size}
+    names = tuple(n for n in names if n not in empty)
     arrs = [getattr(obj, n) for n in names]
     addr = [a.__array_interface__["data"][0] for a in arrs]
     lo = min(addr)
@@ -415,7 +418,7 @@ def arena(obj, names: tuple[str, ...], dtype=np.float64) -> tuple[np.ndarray, di
     if hi - lo > int(obj.nbuffer):  # pragma: no cover - the arrays are not in one block
         raise RuntimeError(f"the arrays {names} of {type(obj).__name__} are not in one buffer")
     view = np.frombuffer((ctype * ((hi - lo) // size)).from_address(lo), dtype=dt)
-    return view, {n: (p - lo) // size for n, p in zip(names, addr)}
+    return view, {**empty, **{n: (p - lo) // size for n, p in zip(names, addr)}}
 
 
 #: the layout of :func:`observe_reward`'s integer parameters: (state count, actuator-block count, offset of the
@@ -471,18 +474,18 @@ def observe_reward(D, R, k, I, F, recovery, S):
 
 #: :func:`patient_drive`'s integer header: MjData offsets (qpos, qvel, qfrc_bias, ten_J, actuator_length,
 #: actuator_velocity, ctrl), MjModel offsets (actuator_lengthrange, actuator_acc0, actuator_gainprm,
-#: actuator_biasprm), then nq, nv, nJ (ten_J's size), nu, the parameter row's length, finger dofs nj,
-#: muscles nm and whether to write ``ctrl`` (1) or not (0); then dof (nj), qpos addresses (nj), the muscles'
-#: actuator ids (nm) and the Jacobian map (nm x nj, :func:`jacobian_map`)
-DRIVE_HEADER = 19
+#: actuator_biasprm), then nq, nv, nJ (ten_J's size), nu, the parameter row's length, finger dofs nj and
+#: muscles nm; then dof (nj), qpos addresses (nj), the muscles' actuator ids (nm) and the Jacobian map (nm x nj,
+#: :func:`jacobian_map`)
+DRIVE_HEADER = 18
 
 
 @_jit
 def patient_drive(M, D, Mo, P, k, I, prm, out):
     """:func:`patient_excitation` with MuJoCo's arrays as two buffer views (``D`` of MjData, ``Mo`` of MjModel,
     :func:`arena`) and the plan packed as ``P`` = (q, q', q'', feed-forward) x steps x joints: eight arguments
-    instead of twenty-two. With I[18] = 1 the excitations also go straight into ``ctrl`` at the muscles'
-    actuators. Returns the QP's iteration count (< 0: it did not terminate, and ``ctrl`` is left as it was)."""
+    instead of twenty-two; the excitations go into ``out`` and straight into ``ctrl`` at the muscles' actuators.
+    Returns the QP's iteration count (< 0: it did not terminate, and ``ctrl`` is left as it was)."""
     h = DRIVE_HEADER
     nq, nv, nJ, nu, npr, nj, nm = I[11], I[12], I[13], I[14], I[15], I[16], I[17]
     qpos = D[I[0]:I[0] + nq]
@@ -501,10 +504,20 @@ def patient_drive(M, D, Mo, P, k, I, prm, out):
     jmap = I[h + 2 * nj + nm:h + 2 * nj + nm + nm * nj].reshape((nm, nj))
     it = patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity, lengthrange, acc0, gainprm, biasprm,
                             P[0], P[1], P[2], P[3], k, dof, qadr, act_ids, jmap, prm, out)
-    if it >= 0 and I[18] == 1:
+    if it >= 0:
         for m in range(nm):
             D[I[6] + act_ids[m]] = out[m]
     return it
+
+
+@_jit
+def _finite(a) -> bool:
+    """Whether every entry of ``a`` is a finite number."""
+    for i in range(a.shape[0]):
+        x = float(a[i])
+        if x != x or x == np.inf or x == -np.inf:
+            return False
+    return True
 
 
 @_jit
@@ -513,10 +526,8 @@ def apply_action(a, D, ctrl_at):
     MjData's buffer, :func:`arena`) at the offsets ``ctrl_at`` of the device's actuators in ``ctrl``
     (:meth:`exo_gym.devices.Device.apply`); returns their mean square (the effort term,
     :func:`exo_gym.devices.mean_square`), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
-    for i in range(a.shape[0]):
-        x = float(a[i])
-        if x != x or x == np.inf or x == -np.inf:
-            return -1.0
+    if not _finite(a):
+        return -1.0
     s = 0.0
     n = ctrl_at.shape[0]
     for i in range(n):
@@ -574,10 +585,8 @@ def apply_joint(a, D, ctrl_at, vel_at, L0, umax, spasticity, threshold):
     lengthening velocities, at ``vel_at``), clipped to [0, 1]; the device's actuators (a + 1) / 2, as
     :meth:`exo_gym.env.ExoEnv._begin_step`'s Python path. Returns the mean square of what went to ``ctrl``
     (the effort term), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
-    for i in range(a.shape[0]):
-        x = float(a[i])
-        if x != x or x == np.inf or x == -np.inf:
-            return -1.0
+    if not _finite(a):
+        return -1.0
     nm = L0.shape[0]
     n = ctrl_at.shape[0]
     s = 0.0
@@ -629,7 +638,7 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
     joints with the integral term ``ierr`` (in/out), the allocation (:func:`cmc_allocate`, warm-started from the
     active set ``state``), the reflex correction and the clip of the excitations, and the env's action for them
     (``action``, float32: :meth:`exo_gym.env.ExoEnv.action_from_excitations`). ``P`` = (kp, kv, ki, i_max, dt, T,
-    unused, then W (nv), D (nx), u_max (na), tau_act, tau_deact (na), r_lo, r_hi (nr), the muscles' optimal
+    then W (nv), D (nx), u_max (na), tau_act, tau_deact (na), r_lo, r_hi (nr), the muscles' optimal
     lengths (nm)); ``imp`` = (u_max, spasticity, reflex threshold, reflex-aware) now. Into ``O``: x (nx), a_lo, a_hi, u (na),
     qacc_pred, target (nv), saturated (1). Returns the QP's iteration count (<= 0: not terminated, nothing
     decided)."""
@@ -644,7 +653,7 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
     qpos_fin, dof_fin = I[p:p + 3], I[p + 3:p + 6]
     qpos_exo, dof_exo = I[p + 6:p + 6 + nl], I[p + 6 + nl:p + 6 + 2 * nl]
     kp, kv, ki, i_max, dt, T, aware = P[0], P[1], P[2], P[3], P[4], P[5], imp[3]
-    q = 7
+    q = 6
     W = P[q:q + nv]
     Dw = P[q + nv:q + nv + nx]
     umax = P[q + nv + nx:q + nv + nx + na]

@@ -136,13 +136,15 @@ class VoluntaryPatient:
         self._out = np.zeros(self._nm)
         self._plan = None
         self._packed_plan: np.ndarray | None = None
+        # drive gives excitation's values only where excitation is this class's own (not a subclass's or patched)
+        self._own_excitation = type(self).excitation is VoluntaryPatient.excitation
         # :meth:`drive`'s inputs: MjData's and MjModel's buffers as one view each, every offset and index in one array
         self._D, od = kernels.arena(d, ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl"))
         self._Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
         dof_i, qadr_i, act_i, jmap = self._k_idx
         head = ([od[n] for n in ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl")]
                 + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
-                + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm, 1])
+                + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm])
         assert len(head) == kernels.DRIVE_HEADER
         self._drive_idx = np.concatenate([np.array(head, dtype=np.int64), dof_i, qadr_i, act_i, jmap.ravel()])
 
@@ -160,12 +162,13 @@ class VoluntaryPatient:
         """Write the excitations of control step ``k`` of the plan straight into ``ctrl`` (the muscles'
         actuators) in one compiled call, :func:`exo_gym.kernels.patient_drive`: the same values as
         :meth:`excitation` gives. Returns False, having written nothing, where that call does not apply (Numba
-        off, no plan or ``k`` outside it, u_max = 0, spasticity, whose reflex is added in Python): then use
-        :meth:`excitation`."""
+        off, no plan or ``k`` outside it, u_max = 0, spasticity, whose reflex is added in Python, an
+        ``excitation`` overridden by a subclass or patched on the instance): then use :meth:`excitation`."""
         P = self._packed_plan
         imp = self.imp
         umax = imp.u_max
-        if not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]:
+        if (not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]
+                or not self._own_excitation or "excitation" in self.__dict__):
             return False
         mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
         self._prm[3] = umax

@@ -10,7 +10,6 @@ import numpy as np
 from exo_gym import kernels
 from exo_gym.controllers.base import Controller
 from exo_gym.model.params import ACTUATORS, JOINTS
-from exo_gym.sim import DeviceState
 
 
 @dataclass
@@ -55,12 +54,13 @@ def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
     """The inputs of :func:`exo_gym.kernels.record_row` for this env, or None where the Python accessors run
     (Numba off, or a device with its own tension or excitation accessors, e.g. the linkage's servo)."""
     sim = base.sim
-    if not kernels.enabled() or type(sim.dev) is not DeviceState:
+    dev_acts = sim.dev.plain_actuators() if kernels.enabled() else None
+    if dev_acts is None:
         return None
     d, i = sim.data, sim.idx
     D, off = kernels.arena(d, ("qpos", "qvel", "ctrl", "act", "sensordata", "site_xmat", "actuator_force"))
-    acts = np.concatenate([i.act_muscle, i.act_exo])
-    head = [len(i.qpos_fin), len(i.qpos_exo), len(acts)] + [off.get(n, 0) for n in ("qpos", "qvel", "ctrl", "act", "sensordata",
+    acts = np.concatenate([i.act_muscle, dev_acts])
+    head = [len(i.qpos_fin), len(i.qpos_exo), len(acts)] + [off[n] for n in ("qpos", "qvel", "ctrl", "act", "sensordata",
                                                                                     "site_xmat", "actuator_force")] + [sim.model.na]
     assert len(head) == kernels.RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
     if len(i.qpos_exo) != len(base.layout.link_joints) or len(acts) != len(sim.actuator_names):  # pragma: no cover

@@ -136,6 +136,13 @@ class DeviceState:
         """Tension limit of each device actuator [N]."""
         return -self.sim.model.actuator_gainprm[self._act, 0]
 
+    def plain_actuators(self) -> np.ndarray | None:
+        """The device actuators whose tension is -``actuator_force`` and excitation ``ctrl`` (this class's own
+        accessors), so that a compiled reader (``rollout``'s record) may read them there; None where a subclass
+        computes its own (the linkage's servo)."""
+        cls = type(self)
+        return self._act if cls.tensions is DeviceState.tensions and cls.excitations is DeviceState.excitations else None
+
 
 class Sim:
     """A MuJoCo model + data pair with named accessors used by envs, controllers and metrics."""

@@ -183,7 +183,7 @@ def test_a_patched_or_overridden_excitation_is_what_the_env_uses(monkeypatch):
     env = ExoEnv(recovery=1.0)
     env.reset(seed=0)
     env.step(np.zeros(3, dtype=np.float32))
-    assert not env._drives
+    assert not env.patient.drive(0)  # drive declines: the subclass's excitation decides
     np.testing.assert_array_equal(env.sim.data.ctrl[env.sim.idx.act_muscle], 0.125)
 
 
@@ -199,7 +199,7 @@ def test_the_switch_turns_every_compiled_step_off(monkeypatch):
     assert R._compiled_recorder(env) is None
     c = make_controller("cmc")
     c.reset(gym.make("exo_gym/Sinusoid-v0").unwrapped)
-    assert c._fast is None or not c.compiled
+    assert c._fast is None and not c.compiled
 
 
 @pytest.mark.parametrize("env_id, controller", [("exo_gym/Sinusoid-v0", "pid"), ("exo_gym/LinkageOpen-v0", "none")])
@@ -219,3 +219,16 @@ def test_the_rerun_capture_in_one_compiled_call_equals_the_numpy_copies(env_id, 
     for j in range(5):  # positions, quaternions, path points (float32), each tendon's start and count
         np.testing.assert_array_equal(fast._part(j), slow._part(j))
     assert np.abs(fast.pos).max() > 0.01 and fast._part(4).sum() > 0
+
+
+@pytest.mark.parametrize("spec, why", [(([0, 1, 2, 3, 4, 10**6], [(7, -0.1), (8, -0.1), (9, -0.1)]), "indices in"),
+                                       (([0, 1, 2, 3, 4, 5], [(7, -0.1), (8, float("nan")), (9, -0.1)]), "finite scale"),
+                                       (([0, 1, 2], [(7, -0.1), (8, -0.1), (9, -0.1)]), "expected 6 indices"),
+                                       (([0, 1, 2, 3, 4, 5], [(7, -0.1), (99, -0.1), (9, -0.1)]), "actuator in"),
+                                       ("garbage", "expected \\(state indices")], ids=str)
+def test_a_devices_bad_observe_spec_is_one_clear_error(spec, why, monkeypatch):
+    from exo_gym.devices.serial import SerialDevice
+
+    monkeypatch.setattr(SerialDevice, "observe_spec", lambda self, env: spec)
+    with pytest.raises(ParameterError, match=f"SerialDevice.observe_spec returned .*{why}"):
+        ExoEnv()

@@ -74,6 +74,7 @@ from exo_gym.errors import ParameterError, check_range
 from exo_gym.static_opt import solve_box_qp
 
 _QUADRATIC = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
+_NONE = np.zeros(0, dtype=np.int64)
 #: Integral gain of the finger error in device control [1/s^3] (see the module docstring, step 1).
 DEVICE_KI = 5000.0
 
@@ -172,15 +173,19 @@ class CMCController:
         m, d, sim = self.m, self.d, env.sim
         D, od = kernels.arena(d, ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity"))
         Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
-        head = ([od.get(n, 0) for n in ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity")]
+        head = ([od[n] for n in ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity")]
                 + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
                 + [m.nu, m.actuator_gainprm.shape[1], 0 if self.device else 1, self.na, self.nr, m.nv])
         assert len(head) == kernels.CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
         I = np.concatenate([head, self.act_ids, self.is_muscle.astype(int), self.actadr, self.qpos_fin, self.dof_fin,
                             self.qpos_exo, self.dof_exo]).astype(np.int64)
-        P = np.concatenate([[self.kp, self.kv, self._ki, self.i_max, float(env.control_dt), self.T, 0.0], self.W, self.D, self.umax,
+        P = np.concatenate([[self.kp, self.kv, self._ki, self.i_max, float(env.control_dt), self.T], self.W, self.D, self.umax,
                             self.tau_act, self.tau_deact, self.r_lo, self.r_hi, sim.optimal_lengths]).astype(np.float64)
-        self._O = np.zeros(self.na + self.nr + 3 * self.na + 2 * m.nv + 1)
+        na, nx, nv = self.na, self.na + self.nr, m.nv
+        self._O = np.zeros(nx + 3 * na + 2 * nv + 1)  # cmc_control's output row, and its parts by name:
+        self._O_parts = {"x": slice(0, nx), "a_lo": slice(nx, nx + na), "a_hi": slice(nx + na, nx + 2 * na),
+                         "excitation": slice(nx + 2 * na, nx + 3 * na), "qacc_pred": slice(nx + 3 * na, nx + 3 * na + nv),
+                         "qacc_target": slice(nx + 3 * na + nv, nx + 3 * na + 2 * nv)}
         self._action = np.zeros(self.na, dtype=np.float32)
         self._imp = np.zeros(4)
         self._ierr = np.zeros(3)
@@ -195,7 +200,7 @@ class CMCController:
         map then needs (M + J' D J)^-1; or the QP did not terminate), with nothing changed."""
         m, d = self.m, self.d
         mujoco.mj_forward(m, d)
-        if d.nefc and np.any(d.efc_state[: d.nefc] == _QUADRATIC):
+        if _engaged_limits(d).size:
             return None
         D, Mo, I, P, mom_views = self._fast
         mujoco.mju_sparse2dense(self._mom, *mom_views)
@@ -209,20 +214,18 @@ class CMCController:
         self._ierr_saved[:] = ierr
         O = self._O
         t0 = perf_counter()
-        it = kernels.cmc_control(D, I, P, self._cols, self._R, env._steps, ierr, self._k_state, O, self._action, imp)
+        it = kernels.cmc_control(D, I, P, self._cols, self._R, env.control_step, ierr, self._k_state, O, self._action, imp)
         self.solve_times_s.append(perf_counter() - t0)  # desired accelerations, bounds, QP set-up and solve, the clip
         if it <= 0:  # pragma: no cover - not seen: the numpy path and DAQP decide, from the same integral term
             ierr[:] = self._ierr_saved
             self._k_state[:] = 0
             self.solve_times_s.pop()  # the numpy path times its own solve
             return None
-        na, nx, nv = self.na, self.na + self.nr, m.nv
-        x = O[:nx].copy()
-        self.last = {"activation": x[:na], "excitation": O[nx + 2 * na:nx + 3 * na].copy(), "reserve": x[na:],
-                     "qacc_target": O[nx + 3 * na + nv:nx + 3 * na + 2 * nv].copy(), "qacc_pred": O[nx + 3 * na:nx + 3 * na + nv].copy(),
-                     "a_lo": O[nx:nx + na].copy(), "a_hi": O[nx + na:nx + 2 * na].copy(), "saturated": bool(O[-1])}
+        parts = {k: O[s].copy() for k, s in self._O_parts.items()}
+        x = parts.pop("x")
+        self.last = {"activation": x[: self.na], "reserve": x[self.na:], **parts, "saturated": bool(O[-1])}
         self.saturated_steps += int(self.last["saturated"])
-        env.set_reserves(x[na:])
+        env.set_reserves(self.last["reserve"])
         return self._action.copy()
 
     # ------------------------------------------------------------------ one control step
@@ -238,7 +241,7 @@ class CMCController:
         self._rhs[: self.na] = self._mom[self.act_ids] * gain[:, None]
         # joint limits in contact respond to the actuators too: MuJoCo's soft constraint force in its
         # quadratic regime is -D (J q'' - a_ref), so q'' = (M + J_a' D_a J_a)^-1 (...) on the active set
-        active = np.flatnonzero(d.efc_state[: d.nefc] == _QUADRATIC)
+        active = _engaged_limits(d)
         if active.size == 0:
             mujoco.mj_solveM(m, d, self._cols, self._rhs)
             B = self._cols.T.copy()
@@ -320,6 +323,12 @@ class CMCController:
         self.saturated_steps += int(self.last["saturated"])
         env.set_reserves(r)
         return env.action_from_excitations(u)
+
+
+def _engaged_limits(d) -> np.ndarray:
+    """The constraint rows (joint limits) in MuJoCo's quadratic regime now: where the affine map needs
+    (M + J' D J)^-1 rather than M^-1."""
+    return np.flatnonzero(d.efc_state[: d.nefc] == _QUADRATIC) if d.nefc else _NONE
 
 
 def critical_gains(wn: float) -> tuple[float, float]:
