@@ -188,7 +188,7 @@ class ExoEnv(gym.Env):
         muscle_paths: "str | Path | PathOffsets | None" = None,
         patient: str = "voluntary",
         control_dt: float = 0.01,
-        timestep: float = 0.001,
+        timestep: float | None = None,
         preview_s: tuple[float, ...] = (0.05, 0.10),
         w_track: float = 1.0,
         w_effort: float = 0.05,
@@ -214,6 +214,8 @@ class ExoEnv(gym.Env):
         if control not in dev.controls:
             raise ParameterError(f"control={control!r} cannot run with device={dev.name!r}; valid: "
                                  + ", ".join(f"control={c!r}" for c in dev.controls) + " (or another device for this control mode)")
+        if timestep is None:  # the device's largest stable step that divides the control period
+            timestep = dev.default_timestep_s(control_dt)
         cs = common_settings(recovery=recovery, recovery_range=recovery_range, weakness=weakness, hypertonia=hypertonia,
                              spasticity=spasticity, patient=patient, control_dt=control_dt, timestep=timestep,
                              preview_s=preview_s, task_kwargs=task_kwargs, render_mode=render_mode,

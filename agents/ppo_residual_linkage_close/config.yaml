@@ -1,6 +1,7 @@
 algo: ppo
 env: exo_gym/LinkageClose-v0
 timesteps: 60000
+physics_timestep_s: 0.001  # trained at 1 ms (the default physics step until issue 13 made it 2 ms)
 n_envs: 4
 seed: 0
 env_kwargs:

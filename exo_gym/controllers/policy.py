@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pickle
 import re
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -114,7 +115,10 @@ class PolicyController:
         self.algo = algo
         #: the base controller and correction scale of a residual agent (exo_gym.residual), else None
         self.residual = None
-        spec = run_config(self.zip).get("residual")
+        cfg = run_config(self.zip)
+        #: the physics step [s] it was trained at (its config's ``physics_timestep_s``; None: not recorded)
+        self.trained_timestep_s = cfg.get("physics_timestep_s")
+        spec = cfg.get("residual")
         if spec is not None:
             from exo_gym.residual import Residual, check_residual
 
@@ -122,6 +126,11 @@ class PolicyController:
             self.residual = Residual(spec["base"], spec["scale"])
 
     def reset(self, env) -> None:
+        dt = float(env.unwrapped.sim.model.opt.timestep)
+        if self.trained_timestep_s is not None and abs(float(self.trained_timestep_s) - dt) > 1e-12:
+            warnings.warn(f"controller={self.name!r} was trained at a {float(self.trained_timestep_s) * 1e3:g} ms physics step; "
+                          f"this env steps at {dt * 1e3:g} ms (same control period: it runs, on slightly other dynamics)",
+                          stacklevel=2)
         obs_shape = self.model.observation_space.shape
         act_shape = self.model.action_space.shape
         env_obs = tuple(env.observation_space.shape)

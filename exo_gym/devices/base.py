@@ -30,6 +30,7 @@ README's "Extending" section and ``tests/test_devices.py`` for a passive spring 
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import mujoco
@@ -148,6 +149,17 @@ class Device:
         unstable on StepHold-v0 and StepHoldJoint-v0 with spasticity 20, ``tests/test_timestep.py``). A device
         of your own: 1 ms, the step every figure here was measured at, unless it declares more."""
         return 0.002 if type(self) is Device else 0.001
+
+    def default_timestep_s(self, control_dt) -> float:
+        """The env's physics step when none is given: the largest ``control_dt / n`` (n = 1, 2, ...) that is at most
+        :meth:`max_timestep_s` (2 ms for the serial device and the bare hand at the 10 ms control period, 1 ms for
+        the linkage). A ``control_dt`` that is not a positive number gets ``max_timestep_s``, and the env's check of
+        ``control_dt`` then names it."""
+        top = self.max_timestep_s()
+        if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(control_dt) or control_dt <= 0.0:
+            return top
+        return float(control_dt) / math.ceil(float(control_dt) / top - 1e-9)
 
     # ------------------------------------------------------------------ runtime
     def attach(self, env) -> None:

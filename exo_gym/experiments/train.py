@@ -406,7 +406,10 @@ def train(
     import exo_gym  # noqa: F401
     from exo_gym.registry import make_env
 
-    make_env(cfg["env"], **cfg["env_kwargs"]).close()  # validate the id and env kwargs before anything is written
+    probe = make_env(cfg["env"], **cfg["env_kwargs"])  # validate the id and env kwargs before anything is written
+    if resume is None:  # the physics step the agent learns on (the env's default follows the device)
+        cfg["physics_timestep_s"] = float(probe.unwrapped.sim.model.opt.timestep)
+    probe.close()
 
     algo_cls = _algo_class(cfg["algo"])
     if resume is None:
