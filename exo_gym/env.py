@@ -306,6 +306,8 @@ class ExoEnv(gym.Env):
         #: the compiled action's inputs after the action (:meth:`_compiled_action`), None where the Python path runs
         self._compiled_apply = self._compiled_action()
         self._drives = hasattr(self.patient, "drive")  # it writes its excitations itself where it can
+        #: the fused step's native header and its output row (:meth:`_fused_inputs`), None where it does not run
+        self._fused = self._fused_inputs()
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in the physics
 
@@ -403,6 +405,34 @@ class ExoEnv(gym.Env):
         return vals
 
     def step(self, action):
+        fused = self._fused
+        k = self._steps
+        if (fused is not None and type(action) is np.ndarray and action.dtype in _COMPILED_DTYPES
+                and action.shape == self._act_shape and k < self._n_steps and not self._reserve_pending
+                and not self._reserve_used and "advance" not in self.device.__dict__):  # (not patched on the device)
+            pa = self.patient.fused_args(k)
+            if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
+                X, T, ctx = fused
+                if ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0]:
+                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), or another patient
+                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx[3])
+                t_patient, t_physics, used, status = T.tolist()
+                T[0] = T[1] = 0.0
+                self.patient_time_s += t_patient
+                if status == 0.0:
+                    self.physics_time_s += t_physics
+                    self._steps = k + 1
+                    e0, e1, e2_, e2, jrf_mean, self._vmax, outside = self._compiled[3].tolist()
+                    self._outside = outside != 0.0
+                    return self._close_step(*self._reward_and_info(obs, e0, e1, e2_, e2, jrf_mean, used), used)
+                if status == 2.0:  # the patient's QP did not terminate: its numpy path, then the physics
+                    t0 = perf_counter()
+                    self.sim.data.ctrl[self._act_muscle] = self.patient.excitation(
+                        Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+                    self.patient_time_s += perf_counter() - t0
+                    self._advance()
+                    return self._end_step(used)
+                self._check_action(action)  # status 1: raises, naming the non-finite values
         used = self._begin_step(action)
         self._advance()
         return self._end_step(used)
@@ -460,8 +490,7 @@ class ExoEnv(gym.Env):
 
     def _end_step(self, used: list[float] | float):
         """The part of ``step`` after the physics: reserves cleared, observation, reward, instability check."""
-        sim, dev = self.sim, self.device
-        d = sim.data
+        d = self.sim.data
         if self._reserve_pending:
             d.qfrc_applied[self._reserve_dofs] = 0.0
             self._reserve_pending = False
@@ -469,7 +498,13 @@ class ExoEnv(gym.Env):
             self.last_reserve[:] = 0.0
             self._reserve_used = False
         self._steps += 1
-        obs, reward, info = self._observe_and_reward(used)
+        return self._close_step(*self._observe_and_reward(used), used)
+
+    def _close_step(self, obs, reward, info, used):
+        """The end of every step: the instability and envelope flags, a restart from a sane state after a
+        blow-up, the truncation."""
+        sim, dev = self.sim, self.device
+        d = sim.data
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values; a finger faster than
         # MAX_SPEED_RAD_S is unphysical too. Either ends the episode, from a sane (rest) state.
         unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
@@ -542,6 +577,31 @@ class ExoEnv(gym.Env):
         return (np.arange(n_act, dtype=np.int64) + off["ctrl"], np.arange(self._nm, dtype=np.int64) + off["actuator_velocity"],
                 np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
 
+    def _fused_inputs(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """:func:`exo_gym.kernels.device_step`'s native header and time/status row, or None where ``step`` keeps
+        its separate calls: joint control, the Python observation or action, a device with its own ``advance``,
+        a patient without ``fused_args`` (the passive one), MuJoCo's functions not found
+        (:func:`exo_gym.kernels.native_header`). Steps with the patient's numpy path (spasticity, u_max = 0),
+        reserves or a list action take the separate calls too."""
+        if (not self._is_device or self._compiled is None or self._compiled_apply is None
+                or type(self.device).advance is not Device.advance or not hasattr(self.patient, "fused_args")):
+            return None
+        X = kernels.native_header(self.sim.model, self.sim.data)
+        return None if X is None else (X, np.zeros(4), (None, None, None, None))
+
+    def _fused_context(self, pa: tuple) -> tuple:
+        """:func:`exo_gym.kernels.fused_step`'s context for the patient's ``drive_args`` ``pa`` and the current
+        reference, kept with the arrays whose addresses it holds (the plan, the reference, the patient's mass
+        matrix: :meth:`step` rebuilds it when one of them is another object)."""
+        X, T, _ = self._fused
+        D, I, F, S = self._compiled
+        M, Dp, Mo, P, idx, prm, out = pa
+        C = kernels.fused_context(dict(D=D, ctrl_at=self._compiled_apply[0], M=M, Dp=Dp, Mo=Mo, P=P, drive_idx=idx, prm=prm,
+                                       out=out, R=self._ref_arr, I=I, F=F, S=S, T=T), X, self.n_substeps)
+        ctx = (P, self._ref_arr, M, C, pa)  # pa and the rest: alive as long as C is in use
+        self._fused = (X, T, ctx)
+        return ctx
+
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
         """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)
         or, without it, in one pass over Python floats (cheaper than numpy for the handful of numbers involved);
@@ -571,6 +631,11 @@ class ExoEnv(gym.Env):
                 + math.sqrt(f[a + 3] ** 2 + f[a + 4] ** 2 + f[a + 5] ** 2)
                 + math.sqrt(f[a + 6] ** 2 + f[a + 7] ** 2 + f[a + 8] ** 2)
             ) / 3.0
+        return self._reward_and_info(obs, e0, e1, e2_, e2, jrf_mean, used)
+
+    def _reward_and_info(self, obs, e0, e1, e2_, e2, jrf_mean, used):
+        """The sensor noise on the observation, the reward and its info dict from the state's terms (the finger's
+        errors, their mean square, the mean joint reaction force) and the effort term's input."""
         if self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
         w_track, w_eff, w_jrf = self.w

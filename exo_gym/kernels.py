@@ -733,3 +733,248 @@ def capture_row(D, Di, I, k, pos, quat, pts, adrs, nums):
     for t in range(nt):
         adrs[k, t] = Di[I[3] + t]
         nums[k, t] = Di[I[4] + t]
+
+
+# ------------------------------------------------------------------------------------------------ the fused step
+# MuJoCo's C functions called from a kernel: a whole device-control step (action, patient, physics, observation)
+# in one compiled call instead of five calls across Python (measured: each call's dispatch costs 2-9 us right
+# after a physics step has evicted the caches; together more than the arithmetic they do).
+
+if HAVE_NUMBA:  # pragma: no branch
+    from llvmlite import ir as _ir
+    from numba import types as _nt
+    from numba.extending import intrinsic as _intrinsic
+
+    _I8P = _ir.IntType(8).as_pointer()
+
+    def _ptr(builder, v):
+        return builder.inttoptr(v, _I8P)
+
+    @_intrinsic
+    def _c_call2(typingctx, fn, a, b):
+        """``void fn(void *a, void *b)`` at the address ``fn`` (MuJoCo's ``mj_step(m, d)``)."""
+        def codegen(context, builder, signature, args):
+            f, x, y = args
+            fnty = _ir.FunctionType(_ir.VoidType(), [_I8P, _I8P])
+            builder.call(builder.inttoptr(f, fnty.as_pointer()), [_ptr(builder, x), _ptr(builder, y)])
+            return context.get_dummy_value()
+        return _nt.void(_nt.int64, _nt.int64, _nt.int64), codegen
+
+    @_intrinsic
+    def _c_call3(typingctx, fn, a, b, c):
+        """``void fn(void *a, void *b, void *c)`` at the address ``fn`` (``mj_fullM(m, d, dst)``)."""
+        def codegen(context, builder, signature, args):
+            f, x, y, z = args
+            fnty = _ir.FunctionType(_ir.VoidType(), [_I8P, _I8P, _I8P])
+            builder.call(builder.inttoptr(f, fnty.as_pointer()), [_ptr(builder, x), _ptr(builder, y), _ptr(builder, z)])
+            return context.get_dummy_value()
+        return _nt.void(_nt.int64, _nt.int64, _nt.int64, _nt.int64), codegen
+
+    @_intrinsic
+    def _c_clock(typingctx, fn, clk, ts):
+        """``int fn(int clk, struct timespec *ts)`` at the address ``fn`` (libc's ``clock_gettime``)."""
+        def codegen(context, builder, signature, args):
+            f, c, t = args
+            i32 = _ir.IntType(32)
+            fnty = _ir.FunctionType(i32, [i32, _I8P])
+            return builder.call(builder.inttoptr(f, fnty.as_pointer()), [builder.trunc(c, i32), _ptr(builder, t)])
+        return _nt.int32(_nt.int64, _nt.int64, _nt.int64), codegen
+
+    @_intrinsic
+    def _f64p(typingctx, addr):
+        """The address ``addr`` as a ``double *`` (for ``numba.carray``)."""
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], _ir.DoubleType().as_pointer())
+        return _nt.CPointer(_nt.float64)(_nt.int64), codegen
+
+    @_intrinsic
+    def _i64p(typingctx, addr):
+        """The address ``addr`` as an ``int64_t *`` (for ``numba.carray``)."""
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], _ir.IntType(64).as_pointer())
+        return _nt.CPointer(_nt.int64)(_nt.int64), codegen
+
+    @_intrinsic
+    def _load_i32(typingctx, addr):
+        """The int at ``addr``."""
+        def codegen(context, builder, signature, args):
+            return builder.load(builder.inttoptr(args[0], _ir.IntType(32).as_pointer()))
+        return _nt.int32(_nt.int64), codegen
+
+    @_intrinsic
+    def _store_i32(typingctx, addr, v):
+        """Write the int ``v`` at ``addr``."""
+        def codegen(context, builder, signature, args):
+            i32 = _ir.IntType(32)
+            builder.store(builder.trunc(args[1], i32), builder.inttoptr(args[0], i32.as_pointer()))
+            return context.get_dummy_value()
+        return _nt.void(_nt.int64, _nt.int64), codegen
+
+
+#: :func:`device_step`'s native header ``X`` (int64): the addresses of ``mj_step``, ``mj_fullM`` and
+#: ``clock_gettime``, the monotonic clock's id (:func:`native_functions`); then those of the ``mjModel`` and
+#: ``mjData`` and of the model's ``opt.disableflags`` (:func:`option_flags_address`), and the sensor flag
+NATIVE_HEADER = 8
+_NO_SENSOR_FLAG = int(__import__("mujoco").mjtDisableBit.mjDSBL_SENSOR)
+
+
+def _library_path() -> str | None:
+    """The MuJoCo shared library the Python bindings load (inside the ``mujoco`` package), or None."""
+    import glob
+
+    import mujoco
+
+    here = os.path.dirname(mujoco.__file__)
+    found = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) + glob.glob(os.path.join(here, "libmujoco*.dylib"))
+                   + glob.glob(os.path.join(here, "mujoco.dll")))
+    return found[0] if found else None
+
+
+_NATIVE: list = []
+
+
+def native_functions() -> tuple[int, int, int, int] | None:
+    """The addresses of MuJoCo's ``mj_step`` and ``mj_fullM`` (the library the bindings load; the dynamic loader
+    hands back the loaded copy, so its warning handler, which the env routes to Python's ``warnings``, is the
+    same) and of libc's ``clock_gettime``, and ``CLOCK_MONOTONIC``; None where any is missing (then the env
+    steps in its separate calls, the same values)."""
+    if not _NATIVE:
+        import ctypes
+        import time
+
+        out = None
+        try:
+            path = _library_path()
+            clk = getattr(time, "CLOCK_MONOTONIC", None)
+            if path is not None and clk is not None and HAVE_NUMBA:
+                lib, libc = ctypes.CDLL(path), ctypes.CDLL(None)
+                addr = lambda f: int(ctypes.cast(f, ctypes.c_void_p).value)  # noqa: E731
+                out = (addr(lib.mj_step), addr(lib.mj_fullM), addr(libc.clock_gettime), int(clk))
+        except (OSError, AttributeError):  # pragma: no cover - a platform without them
+            out = None
+        _NATIVE.append(out)
+    return _NATIVE[0]
+
+
+def option_flags_address(model) -> int | None:
+    """The address of ``model.opt.disableflags`` inside the ``mjModel`` struct (the bindings give no pointer to
+    it): found as the one int in the struct's first 4 KiB (the sizes and ``opt`` come first, then hundreds of
+    array pointers) that follows two distinct values written to it, then checked by writing through the
+    address. None if that does not single it out; the value is restored either way."""
+    import ctypes
+
+    base = int(model._address)
+    words = (ctypes.c_int32 * 1024).from_address(base)
+    old = int(model.opt.disableflags)
+    hits = None
+    try:
+        for probe in (0x5A3C1, 0x2B7E5):
+            model.opt.disableflags = probe
+            at = {i for i in range(1024) if words[i] == probe}
+            hits = at if hits is None else hits & at
+        if len(hits) != 1:  # pragma: no cover - another struct layout
+            return None
+        i = hits.pop()
+        words[i] = 0x1D4F3
+        ok = int(model.opt.disableflags) == 0x1D4F3
+    finally:
+        model.opt.disableflags = old
+    return base + 4 * i if ok else None
+
+
+def native_header(model, data) -> np.ndarray | None:
+    """:func:`device_step`'s ``X`` for this model and data (None where :func:`native_functions` or
+    :func:`option_flags_address` is missing). Whoever holds it must hold ``model`` and ``data`` too."""
+    fns, flags = native_functions(), option_flags_address(model)
+    if fns is None or flags is None:
+        return None
+    X = np.array(list(fns) + [int(model._address), int(data._address), flags, _NO_SENSOR_FLAG], dtype=np.int64)
+    assert X.size == NATIVE_HEADER
+    return X
+
+
+@_jit
+def _seconds(X, ts) -> float:
+    _c_clock(X[2], X[3], ts.ctypes.data)
+    return ts[0] + 1e-9 * ts[1]
+
+
+@_jit
+def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I, F, recovery, S, T):
+    """One device-control step in one call: :func:`apply_action` (``a``, ``D``, ``ctrl_at``), MuJoCo's
+    ``mj_fullM`` and :func:`patient_drive` (``M`` ... ``out``, step ``k``), ``n`` calls of ``mj_step`` with the
+    sensors off on all but the last (``Device.advance``), then :func:`observe_reward` at step ``k + 1`` (``R`` ...
+    ``S``): the same calls, in the same order, on the same memory as the env's separate ones, so the same
+    values bit for bit. ``X``: :func:`native_header`. Into ``T``: the patient's and the physics' wall time [s]
+    added to T[0] and T[1], the effort term in T[2], and in T[3] 0 (done), 1 (a non-finite action: nothing
+    written) or 2 (the patient's QP did not terminate: the action applied, nothing else done). Returns the
+    observation (empty unless T[3] is 0)."""
+    T[2] = apply_action(a, D, ctrl_at)
+    if T[2] < 0.0:
+        T[3] = 1.0
+        return np.empty(0, dtype=np.float32)
+    ts = np.zeros(2, dtype=np.int64)
+    t0 = _seconds(X, ts)
+    _c_call3(X[1], X[4], X[5], M.ctypes.data)
+    it = patient_drive(M, Dp, Mo, P, k, drive_idx, prm, out)
+    t1 = _seconds(X, ts)
+    T[0] += t1 - t0
+    if it < 0:
+        T[3] = 2.0
+        return np.empty(0, dtype=np.float32)
+    if n > 1:
+        flags = _load_i32(X[6])
+        _store_i32(X[6], flags | X[7])
+        for _ in range(n - 1):
+            _c_call2(X[0], X[4], X[5])
+        _store_i32(X[6], flags)
+    _c_call2(X[0], X[4], X[5])
+    T[1] += _seconds(X, ts) - t1
+    T[3] = 0.0
+    return observe_reward(D, R, k + 1, I, F, recovery, S)
+
+
+#: :func:`fused_step`'s context ``C`` (int64): for each array of :func:`device_step` but the action, its address
+#: and shape, in this order (``FUSED_ARRAYS``); then the native header (:data:`NATIVE_HEADER` values) and the
+#: number of physics steps. Built by :func:`fused_context`; the arrays must outlive it.
+FUSED_ARRAYS = (("D", 1), ("ctrl_at", 1), ("M", 2), ("Dp", 1), ("Mo", 1), ("P", 3), ("drive_idx", 1), ("prm", 1),
+                ("out", 1), ("R", 2), ("I", 1), ("F", 1), ("S", 1), ("T", 1))
+_FUSED_INT = ("ctrl_at", "drive_idx", "I")
+_FUSED_H = 4 * len(FUSED_ARRAYS)  # where the native header starts in C
+
+
+def fused_context(arrays: dict, X: np.ndarray, n: int) -> np.ndarray:
+    """:func:`fused_step`'s ``C`` for ``arrays`` (name -> C-contiguous array of :data:`FUSED_ARRAYS`: float64,
+    or int64 for ``ctrl_at``, ``drive_idx`` and ``I``), the native header ``X`` and ``n`` physics steps."""
+    out = []
+    for name, ndim in FUSED_ARRAYS:
+        a = arrays[name]
+        want = np.int64 if name in _FUSED_INT else np.float64
+        if a.dtype != want or a.ndim != ndim or not a.flags.c_contiguous:  # pragma: no cover - a caller's bug
+            raise RuntimeError(f"fused_context: {name} must be a C-contiguous {ndim}-d {np.dtype(want)} array")
+        out += [a.ctypes.data] + list(a.shape) + [0] * (3 - ndim)
+    return np.array(out + [int(x) for x in X] + [int(n)], dtype=np.int64)
+
+
+@_jit
+def fused_step(a, k, recovery, C):
+    """:func:`device_step` with its arrays rebuilt from the addresses and shapes in ``C``
+    (:func:`fused_context`): three arguments and the action instead of nineteen (Numba's dispatch costs
+    ~0.5 us per argument right after a physics step, measured; 19 arguments cost 10-13 us)."""
+    D = numba.carray(_f64p(C[0]), (C[1],))
+    ctrl_at = numba.carray(_i64p(C[4]), (C[5],))
+    M = numba.carray(_f64p(C[8]), (C[9], C[10]))
+    Dp = numba.carray(_f64p(C[12]), (C[13],))
+    Mo = numba.carray(_f64p(C[16]), (C[17],))
+    P = numba.carray(_f64p(C[20]), (C[21], C[22], C[23]))
+    drive_idx = numba.carray(_i64p(C[24]), (C[25],))
+    prm = numba.carray(_f64p(C[28]), (C[29],))
+    out = numba.carray(_f64p(C[32]), (C[33],))
+    R = numba.carray(_f64p(C[36]), (C[37], C[38]))
+    I = numba.carray(_i64p(C[40]), (C[41],))
+    F = numba.carray(_f64p(C[44]), (C[45],))
+    S = numba.carray(_f64p(C[48]), (C[49],))
+    T = numba.carray(_f64p(C[52]), (C[53],))
+    h = _FUSED_H
+    return device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, C[h:h + NATIVE_HEADER],
+                       C[h + NATIVE_HEADER], R, I, F, recovery, S, T)

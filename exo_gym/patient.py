@@ -138,6 +138,7 @@ class VoluntaryPatient:
         self._packed_plan: np.ndarray | None = None
         # drive gives excitation's values only where excitation is this class's own (not a subclass's or patched)
         self._own_excitation = type(self).excitation is VoluntaryPatient.excitation
+        self._own_drive = type(self).drive is VoluntaryPatient.drive and type(self).drive_args is VoluntaryPatient.drive_args
         # :meth:`drive`'s inputs: MjData's and MjModel's buffers as one view each, every offset and index in one array
         self._D, od = kernels.arena(d, ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl"))
         self._Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
@@ -164,15 +165,32 @@ class VoluntaryPatient:
         :meth:`excitation` gives. Returns False, having written nothing, where that call does not apply (Numba
         off, no plan or ``k`` outside it, u_max = 0, spasticity, whose reflex is added in Python, an
         ``excitation`` overridden by a subclass or patched on the instance): then use :meth:`excitation`."""
+        args = self.drive_args(k)
+        if args is None:
+            return False
+        mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
+        M, D, Mo, P, idx, prm, out = args
+        return kernels.patient_drive(M, D, Mo, P, k, idx, prm, out) >= 0
+
+    def fused_args(self, k: int) -> tuple | None:
+        """:meth:`drive_args` for a caller that runs the kernel itself (the env's fused step,
+        :func:`exo_gym.kernels.fused_step`); None also where :meth:`drive` is overridden or patched on the
+        instance (that code must run)."""
+        if "drive" in self.__dict__ or not self._own_drive:
+            return None
+        return self.drive_args(k)
+
+    def drive_args(self, k: int) -> tuple | None:
+        """:func:`exo_gym.kernels.patient_drive`'s arguments but ``k`` (the mass matrix ``M`` is filled by the
+        caller, MuJoCo's ``mj_fullM``), with this step's u_max set; None where :meth:`drive` does not apply."""
         P = self._packed_plan
         imp = self.imp
         umax = imp.u_max
         if (not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]
                 or not self._own_excitation or "excitation" in self.__dict__):
-            return False
-        mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
+            return None
         self._prm[3] = umax
-        return kernels.patient_drive(self._M, self._D, self._Mo, P, k, self._drive_idx, self._prm, self._out) >= 0
+        return self._M, self._D, self._Mo, P, self._drive_idx, self._prm, self._out
 
     def _feedforward(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
         """b q'_ref - tau_passive(q_ref) [N m]: the part of tau* that depends only on the reference (one step,

@@ -106,8 +106,9 @@ def test_sb3_threaded_adapter_refuses_bad_threads():
 
 
 def test_threads_change_nothing_but_speed_and_worker_errors_surface():
-    """The physics of all plants runs in threads between the Python phases: one thread or two, the same
-    transitions bit for bit (also at a 2 ms step); an exception in a worker's physics reaches the caller."""
+    """The plants' fused steps (or, where a plant has none, their physics between the Python phases) run in
+    threads: one thread or two, the same transitions bit for bit (also at a 2 ms step); an exception in a
+    worker's physics reaches the caller (a patched ``advance`` takes the separate calls)."""
     out = []
     for threads in (1, 2):
         venv = ExoVectorEnv(num_envs=4, threads=threads, timestep=0.002, recovery=0.5, task_kwargs={"duration_s": 0.2})
