@@ -7,6 +7,8 @@ description: >
   at 15 % and 85 % recovery. (The parametric hand's optimised paths: configs/muscle_paths/ketchum1978.yaml,
   with hand: parametric.)
 env: exo_gym/SinusoidJoint-v0
+env_kwargs:
+  timestep: 0.001  # the physics step of this study's figures in the README (the envs' default is 2 ms since issue 13)
 controllers: [cmc, pid]
 recoveries: [0.15, 0.85]
 episodes: 1

@@ -5,6 +5,8 @@ description: >
   finger muscles capped at the recovery level: a pathological finger). Compare finger tracking (RMSE),
   exo-link angle fluctuation (exo deg) and joint reaction forces (JRF).
 env: exo_gym/SinusoidJoint-v0
+env_kwargs:
+  timestep: 0.001  # the physics step of this study's figures in the README (the envs' default is 2 ms since issue 13)
 controllers: [cmc, pid]
 recoveries: [0.15]
 episodes: 1

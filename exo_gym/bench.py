@@ -418,9 +418,10 @@ def run_bench(steps: int = 2000, myosuite_python: str | None = None) -> dict:
 
 
 def goals(rep: dict) -> list[dict]:
-    """Issue 13's targets against this report's figures: name, target, measured (at the default 1 ms step and,
-    where it applies, at 2 ms), whether the best of them meets the target (``met``) and whether the figure at the
-    default step does (``met_at_default``; the default is 1 ms)."""
+    """Issue 13's targets against this report's figures: name, target, measured (at a 1 ms step and, where it
+    applies, at 2 ms), whether the best of them meets the target (``met``) and whether the figure at the default
+    step does (``met_at_default``: the 2 ms figure where there is one, the default env's physics step since issue
+    13, ``Device.default_timestep_s``; the others are measured on the default env)."""
     e, e2 = rep["env"], rep["env_2ms"]
     my = rep.get("myosuite")
     rows = [
@@ -442,7 +443,8 @@ def goals(rep: dict) -> list[dict]:
     for name, target, v1, v2, op, lim in rows:
         vals = [v for v in (v1, v2) if v is not None]
         met = None if not vals else (max(vals) >= lim if op == "ge" else min(vals) <= lim)
-        at_default = None if v1 is None else (v1 >= lim if op == "ge" else v1 <= lim)
+        vd = v2 if v2 is not None else v1
+        at_default = None if vd is None else (vd >= lim if op == "ge" else vd <= lim)
         out.append({"goal": name, "target": target, "at_1ms": v1, "at_2ms": v2, "met": met, "met_at_default": at_default})
     return out
 
@@ -526,7 +528,7 @@ def format_report(rep: dict) -> str:
             fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
             lines.append(f"  {g['goal']:52s} target {g['target']:>7s}: {fmt(g['at_1ms']):>7s} / {fmt(g['at_2ms']):>7s}"
                          f" -> {'met' if g['met'] else 'not met' if g['met'] is not None else 'not measured'}"
-                         + (" (at 2 ms only)" if g["met"] and g.get("met_at_default") is False else ""))
+                         + (" (at 1 ms only, not at the default 2 ms)" if g["met"] and g.get("met_at_default") is False else ""))
     return "\n".join(lines)
 
 

@@ -82,6 +82,7 @@ _CACHE_SIZE = 32
 
 #: the action dtypes the compiled step takes (native byte order); any other goes through ``_check_action``
 _COMPILED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+_F32, _F64 = _COMPILED_DTYPES  # (numpy's native dtypes are singletons: ``is`` is the cheap test)
 #: the MjData arrays the compiled step reads and writes (one view of the buffer that holds them, ``kernels.arena``)
 _ARENA = ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force")
 
@@ -407,24 +408,32 @@ class ExoEnv(gym.Env):
     def step(self, action):
         fused = self._fused
         k = self._steps
-        if (fused is not None and type(action) is np.ndarray and action.dtype in _COMPILED_DTYPES
-                and action.shape == self._act_shape and k < self._n_steps and not self._reserve_pending
-                and not self._reserve_used and "advance" not in self.device.__dict__):  # (not patched on the device)
-            pa = self.patient.fused_args(k)
+        if fused is not None and type(action) is np.ndarray and action.shape == self._act_shape:
+            dt = action.dtype
+            pa = (self.patient.fused_args(k) if (dt is _F32 or dt is _F64) and k < self._n_steps and not self._reserve_pending
+                  and not self._reserve_used and "advance" not in self.device.__dict__ else None)
             if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
-                X, T, ctx = fused
-                if ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0]:
-                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), or another patient
-                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx[3])
-                t_patient, t_physics, used, status = T.tolist()
-                T[0] = T[1] = 0.0
+                X, O, ctx = fused
+                if ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0] or ctx[3] is not self.w:
+                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient or weights
+                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx[4])
+                (e0, e1, e2_, e2, jrf_mean, vmax, outside, t_patient, t_physics, used, status,
+                 r_track, r_eff, r_jrf, reward, err_deg, t) = O.tolist()
+                O[7] = O[8] = 0.0
                 self.patient_time_s += t_patient
                 if status == 0.0:
                     self.physics_time_s += t_physics
                     self._steps = k + 1
-                    e0, e1, e2_, e2, jrf_mean, self._vmax, outside = self._compiled[3].tolist()
-                    self._outside = outside != 0.0
-                    return self._close_step(*self._reward_and_info(obs, e0, e1, e2_, e2, jrf_mean, used), used)
+                    self._vmax = vmax
+                    self._outside = out = outside != 0.0
+                    if abs(self.sim.data.time - t) > 0.5 * self.control_dt or vmax > MAX_SPEED_RAD_S:
+                        return self._close_step(*self._reward_and_info(obs, e0, e1, e2_, e2, jrf_mean, used), used)
+                    if self._sensor_noise:
+                        obs[:6] += self.variability.sensor_noise(self.np_random)
+                    info = {"time": t, "reward_tracking": r_track, "reward_effort": r_eff, "reward_jrf": r_jrf,
+                            "tracking_error_deg": err_deg, "jrf_mean_n": jrf_mean, "joint_error_rad": (e0, e1, e2_),
+                            "effort": used, "recovery": self.impairment.recovery, "unstable": False, "outside_envelope": out}
+                    return obs, reward, False, k + 1 >= self._n_steps, info
                 if status == 2.0:  # the patient's QP did not terminate: its numpy path, then the physics
                     t0 = perf_counter()
                     self.sim.data.ctrl[self._act_muscle] = self.patient.excitation(
@@ -586,20 +595,24 @@ class ExoEnv(gym.Env):
         if (not self._is_device or self._compiled is None or self._compiled_apply is None
                 or type(self.device).advance is not Device.advance or not hasattr(self.patient, "fused_args")):
             return None
+        if self._has_extra:  # the device's own reward terms and signals: Python's
+            return None
         X = kernels.native_header(self.sim.model, self.sim.data)
-        return None if X is None else (X, np.zeros(4), (None, None, None, None))
+        # the kernel's output row: observe_reward's 7 values, then device_step's T (time, status, reward terms)
+        return None if X is None else (X, np.zeros(17), (None,) * 5)
 
     def _fused_context(self, pa: tuple) -> tuple:
         """:func:`exo_gym.kernels.fused_step`'s context for the patient's ``drive_args`` ``pa`` and the current
         reference, kept with the arrays whose addresses it holds (the plan, the reference, the patient's mass
         matrix: :meth:`step` rebuilds it when one of them is another object)."""
-        X, T, _ = self._fused
-        D, I, F, S = self._compiled
+        X, O, _ = self._fused
+        D, I, F, _ = self._compiled
         M, Dp, Mo, P, idx, prm, out = pa
+        W = np.array([*self.w, TRACK_SCALE_RAD**2, JRF_SCALE_N, 180.0 / math.pi, self.control_dt])
         C = kernels.fused_context(dict(D=D, ctrl_at=self._compiled_apply[0], M=M, Dp=Dp, Mo=Mo, P=P, drive_idx=idx, prm=prm,
-                                       out=out, R=self._ref_arr, I=I, F=F, S=S, T=T), X, self.n_substeps)
-        ctx = (P, self._ref_arr, M, C, pa)  # pa and the rest: alive as long as C is in use
-        self._fused = (X, T, ctx)
+                                       out=out, R=self._ref_arr, I=I, F=F, S=O[:7], T=O[7:], W=W), X, self.n_substeps)
+        ctx = (P, self._ref_arr, M, self.w, C, pa, W)  # pa, W and the rest: alive as long as C is in use
+        self._fused = (X, O, ctx)
         return ctx
 
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:

@@ -900,15 +900,18 @@ def _seconds(X, ts) -> float:
 
 
 @_jit
-def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I, F, recovery, S, T):
+def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I, F, recovery, S, T, W):
     """One device-control step in one call: :func:`apply_action` (``a``, ``D``, ``ctrl_at``), MuJoCo's
     ``mj_fullM`` and :func:`patient_drive` (``M`` ... ``out``, step ``k``), ``n`` calls of ``mj_step`` with the
     sensors off on all but the last (``Device.advance``), then :func:`observe_reward` at step ``k + 1`` (``R`` ...
     ``S``): the same calls, in the same order, on the same memory as the env's separate ones, so the same
     values bit for bit. ``X``: :func:`native_header`. Into ``T``: the patient's and the physics' wall time [s]
     added to T[0] and T[1], the effort term in T[2], and in T[3] 0 (done), 1 (a non-finite action: nothing
-    written) or 2 (the patient's QP did not terminate: the action applied, nothing else done). Returns the
-    observation (empty unless T[3] is 0)."""
+    written) or 2 (the patient's QP did not terminate: the action applied, nothing else done); then (T[4:10])
+    the reward terms, their sum, the tracking error [deg] and the step's time [s], as the env's Python computes
+    them (the same operations in the same order) from ``W`` = (w_track, w_effort, w_jrf, the tracking scale
+    squared [rad^2], the force scale [N], degrees per radian, control_dt [s]). Returns the observation (empty
+    unless T[3] is 0)."""
     T[2] = apply_action(a, D, ctrl_at)
     if T[2] < 0.0:
         T[3] = 1.0
@@ -931,14 +934,22 @@ def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I,
     _c_call2(X[0], X[4], X[5])
     T[1] += _seconds(X, ts) - t1
     T[3] = 0.0
-    return observe_reward(D, R, k + 1, I, F, recovery, S)
+    obs = observe_reward(D, R, k + 1, I, F, recovery, S)
+    r_track = -W[0] * S[3] / W[3]
+    r_eff = -W[1] * T[2]
+    r_jrf = -W[2] * S[4] / W[4]
+    T[4], T[5], T[6] = r_track, r_eff, r_jrf
+    T[7] = r_track + r_eff + r_jrf
+    T[8] = np.sqrt(S[3]) * W[5]
+    T[9] = (k + 1) * W[6]
+    return obs
 
 
 #: :func:`fused_step`'s context ``C`` (int64): for each array of :func:`device_step` but the action, its address
 #: and shape, in this order (``FUSED_ARRAYS``); then the native header (:data:`NATIVE_HEADER` values) and the
 #: number of physics steps. Built by :func:`fused_context`; the arrays must outlive it.
 FUSED_ARRAYS = (("D", 1), ("ctrl_at", 1), ("M", 2), ("Dp", 1), ("Mo", 1), ("P", 3), ("drive_idx", 1), ("prm", 1),
-                ("out", 1), ("R", 2), ("I", 1), ("F", 1), ("S", 1), ("T", 1))
+                ("out", 1), ("R", 2), ("I", 1), ("F", 1), ("S", 1), ("T", 1), ("W", 1))
 _FUSED_INT = ("ctrl_at", "drive_idx", "I")
 _FUSED_H = 4 * len(FUSED_ARRAYS)  # where the native header starts in C
 
@@ -975,6 +986,7 @@ def fused_step(a, k, recovery, C):
     F = numba.carray(_f64p(C[44]), (C[45],))
     S = numba.carray(_f64p(C[48]), (C[49],))
     T = numba.carray(_f64p(C[52]), (C[53],))
+    W = numba.carray(_f64p(C[56]), (C[57],))
     h = _FUSED_H
     return device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, C[h:h + NATIVE_HEADER],
-                       C[h + NATIVE_HEADER], R, I, F, recovery, S, T)
+                       C[h + NATIVE_HEADER], R, I, F, recovery, S, T, W)

@@ -109,7 +109,7 @@ def test_myosuite_timing_of_a_python_without_myosuite_is_one_clear_error():
 
 def test_bench_goals_compare_each_figure_with_its_target():
     """``exo-gym bench``'s goal table: the best of the 1 ms and 2 ms figures against each target, in the
-    right direction (a ratio that must be small is met when it is small), and the default step's alone."""
+    right direction (a ratio that must be small is met when it is small), and the default (2 ms) step's alone."""
     from exo_gym.bench import goals
 
     env = {"patient_ratio_vs_physics": 0.4, "env_overhead_ratio_vs_physics": 0.2}
@@ -122,7 +122,7 @@ def test_bench_goals_compare_each_figure_with_its_target():
     assert met == {"real-time>= 1.0": False, "patient<= 0.25": True, "everything<= 0.10": False, "CMC>= 100": True,
                    "CMC<= 30": True, "Rerun<= 0.15": False, "native>= 1.8": True, "PPO>= 2.0": False}
     at_default = {g["goal"].split(" ")[0] + g["target"]: g["met_at_default"] for g in goals(rep)}
-    # the patient and CMC's 100x are met only at 2 ms here
-    assert at_default == {**met, "patient<= 0.25": False, "CMC>= 100": False}
+    # the default step is 2 ms: CMC's p95 is met only at 1 ms here
+    assert at_default == {**met, "CMC<= 30": False}
     without = {k: v for k, v in rep.items() if k != "myosuite"}
     assert goals(without)[0]["met"] is None  # MyoSuite not timed: not measured, neither met nor failed
