@@ -43,6 +43,7 @@ def test_train_writes_the_zoo_layout(tiny_run):
     assert mp.is_absolute() and mp.samefile("configs/muscle_paths/ketchum1978.yaml")
     assert cfg["env_kwargs"]["recovery_range"] == [0.1, 0.9] and cfg["timesteps"] == 1024
     assert cfg["env_kwargs"]["hand"] == "parametric"  # the hand is recorded (the default could change)
+    assert cfg["physics_timestep_s"] == 0.002  # and the physics step it trained at (the device's default)
     ev = np.load(tiny_run / "evaluations.npz")
     assert ev["timesteps"].tolist() == [0, 512, 1024]  # evaluated before learning, then every 512 steps
     _, _, steps = latest_checkpoint(tiny_run)
@@ -50,9 +51,16 @@ def test_train_writes_the_zoo_layout(tiny_run):
 
 
 def test_round_trip_train_save_load_evaluate(tiny_run):
+    import warnings
+
     ctrl = make_controller(str(tiny_run))
-    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), ctrl, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # trained at the step it runs at: no warning
+        ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5, hand="parametric"), ctrl, seed=0)
     assert ro.n == 400 and np.all(np.isfinite(ro.q))
+    with pytest.warns(UserWarning, match="trained at a 2 ms physics step; this env steps at 1 ms"):
+        rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5, hand="parametric", timestep=0.001), ctrl, seed=0)
+    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), ctrl, seed=0)
     # deterministic: the same actions twice
     ro2 = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), make_controller(str(tiny_run)), seed=0)
     assert np.array_equal(ro.excitation, ro2.excitation)

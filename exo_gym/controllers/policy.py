@@ -118,6 +118,7 @@ class PolicyController:
         cfg = run_config(self.zip)
         #: the physics step [s] it was trained at (its config's ``physics_timestep_s``; None: not recorded)
         self.trained_timestep_s = cfg.get("physics_timestep_s")
+        self._warned: set[float] = set()
         spec = cfg.get("residual")
         if spec is not None:
             from exo_gym.residual import Residual, check_residual
@@ -127,7 +128,8 @@ class PolicyController:
 
     def reset(self, env) -> None:
         dt = float(env.unwrapped.sim.model.opt.timestep)
-        if self.trained_timestep_s is not None and abs(float(self.trained_timestep_s) - dt) > 1e-12:
+        if self.trained_timestep_s is not None and abs(float(self.trained_timestep_s) - dt) > 1e-12 and dt not in self._warned:
+            self._warned.add(dt)  # once per controller and step
             warnings.warn(f"controller={self.name!r} was trained at a {float(self.trained_timestep_s) * 1e3:g} ms physics step; "
                           f"this env steps at {dt * 1e3:g} ms (same control period: it runs, on slightly other dynamics)",
                           stacklevel=2)
