@@ -274,8 +274,9 @@ def cmd_envs() -> int:
     for env_id, spec in ENV_SPECS.items():
         print(f"  {env_id:<28} {DESCRIPTIONS[env_id]}  [{', '.join(f'{k}={v!r}' for k, v in spec.items())}]")
     print("\nKeyword arguments of every environment (defaults):")
+    notes = {"timestep": "  (the device's largest stable step dividing control_dt: 2 ms for serial and none, 1 ms for linkage)"}
     for k, v in env_kwargs().items():
-        print(f"  {k} = {v!r}")
+        print(f"  {k} = {v!r}{notes.get(k, '')}")
     from exo_gym.model.hands import HANDS
 
     print(f"\ntask: {', '.join(TASKS)}")
