@@ -410,12 +410,15 @@ class ExoEnv(gym.Env):
         k = self._steps
         if fused is not None and type(action) is np.ndarray and action.shape == self._act_shape:
             dt = action.dtype
-            pa = (self.patient.fused_args(k) if (dt is _F32 or dt is _F64) and k < self._n_steps and not self._reserve_pending
-                  and not self._reserve_used and "advance" not in self.device.__dict__ else None)
+            pa = (self.patient.fused_args(k) if (dt is _F32 or dt is _F64) and k < self._n_steps
+                  and "advance" not in self.device.__dict__ else None)
             if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
                 X, O, ctx = fused
                 if ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0] or ctx[3] is not self.w:
                     ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient or weights
+                pending = self._reserve_pending  # reserve torques for this step (set_reserves): on during its physics
+                if pending:
+                    self.sim.data.qfrc_applied[self._reserve_dofs] = self.last_reserve
                 obs = kernels.fused_step(action, k, self.impairment.recovery, ctx[4])
                 (e0, e1, e2_, e2, jrf_mean, vmax, outside, t_patient, t_physics, used, status,
                  r_track, r_eff, r_jrf, reward, err_deg, t) = O.tolist()
@@ -423,6 +426,12 @@ class ExoEnv(gym.Env):
                 self.patient_time_s += t_patient
                 if status == 0.0:
                     self.physics_time_s += t_physics
+                    if pending:  # as _end_step: cleared after the physics; the step after clears the record
+                        self.sim.data.qfrc_applied[self._reserve_dofs] = 0.0
+                        self._reserve_pending = False
+                    elif self._reserve_used:
+                        self.last_reserve[:] = 0.0
+                        self._reserve_used = False
                     self._steps = k + 1
                     self._vmax = vmax
                     self._outside = out = outside != 0.0
@@ -441,6 +450,8 @@ class ExoEnv(gym.Env):
                     self.patient_time_s += perf_counter() - t0
                     self._advance()
                     return self._end_step(used)
+                if pending:  # status 1: nothing may stay written
+                    self.sim.data.qfrc_applied[self._reserve_dofs] = 0.0
                 self._check_action(action)  # status 1: raises, naming the non-finite values
         used = self._begin_step(action)
         self._advance()
@@ -590,8 +601,8 @@ class ExoEnv(gym.Env):
         """:func:`exo_gym.kernels.device_step`'s native header and time/status row, or None where ``step`` keeps
         its separate calls: joint control, the Python observation or action, a device with its own ``advance``,
         a patient without ``fused_args`` (the passive one), MuJoCo's functions not found
-        (:func:`exo_gym.kernels.native_header`). Steps with the patient's numpy path (spasticity, u_max = 0),
-        reserves or a list action take the separate calls too."""
+        (:func:`exo_gym.kernels.native_header`). Steps with the patient's numpy path (spasticity, u_max = 0) or
+        a list action take the separate calls too."""
         if (not self._is_device or self._compiled is None or self._compiled_apply is None
                 or type(self.device).advance is not Device.advance or not hasattr(self.patient, "fused_args")):
             return None

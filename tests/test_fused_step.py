@@ -103,16 +103,33 @@ def test_steps_the_patients_kernel_declines_take_the_separate_calls(kw, monkeypa
     np.testing.assert_array_equal(a[3], b[3])
 
 
-def test_steps_with_reserves_take_the_separate_calls(monkeypatch):
+@pytest.mark.parametrize("env_id", ["exo_gym/Sinusoid-v0", "exo_gym/StepHold-v0"])
+def test_cmc_with_its_reserves_gives_the_same_rollout_on_the_fused_step(env_id, monkeypatch):
+    """CMC in device control sets reserve torques every step (``set_reserves``): they act during that step's
+    physics on the fused step too, and are cleared after it, as on the separate calls."""
+    import gymnasium as gym
+
+    from exo_gym.controllers import make_controller
+    from exo_gym.rollout import rollout
+
     count = _Count(monkeypatch)
+    a = rollout(gym.make(env_id, recovery=0.3), make_controller("cmc"), seed=1)
+    assert count.n == a.n and a.reserve is not None and np.abs(a.reserve).max() > 0.0
+    env = gym.make(env_id, recovery=0.3)
+    _separate(env.unwrapped)
+    b = rollout(env, make_controller("cmc"), seed=1)
+    assert count.n == a.n
+    for name in ("q", "qd", "jrf", "tension", "excitation", "reward", "reserve"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_a_refused_action_leaves_no_reserve_applied(monkeypatch):
     env = ExoEnv(recovery=0.5)
     env.reset(seed=0)
-    env.set_reserves(np.full(len(env.last_reserve), 0.01))
-    env.step(np.zeros(3, dtype=np.float32))
-    assert count.n == 0
-    env.step(np.zeros(3, dtype=np.float32))  # the step after a reserve step clears them on the separate calls
-    env.step(np.zeros(3, dtype=np.float32))
-    assert count.n == 1
+    env.set_reserves(np.full(len(env.last_reserve), 0.02))
+    with pytest.raises(ParameterError, match="action"):
+        env.step(np.array([np.nan, 0.0, 0.0], dtype=np.float32))
+    assert not env.sim.data.qfrc_applied.any()
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
