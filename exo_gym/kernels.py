@@ -3,7 +3,7 @@ torque demand, muscle gains and its bounded least squares, in one call.
 
 Numba is a dependency; where it cannot be imported :data:`HAVE_NUMBA` is False and
 :class:`exo_gym.patient.VoluntaryPatient` runs its numpy path, which gives the same excitations to 1e-9
-(``tests/test_kernels.py``). The kernels are compiled on first use (~20 s on the 2-core VM) and cached next
+(``tests/test_kernels.py``). The kernels are compiled on first use (~30 s on the 2-core VM, all of them) and cached next
 to this file (``cache=True``: later processes load them in well under a second); they release the GIL
 (``nogil=True``) while they run.
 
