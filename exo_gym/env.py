@@ -414,8 +414,9 @@ class ExoEnv(gym.Env):
                   and "advance" not in self.device.__dict__ else None)
             if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
                 X, O, ctx = fused
-                if ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0] or ctx[3] is not self.w:
-                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient or weights
+                if (ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0] or ctx[3] is not self.w
+                        or ctx[5] != self.n_substeps):
+                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient, weights, substeps
                 pending = self._reserve_pending  # reserve torques for this step (set_reserves): on during its physics
                 if pending:
                     self.sim.data.qfrc_applied[self._reserve_dofs] = self.last_reserve
@@ -610,7 +611,7 @@ class ExoEnv(gym.Env):
             return None
         X = kernels.native_header(self.sim.model, self.sim.data)
         # the kernel's output row: observe_reward's 7 values, then device_step's T (time, status, reward terms)
-        return None if X is None else (X, np.zeros(17), (None,) * 5)
+        return None if X is None else (X, np.zeros(17), (None,) * 8)
 
     def _fused_context(self, pa: tuple) -> tuple:
         """:func:`exo_gym.kernels.fused_step`'s context for the patient's ``drive_args`` ``pa`` and the current
@@ -622,7 +623,7 @@ class ExoEnv(gym.Env):
         W = np.array([*self.w, TRACK_SCALE_RAD**2, JRF_SCALE_N, 180.0 / math.pi, self.control_dt])
         C = kernels.fused_context(dict(D=D, ctrl_at=self._compiled_apply[0], M=M, Dp=Dp, Mo=Mo, P=P, drive_idx=idx, prm=prm,
                                        out=out, R=self._ref_arr, I=I, F=F, S=O[:7], T=O[7:], W=W), X, self.n_substeps)
-        ctx = (P, self._ref_arr, M, self.w, C, pa, W)  # pa, W and the rest: alive as long as C is in use
+        ctx = (P, self._ref_arr, M, self.w, C, self.n_substeps, pa, W)  # pa, W and the rest: alive while C is in use
         self._fused = (X, O, ctx)
         return ctx
 
