@@ -42,6 +42,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 from time import perf_counter
+from typing import NamedTuple
 
 import gymnasium as gym
 import mujoco
@@ -115,6 +116,20 @@ def built_model(subject: str = "TH1", finger: str = "index", device: str | Devic
     # the cache builds with a copy, so it holds no env's device; the Sim binds this one
     b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), muscles, dev)
     return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
+
+
+class _FusedContext(NamedTuple):
+    """:func:`exo_gym.kernels.fused_step`'s context ``C`` and what it was built from: the plan, reference, mass
+    matrix, reward weights and substeps that :meth:`ExoEnv.step` checks it against, and the other arrays whose
+    addresses ``C`` holds (``keep``), alive as long as it is in use."""
+
+    plan: np.ndarray | None
+    ref: np.ndarray | None
+    M: np.ndarray | None
+    w: tuple | None
+    n_substeps: int | None
+    C: np.ndarray | None
+    keep: tuple | None
 
 
 @dataclass(frozen=True)
@@ -414,25 +429,19 @@ class ExoEnv(gym.Env):
                   and "advance" not in self.device.__dict__ else None)
             if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
                 X, O, ctx = fused
-                if (ctx[0] is not pa[3] or ctx[1] is not self._ref_arr or ctx[2] is not pa[0] or ctx[3] is not self.w
-                        or ctx[5] != self.n_substeps):
+                if (ctx.plan is not pa[3] or ctx.ref is not self._ref_arr or ctx.M is not pa[0] or ctx.w is not self.w
+                        or ctx.n_substeps != self.n_substeps):
                     ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient, weights, substeps
                 pending = self._reserve_pending  # reserve torques for this step (set_reserves): on during its physics
                 if pending:
                     self.sim.data.qfrc_applied[self._reserve_dofs] = self.last_reserve
-                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx[4])
+                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx.C)
                 (e0, e1, e2_, e2, jrf_mean, vmax, outside, t_patient, t_physics, used, status,
                  r_track, r_eff, r_jrf, reward, err_deg, t) = O.tolist()
-                O[7] = O[8] = 0.0
                 self.patient_time_s += t_patient
                 if status == 0.0:
                     self.physics_time_s += t_physics
-                    if pending:  # as _end_step: cleared after the physics; the step after clears the record
-                        self.sim.data.qfrc_applied[self._reserve_dofs] = 0.0
-                        self._reserve_pending = False
-                    elif self._reserve_used:
-                        self.last_reserve[:] = 0.0
-                        self._reserve_used = False
+                    self._clear_reserves()
                     self._steps = k + 1
                     self._vmax = vmax
                     self._outside = out = outside != 0.0
@@ -446,8 +455,7 @@ class ExoEnv(gym.Env):
                     return obs, reward, False, k + 1 >= self._n_steps, info
                 if status == 2.0:  # the patient's QP did not terminate: its numpy path, then the physics
                     t0 = perf_counter()
-                    self.sim.data.ctrl[self._act_muscle] = self.patient.excitation(
-                        Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+                    self._excitation_into_ctrl(k)
                     self.patient_time_s += perf_counter() - t0
                     self._advance()
                     return self._end_step(used)
@@ -490,7 +498,7 @@ class ExoEnv(gym.Env):
             t0 = perf_counter()
             k = self._steps
             if not self._drives or not self.patient.drive(k):  # drive: the excitations written to ctrl in one call
-                d.ctrl[self._act_muscle] = self.patient.excitation(Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+                self._excitation_into_ctrl(k)
             self.patient_time_s += perf_counter() - t0
             if vals is not None:
                 used = dev.apply(self, vals)
@@ -511,15 +519,23 @@ class ExoEnv(gym.Env):
 
     def _end_step(self, used: list[float] | float):
         """The part of ``step`` after the physics: reserves cleared, observation, reward, instability check."""
-        d = self.sim.data
+        self._clear_reserves()
+        self._steps += 1
+        return self._close_step(*self._observe_and_reward(used), used)
+
+    def _excitation_into_ctrl(self, k: int) -> None:
+        """The patient's excitations of plan step ``k`` from its ``excitation`` (the Python path) into ``ctrl``."""
+        self.sim.data.ctrl[self._act_muscle] = self.patient.excitation(
+            Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+
+    def _clear_reserves(self) -> None:
+        """After a step's physics: the reserve torques it applied are taken off; the step after clears their record."""
         if self._reserve_pending:
-            d.qfrc_applied[self._reserve_dofs] = 0.0
+            self.sim.data.qfrc_applied[self._reserve_dofs] = 0.0
             self._reserve_pending = False
         elif self._reserve_used:
             self.last_reserve[:] = 0.0
             self._reserve_used = False
-        self._steps += 1
-        return self._close_step(*self._observe_and_reward(used), used)
 
     def _close_step(self, obs, reward, info, used):
         """The end of every step: the instability and envelope flags, a restart from a sane state after a
@@ -611,7 +627,7 @@ class ExoEnv(gym.Env):
             return None
         X = kernels.native_header(self.sim.model, self.sim.data)
         # the kernel's output row: observe_reward's 7 values, then device_step's T (time, status, reward terms)
-        return None if X is None else (X, np.zeros(17), (None,) * 8)
+        return None if X is None else (X, np.zeros(17), _FusedContext(*(None,) * 7))
 
     def _fused_context(self, pa: tuple) -> tuple:
         """:func:`exo_gym.kernels.fused_step`'s context for the patient's ``drive_args`` ``pa`` and the current
@@ -623,7 +639,7 @@ class ExoEnv(gym.Env):
         W = np.array([*self.w, TRACK_SCALE_RAD**2, JRF_SCALE_N, 180.0 / math.pi, self.control_dt])
         C = kernels.fused_context(dict(D=D, ctrl_at=self._compiled_apply[0], M=M, Dp=Dp, Mo=Mo, P=P, drive_idx=idx, prm=prm,
                                        out=out, R=self._ref_arr, I=I, F=F, S=O[:7], T=O[7:], W=W), X, self.n_substeps)
-        ctx = (P, self._ref_arr, M, self.w, C, self.n_substeps, pa, W)  # pa, W and the rest: alive while C is in use
+        ctx = _FusedContext(P, self._ref_arr, M, self.w, self.n_substeps, C, (pa, W))
         self._fused = (X, O, ctx)
         return ctx
 

@@ -815,7 +815,6 @@ if HAVE_NUMBA:  # pragma: no branch
 #: ``clock_gettime``, the monotonic clock's id (:func:`native_functions`); then those of the ``mjModel`` and
 #: ``mjData`` and of the model's ``opt.disableflags`` (:func:`option_flags_address`), and the sensor flag
 NATIVE_HEADER = 8
-_NO_SENSOR_FLAG = int(__import__("mujoco").mjtDisableBit.mjDSBL_SENSOR)
 
 
 def _library_path() -> str | None:
@@ -885,10 +884,13 @@ def option_flags_address(model) -> int | None:
 def native_header(model, data) -> np.ndarray | None:
     """:func:`device_step`'s ``X`` for this model and data (None where :func:`native_functions` or
     :func:`option_flags_address` is missing). Whoever holds it must hold ``model`` and ``data`` too."""
+    import mujoco
+
     fns, flags = native_functions(), option_flags_address(model)
     if fns is None or flags is None:
         return None
-    X = np.array(list(fns) + [int(model._address), int(data._address), flags, _NO_SENSOR_FLAG], dtype=np.int64)
+    no_sensor = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    X = np.array(list(fns) + [int(model._address), int(data._address), flags, no_sensor], dtype=np.int64)
     assert X.size == NATIVE_HEADER
     return X
 
@@ -905,13 +907,14 @@ def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I,
     ``mj_fullM`` and :func:`patient_drive` (``M`` ... ``out``, step ``k``), ``n`` calls of ``mj_step`` with the
     sensors off on all but the last (``Device.advance``), then :func:`observe_reward` at step ``k + 1`` (``R`` ...
     ``S``): the same calls, in the same order, on the same memory as the env's separate ones, so the same
-    values bit for bit. ``X``: :func:`native_header`. Into ``T``: the patient's and the physics' wall time [s]
-    added to T[0] and T[1], the effort term in T[2], and in T[3] 0 (done), 1 (a non-finite action: nothing
+    values bit for bit. ``X``: :func:`native_header`. Into ``T``: this step's patient and physics wall time [s]
+    in T[0] and T[1] (0 where they did not run), the effort term in T[2], and in T[3] 0 (done), 1 (a non-finite action: nothing
     written) or 2 (the patient's QP did not terminate: the action applied, nothing else done); then (T[4:10])
     the reward terms, their sum, the tracking error [deg] and the step's time [s], as the env's Python computes
     them (the same operations in the same order) from ``W`` = (w_track, w_effort, w_jrf, the tracking scale
     squared [rad^2], the force scale [N], degrees per radian, control_dt [s]). Returns the observation (empty
     unless T[3] is 0)."""
+    T[0] = T[1] = 0.0
     T[2] = apply_action(a, D, ctrl_at)
     if T[2] < 0.0:
         T[3] = 1.0
@@ -921,7 +924,7 @@ def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I,
     _c_call3(X[1], X[4], X[5], M.ctypes.data)
     it = patient_drive(M, Dp, Mo, P, k, drive_idx, prm, out)
     t1 = _seconds(X, ts)
-    T[0] += t1 - t0
+    T[0] = t1 - t0
     if it < 0:
         T[3] = 2.0
         return np.empty(0, dtype=np.float32)
@@ -932,7 +935,7 @@ def device_step(a, D, ctrl_at, M, Dp, Mo, P, k, drive_idx, prm, out, X, n, R, I,
             _c_call2(X[0], X[4], X[5])
         _store_i32(X[6], flags)
     _c_call2(X[0], X[4], X[5])
-    T[1] += _seconds(X, ts) - t1
+    T[1] = _seconds(X, ts) - t1
     T[3] = 0.0
     obs = observe_reward(D, R, k + 1, I, F, recovery, S)
     r_track = -W[0] * S[3] / W[3]

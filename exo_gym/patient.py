@@ -139,7 +139,6 @@ class VoluntaryPatient:
         # drive gives excitation's values only where excitation is this class's own (not a subclass's or patched)
         self._own_excitation = type(self).excitation is VoluntaryPatient.excitation
         self._own_drive = type(self).drive is VoluntaryPatient.drive and type(self).drive_args is VoluntaryPatient.drive_args
-        self._fusable = self._own_excitation and self._own_drive  # (fused_args' fixed part)
         # :meth:`drive`'s inputs: MjData's and MjModel's buffers as one view each, every offset and index in one array
         self._D, od = kernels.arena(d, ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl"))
         self._Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
@@ -177,14 +176,7 @@ class VoluntaryPatient:
         """:meth:`drive_args` for a caller that runs the kernel itself (the env's fused step,
         :func:`exo_gym.kernels.fused_step`); None also where :meth:`drive` is overridden or patched on the
         instance (that code must run)."""
-        P = self._packed_plan  # drive_args' tests, inlined (this runs every step)
-        imp = self.imp
-        umax = imp.u_max
-        if (not self._fusable or not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]
-                or "drive" in self.__dict__ or "excitation" in self.__dict__):
-            return None
-        self._prm[3] = umax
-        return self._M, self._D, self._Mo, P, self._drive_idx, self._prm, self._out
+        return None if "drive" in self.__dict__ or not self._own_drive else self.drive_args(k)
 
     def drive_args(self, k: int) -> tuple | None:
         """:func:`exo_gym.kernels.patient_drive`'s arguments but ``k`` (the mass matrix ``M`` is filled by the

@@ -88,3 +88,17 @@ def test_a_device_of_your_own_defaults_to_one_ms():
         name = "mine_for_the_timestep_test"
 
     assert Mine().max_timestep_s() == 0.001 and Device().max_timestep_s() == 0.002
+
+
+def test_the_default_step_is_the_devices_largest_that_divides_the_control_period():
+    from exo_gym.env import ExoEnv
+
+    assert ExoEnv().sim.model.opt.timestep == 0.002
+    assert ExoEnv(device="none").sim.model.opt.timestep == 0.002
+    assert ExoEnv(stiffness=(20000.0,) * 4).sim.model.opt.timestep == 0.001  # past MAX_SPRING_2MS_N_M
+    assert ExoEnv(device="linkage", task="open").sim.model.opt.timestep == 0.001
+    env = ExoEnv(control_dt=0.005, preview_s=(0.05,))
+    assert env.sim.model.opt.timestep == pytest.approx(0.005 / 3) and env.n_substeps == 3
+    for bad in ("fast", -0.01, float("nan"), True):
+        with pytest.raises(ParameterError, match="control_dt"):
+            ExoEnv(control_dt=bad)

@@ -209,3 +209,16 @@ def test_n_seeds_trains_each_seed_and_plots_the_band(tmp_path):
     train_seeds(n_seeds=2, seed=4, algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=256, out=tmp_path / "k",
                 config=cfg, eval_freq=128, checkpoint_freq=128, eval_episodes=1, progress=False, command="t")
     assert (folder / "seed_4" / "model.zip").stat().st_mtime == mtime  # a finished seed is not trained again
+
+
+@pytest.mark.parametrize("bad", ["fast", -0.002, 0.5])
+def test_a_bad_physics_step_in_an_agents_config_is_one_clear_error(tiny_run, tmp_path, bad):
+    import shutil
+
+    run = tmp_path / "agent"
+    shutil.copytree(tiny_run, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["physics_timestep_s"] = bad
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ParameterError, match=r"config.yaml has physics_timestep_s=.*valid range is"):
+        make_controller(str(run))

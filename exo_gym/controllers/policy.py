@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from exo_gym.errors import ParameterError
+from exo_gym.errors import ParameterError, check_range
+from exo_gym.model.params import MAX_TIMESTEP_S
 
 _ALGOS = ("ppo", "sac", "td3")
 
@@ -117,7 +118,12 @@ class PolicyController:
         self.residual = None
         cfg = run_config(self.zip)
         #: the physics step [s] it was trained at (its config's ``physics_timestep_s``; None: not recorded)
-        self.trained_timestep_s = cfg.get("physics_timestep_s")
+        self.trained_timestep_s = None
+        if cfg.get("physics_timestep_s") is not None:
+            try:
+                self.trained_timestep_s = check_range("physics_timestep_s", cfg["physics_timestep_s"], 1e-4, MAX_TIMESTEP_S)
+            except ParameterError as e:
+                raise ParameterError(f"controller={str(path)!r}: its config.yaml has {e}") from None
         self._warned: set[float] = set()
         spec = cfg.get("residual")
         if spec is not None:
@@ -128,9 +134,9 @@ class PolicyController:
 
     def reset(self, env) -> None:
         dt = float(env.unwrapped.sim.model.opt.timestep)
-        if self.trained_timestep_s is not None and abs(float(self.trained_timestep_s) - dt) > 1e-12 and dt not in self._warned:
+        if self.trained_timestep_s is not None and abs(self.trained_timestep_s - dt) > 1e-12 and dt not in self._warned:
             self._warned.add(dt)  # once per controller and step
-            warnings.warn(f"controller={self.name!r} was trained at a {float(self.trained_timestep_s) * 1e3:g} ms physics step; "
+            warnings.warn(f"controller={self.name!r} was trained at a {self.trained_timestep_s * 1e3:g} ms physics step; "
                           f"this env steps at {dt * 1e3:g} ms (same control period: it runs, on slightly other dynamics)",
                           stacklevel=2)
         obs_shape = self.model.observation_space.shape
