@@ -2,32 +2,54 @@
 PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
+LOCK := requirements/lock.txt
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo test test-all test-newest lint bench lock clean
 
-$(BIN)/exo-gym: pyproject.toml
+# The set-up installs the lock file (every package pinned, with hashes): a reproducible install. torch is the CPU
+# build 2.13.0+cpu; on the project's machines pip finds it in a local wheel folder, elsewhere add PyTorch's CPU
+# index (PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu). The project itself goes in without deps.
+$(BIN)/exo-gym: pyproject.toml $(LOCK)
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	# torch first, pinned: on the project's machines pip finds a local CPU wheel of 2.13.0, and the project's
-	# range then installs nothing more (a bare `torch` requirement would pull a multi-GB CUDA build).
-	# Elsewhere, point pip at PyTorch's CPU wheel index for this step.
-	$(BIN)/python -m pip install --quiet torch==2.13.0
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m pip install --quiet --require-hashes -r $(LOCK)
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $(BIN)/exo-gym
 
 setup: $(BIN)/exo-gym
 
 demo: setup
-	MUJOCO_GL=egl $(BIN)/exo-gym evaluate --out runs/demo
+	$(BIN)/exo-gym evaluate --out runs/demo
 
+# The fast tier: at most 5 minutes on 2 cores (README, "Tests").
 test: setup
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2
+	$(BIN)/python -m pytest -q -n 2 -m "not slow" --durations=20
 
-test-fast: setup
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q -n 2 -m "not slow"
+# Everything, the slow end-to-end tier included (CI runs it too).
+test-all: setup
+	$(BIN)/python -m pytest -q -n 2 --durations=20
+
+# The newest versions the pyproject ranges allow, in a venv of their own: a smoke test of the ranges.
+test-newest:
+	rm -rf .venv-newest
+	$(PY) -m venv .venv-newest
+	.venv-newest/bin/python -m pip install --quiet --upgrade pip
+	.venv-newest/bin/python -m pip install --quiet torch==2.13.0
+	.venv-newest/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e ".[test]"
+	.venv-newest/bin/python -m pytest -q -n 2 -m smoke -p no:cacheprovider
+
+lint: setup
+	$(BIN)/python -m ruff check .
+	$(BIN)/python -m ruff format --check .
 
 bench: setup
 	$(BIN)/exo-gym bench
 
+# Re-resolve the lock from pyproject's ranges (newest allowed versions; torch pinned to the CPU build).
+lock:
+	$(PY) -m pip install --quiet pip-tools
+	$(PY) -m piptools compile --quiet --allow-unsafe --extra=test --generate-hashes --no-emit-index-url \
+	  --no-emit-find-links --strip-extras -o $(LOCK) pyproject.toml requirements/torch-cpu.in
+
 clean:
-	rm -rf $(VENV) *.egg-info
+	rm -rf $(VENV) .venv-newest *.egg-info

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import math
 import os
 import sys
@@ -53,6 +54,7 @@ import mujoco
 import numpy as np
 
 from exo_gym.errors import ParameterError, check_choice, route_mujoco_warnings
+from exo_gym.model import diskcache
 from exo_gym.model.hands.parametric import (
     MAX_ARM_STEP_MM_PER_DEG, SEGMENTS, add_sensors_and_view, limit_solref, rest_qpos, set_cylinder_inertia, set_options,
     sweep_moment_arms,
@@ -175,8 +177,90 @@ def isolated_spec(finger: str = "index", muscles: str = "all") -> mujoco.MjSpec:
     return _isolated(finger, muscles).copy()
 
 
+def _cache_key(**parts) -> dict:
+    """What a cached piece of MyoHand depends on: MuJoCo's and myo-sim's versions (and myo-sim's folder, which
+    the cached XML names as its texture directory), this module's source, and ``parts``."""
+    import importlib.metadata
+
+    try:
+        import myo_sim
+    except ImportError:
+        raise ParameterError(f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
+                             f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)") from None
+    return {"mujoco": mujoco.__version__, "myo_sim": importlib.metadata.version("myo-sim"),
+            "myo_sim_dir": os.path.dirname(myo_sim.__file__), "source": diskcache.source_digest(__file__), **parts}
+
+
 @functools.lru_cache(maxsize=8)
 def _isolated(finger: str, muscles: str) -> mujoco.MjSpec:
+    """The isolated finger (:func:`isolated_spec`), through its MJCF text: isolating costs seconds a process, so
+    text is cached on disk (:mod:`exo_gym.model.diskcache`) with the values that the text rounds (``_EXACT``) at
+    full precision. Every build, first or cached, goes through the same entry, so all builds are equal bit for
+    bit, and equal to the in-memory isolation (``tests/test_diskcache.py``)."""
+    def compute() -> str:
+        spec = _isolate(finger, muscles)
+        return json.dumps({"xml": spec.to_xml(), "exact": _exact_floats(spec)})
+
+    entry = json.loads(diskcache.cached_text("mobl-finger", _cache_key(finger=finger, muscles=muscles), compute,
+                                             suffix=".json"))
+    spec = mujoco.MjSpec.from_string(entry["xml"])
+    _restore_floats(spec, entry["exact"])
+    return spec
+
+
+#: the element attributes that MJCF text rounds (to ~1e-7 relative) and that the isolation computes; stored beside
+#: the text at full precision (JSON writes a float's shortest exact repr) and written back after loading it, so a
+#: cached build equals the in-memory isolation bit for bit (tests/test_diskcache.py compares every model array)
+_EXACT = {"bodies": ("pos", "quat", "ipos", "iquat", "inertia", "fullinertia", "mass"), "geoms": ("pos", "quat", "size"),
+          "sites": ("pos", "quat", "size"), "joints": ("pos", "axis", "range", "ref"), "tendons": ("springlength", "range")}
+#: attributes whose in-memory value is a sentinel that the text replaced by the computed one (-1: "from qpos0")
+_SENTINEL = {"springlength"}
+
+
+#: the orientation alternatives (MjsOrientation) of each kind: MyoHand gives some frames as Euler angles, which the
+#: text turns into rounded quaternions; restoring the alternative lets the compiler convert them as in memory
+_ALT = {"bodies": ("alt", "ialt"), "geoms": ("alt",), "sites": ("alt",)}
+_ALT_FIELDS = ("axisangle", "xyaxes", "zaxis", "euler")
+
+
+def _exact_floats(spec: mujoco.MjSpec) -> dict:
+    out = {kind: [[e.name] + [np.asarray(getattr(e, a), dtype=float).tolist() for a in attrs] for e in getattr(spec, kind)]
+           for kind, attrs in _EXACT.items()}
+    out["alt"] = {kind: [[[int(getattr(e, a).type)] + [np.asarray(getattr(getattr(e, a), f), dtype=float).tolist()
+                                                        for f in _ALT_FIELDS] for a in alts] for e in getattr(spec, kind)]
+                  for kind, alts in _ALT.items()}
+    return out
+
+
+def _restore_floats(spec: mujoco.MjSpec, exact: dict) -> None:
+    for kind, attrs in _EXACT.items():
+        elements = list(getattr(spec, kind))
+        if len(elements) != len(exact[kind]):
+            raise RuntimeError(f"cached MoBL finger: {len(elements)} {kind} loaded, {len(exact[kind])} stored "
+                               f"(delete {diskcache.cache_dir()} and retry)")
+        for e, row in zip(elements, exact[kind]):
+            if e.name != row[0]:
+                raise RuntimeError(f"cached MoBL finger: {kind} {e.name!r} loaded where {row[0]!r} was stored")
+            for a, v in zip(attrs, row[1:]):
+                now = np.asarray(getattr(e, a), dtype=float)
+                # only the text's rounding is undone: an attribute the text wrote in another form (an orientation
+                # given by an alternative, an inertia written as full) is left as loaded
+                if now.shape == np.shape(v) and (a in _SENTINEL or np.allclose(now, v, rtol=1e-6, atol=1e-6)):
+                    setattr(e, a, v if np.ndim(v) == 0 else np.asarray(v))
+    quat = int(mujoco.mjtOrientation.mjORIENTATION_QUAT)
+    for kind, alts in _ALT.items():
+        for e, rows in zip(getattr(spec, kind), exact["alt"][kind]):
+            for a, row in zip(alts, rows):
+                if row[0] != quat:  # given by an alternative in memory: give it the same way
+                    o = getattr(e, a)
+                    o.type = mujoco.mjtOrientation(row[0])
+                    for f, v in zip(_ALT_FIELDS, row[1:]):
+                        setattr(o, f, np.asarray(v))
+                    setattr(e, "quat" if a == "alt" else "iquat", np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+def _isolate(finger: str, muscles: str) -> mujoco.MjSpec:
+    """MyoHand reduced to one finger (the module docstring's isolation), in memory; seconds."""
     names = finger_names(finger)
     spec = _myohand().copy()
     mf = _myohand_model()
@@ -332,7 +416,22 @@ def _reference(finger: str, muscles: str) -> tuple[dict[str, float], dict[str, t
 
 
 @functools.lru_cache(maxsize=4)
+def _myohand_facts(finger: str) -> dict:
+    """What the build reads of the whole compiled MyoHand for one finger (its distal length, each muscle's movable
+    path sites), cached on disk like the isolated finger, so a process with a warm cache never loads MyoHand."""
+    def compute():
+        mus = finger_names(finger).muscles("all").values()
+        return {"distal_length_m": _distal_length_of(finger), "path_sites": {m: list(_path_sites_of(finger, m)) for m in mus}}
+
+    return diskcache.cached_json("mobl-facts", _cache_key(finger=finger), compute)
+
+
 def _distal_length(finger: str) -> float:
+    """MoBL's distal phalanx length [m] (:func:`_distal_length_of`), cached."""
+    return float(_myohand_facts(finger)["distal_length_m"])
+
+
+def _distal_length_of(finger: str) -> float:
     """MoBL's distal phalanx length [m]: from the DIP centre to the tip of its bone mesh, along the middle
     phalanx's direction (the finger straight)."""
     mf = _myohand_model()
@@ -475,8 +574,13 @@ class MoblHand:
         return rest_qpos(model, self.params)
 
 
-@functools.lru_cache(maxsize=64)
 def _path_sites(finger: str, mobl_muscle: str) -> tuple[str, ...]:
+    """MyoHand's movable sites of one muscle of ``finger`` (:func:`_path_sites_of`), cached."""
+    facts = _myohand_facts(finger)["path_sites"]
+    return tuple(facts[mobl_muscle]) if mobl_muscle in facts else _path_sites_of(finger, mobl_muscle)
+
+
+def _path_sites_of(finger: str, mobl_muscle: str) -> tuple[str, ...]:
     """MyoHand's movable sites of one muscle of ``finger`` (``MoblHand.path_sites``)."""
     mf = _myohand_model()
     names = finger_names(finger)
