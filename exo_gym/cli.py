@@ -288,7 +288,9 @@ def cmd_envs() -> int:
     return 0
 
 
-AGENTS_DIR = Path(__file__).resolve().parents[1] / "agents"
+from exo_gym.fileio import package_dir as _package_dir  # noqa: E402
+
+AGENTS_DIR = _package_dir("exo_gym.agents")  # agents/ in the source tree, the package data in a wheel install
 
 
 def shipped_agents(env_id: str, env) -> list[str]:
@@ -337,9 +339,15 @@ def cmd_evaluate(args) -> int:
 
     from exo_gym.registry import check_env_id
 
+    from exo_gym.controllers.base import check_controller_spec
+    from exo_gym.errors import check_int, check_range
+
     check_env_id(args.env)
+    check_int("episodes", args.episodes, 1), check_int("seed", args.seed, 0)
+    recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or (0.0, 0.15, 0.5, 0.85)))
+    for c in args.controller or ():  # usage errors first: nothing is built before they are refused
+        check_controller_spec(c)
     controllers = tuple(args.controller or default_controllers(args.env, _env_kwargs(args)))
-    recoveries = tuple(args.recovery or (0.0, 0.15, 0.5, 0.85))
     from exo_gym.experiments.evaluate import evaluation_kwargs
 
     kw = evaluation_kwargs(args.env, _env_kwargs(args), args.episodes, args.nominal)

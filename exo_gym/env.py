@@ -38,11 +38,11 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from collections import OrderedDict
 from dataclasses import dataclass, replace
 from pathlib import Path
 from time import perf_counter
-from typing import NamedTuple
 
 import gymnasium as gym
 import mujoco
@@ -50,7 +50,7 @@ import numpy as np
 
 from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
-from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
+from exo_gym.errors import ParameterError, check_choice, check_range, check_vector, report_mujoco_warnings
 from exo_gym.impairment import Impairment
 from exo_gym.model.build import BuiltModel, build_model
 from exo_gym.model.hands import hand_from_options
@@ -118,20 +118,6 @@ def built_model(subject: str = "TH1", finger: str = "index", device: str | Devic
     return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
 
 
-class _FusedContext(NamedTuple):
-    """:func:`exo_gym.kernels.fused_step`'s context ``C`` and what it was built from: the plan, reference, mass
-    matrix, reward weights and substeps that :meth:`ExoEnv.step` checks it against, and the other arrays whose
-    addresses ``C`` holds (``keep``), alive as long as it is in use."""
-
-    plan: np.ndarray | None
-    ref: np.ndarray | None
-    M: np.ndarray | None
-    w: tuple | None
-    n_substeps: int | None
-    C: np.ndarray | None
-    keep: tuple | None
-
-
 @dataclass(frozen=True)
 class CommonSettings:
     """The validated settings of an environment that do not depend on its device."""
@@ -183,9 +169,14 @@ def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticit
 class ExoEnv(gym.Env):
     """A hand wearing a device tracking a task's reference, with a parametrised patient."""
 
-    # A property, as Gymnasium's wrappers have: ``gymnasium.make`` then leaves ``render_mode`` to the env, which
-    # refuses a bad one by name (make's own handling fails with AttributeError on e.g. render_mode=1).
-    metadata = property(lambda self: {"render_modes": ["rgb_array"], "render_fps": 50})
+    #: Gymnasium's metadata, as ``MujocoEnv``'s: ``render_fps`` is 1 / :attr:`dt` (100 at the default control_dt
+    #: of 10 ms; an env with another control_dt carries its own copy). The registry's entry point is
+    #: :func:`make_env`, so ``gymnasium.make`` leaves ``render_mode`` to the env, which refuses a bad one by name
+    #: (make's own handling fails with AttributeError on e.g. render_mode=1).
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+    #: the keys ``reset(options=...)`` takes: impairment parameters for this episode and the ones after it
+    #: (applied after the per-episode draws, so they win), as :meth:`set_impairment`
+    RESET_OPTIONS = ("recovery", "weakness", "hypertonia", "spasticity")
 
     def __init__(
         self,
@@ -268,6 +259,8 @@ class ExoEnv(gym.Env):
                   check_range("w_jrf", w_jrf, 0.0, 1e6))
         self.control_dt = control_dt
         self.n_substeps = n_sub
+        if round(1.0 / control_dt, 9) != ExoEnv.metadata["render_fps"]:
+            self.metadata = {**ExoEnv.metadata, "render_fps": 1.0 / control_dt}
         self.sim = Sim(built_model(subject, finger, dev, timestep, muscle_paths, hand, muscles))
         self._patient_kind = patient
         self.patient = PATIENTS[patient](self.sim, self.impairment)
@@ -286,8 +279,10 @@ class ExoEnv(gym.Env):
                   ObsBlock("q_ref_preview", 3 * P, "rad", "reference angles at t + preview_s"),
                   *dev.actuator_blocks, ObsBlock("recovery", 1, "1", "recovery level"))
         self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
-        #: each observation block's slice (as Gymnasium's MuJoCo envs' ``observation_structure``)
-        self.observation_structure = lay.obs_slices()
+        #: each observation block's slice in the observation vector
+        self.observation_slices = lay.obs_slices()
+        #: each observation block's size, as Gymnasium's MuJoCo envs' ``observation_structure``
+        self.observation_structure = {k: v.stop - v.start for k, v in self.observation_slices.items()}
         self.obs_size = lay.obs_size
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_size,), dtype=np.float32)
         self.reward_terms = ENV_TERMS + tuple(dev.reward_terms)
@@ -312,6 +307,7 @@ class ExoEnv(gym.Env):
         d = self.sim.data  # views of MuJoCo's arrays, fetched once (each attribute access builds a new one)
         self._views = (d.qpos, d.qvel, d.sensordata)
         self._steps = 0
+        self._warnings_seen: tuple[int, ...] | None = None  # MuJoCo's warning counters at the last report
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
@@ -322,13 +318,25 @@ class ExoEnv(gym.Env):
         #: the compiled action's inputs after the action (:meth:`_compiled_action`), None where the Python path runs
         self._compiled_apply = self._compiled_action()
         self._drives = hasattr(self.patient, "drive")  # it writes its excitations itself where it can
-        #: the fused step's native header and its output row (:meth:`_fused_inputs`), None where it does not run
-        self._fused = self._fused_inputs()
         self.patient_time_s = 0.0  # wall time spent in the patient model (reported by the benchmark)
         self.physics_time_s = 0.0  # wall time spent in the physics
 
     # ---------------------------------------------------------------- gym API
+    @property
+    def dt(self) -> float:
+        """The control period [s]: the time one ``step`` advances (``n_substeps`` physics steps of ``timestep``)."""
+        return self.control_dt
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Gymnasium's reset. ``options``: impairment parameters for this episode on (:data:`RESET_OPTIONS`); any
+        other key is refused by name. The info has the same keys as ``step``'s (reward terms of the initial
+        state, effort 0)."""
+        if options is not None:
+            if not isinstance(options, dict):
+                raise ParameterError(f"options={options!r} must be a dict with keys among {list(self.RESET_OPTIONS)}")
+            bad = sorted(set(options) - set(self.RESET_OPTIONS), key=str)
+            if bad:
+                raise ParameterError(f"options key {bad[0]!r} is not a reset option; valid keys: {list(self.RESET_OPTIONS)}")
         super().reset(seed=seed)
         rng, var = self.np_random, self.variability
         if self.recovery_range is not None:  # drawn first (as before variability existed: same seeds, same levels)
@@ -340,13 +348,16 @@ class ExoEnv(gym.Env):
             self.device.check_task(self.task)
             self._n_steps = int(round(self.task.duration_s / self.control_dt))
             self._precompute_reference()
+        if options:
+            self.set_impairment(**options)
         imp = self.impairment
         self.sim.apply_model_scales(imp.force_scale, imp.hypertonia)
         q0, qd0 = self.task.initial_state()
         if var.init_noise_rad:
             lo, hi = np.radians(np.array(ROM_DEG)).T
             q0 = np.clip(q0 + var.init_noise_rad * rng.standard_normal(3), lo, hi)
-        self.sim.reset(q0, qd0)
+        self.sim.reset(q0, qd0)  # mj_resetData: MuJoCo's warning counters back to 0
+        self._warnings_seen = None
         self.patient.reset(self._plan)
         self._steps = 0
         self.device.reset(self)
@@ -354,7 +365,10 @@ class ExoEnv(gym.Env):
         self.sim.set_excitations(self._u)
         self.last_reserve[:] = 0.0
         self._reserve_pending = self._reserve_used = False
-        return self._observation(), {"recovery": imp.recovery, "time": 0.0}
+        obs, _, info = self._observe_and_reward([0.0])
+        info["unstable"] = False
+        info["outside_envelope"] = self._outside
+        return obs, info
 
     def _precompute_reference(self) -> None:
         """Reference q, q', q'' on the control grid, long enough for the preview past the last step, and the
@@ -421,47 +435,6 @@ class ExoEnv(gym.Env):
         return vals
 
     def step(self, action):
-        fused = self._fused
-        k = self._steps
-        if fused is not None and type(action) is np.ndarray and action.shape == self._act_shape:
-            dt = action.dtype
-            pa = (self.patient.fused_args(k) if (dt is _F32 or dt is _F64) and k < self._n_steps
-                  and "advance" not in self.device.__dict__ else None)
-            if pa is not None:  # the whole step in one compiled call (kernels.fused_step): the same values
-                X, O, ctx = fused
-                if (ctx.plan is not pa[3] or ctx.ref is not self._ref_arr or ctx.M is not pa[0] or ctx.w is not self.w
-                        or ctx.n_substeps != self.n_substeps):
-                    ctx = self._fused_context(pa)  # a new plan or reference (each reset), patient, weights, substeps
-                pending = self._reserve_pending  # reserve torques for this step (set_reserves): on during its physics
-                if pending:
-                    self.sim.data.qfrc_applied[self._reserve_dofs] = self.last_reserve
-                obs = kernels.fused_step(action, k, self.impairment.recovery, ctx.C)
-                (e0, e1, e2_, e2, jrf_mean, vmax, outside, t_patient, t_physics, used, status,
-                 r_track, r_eff, r_jrf, reward, err_deg, t) = O.tolist()
-                self.patient_time_s += t_patient
-                if status == 0.0:
-                    self.physics_time_s += t_physics
-                    self._clear_reserves()
-                    self._steps = k + 1
-                    self._vmax = vmax
-                    self._outside = out = outside != 0.0
-                    if abs(self.sim.data.time - t) > 0.5 * self.control_dt or vmax > MAX_SPEED_RAD_S:
-                        return self._close_step(*self._reward_and_info(obs, e0, e1, e2_, e2, jrf_mean, used), used)
-                    if self._sensor_noise:
-                        obs[:6] += self.variability.sensor_noise(self.np_random)
-                    info = {"time": t, "reward_tracking": r_track, "reward_effort": r_eff, "reward_jrf": r_jrf,
-                            "tracking_error_deg": err_deg, "jrf_mean_n": jrf_mean, "joint_error_rad": (e0, e1, e2_),
-                            "effort": used, "recovery": self.impairment.recovery, "unstable": False, "outside_envelope": out}
-                    return obs, reward, False, k + 1 >= self._n_steps, info
-                if status == 2.0:  # the patient's QP did not terminate: its numpy path, then the physics
-                    t0 = perf_counter()
-                    self._excitation_into_ctrl(k)
-                    self.patient_time_s += perf_counter() - t0
-                    self._advance()
-                    return self._end_step(used)
-                if pending:  # status 1: nothing may stay written
-                    self.sim.data.qfrc_applied[self._reserve_dofs] = 0.0
-                self._check_action(action)  # status 1: raises, naming the non-finite values
         used = self._begin_step(action)
         self._advance()
         return self._end_step(used)
@@ -543,8 +516,12 @@ class ExoEnv(gym.Env):
         sim, dev = self.sim, self.device
         d = sim.data
         # MuJoCo resets the state itself (time back to 0) on NaN/huge values; a finger faster than
-        # MAX_SPEED_RAD_S is unphysical too. Either ends the episode, from a sane (rest) state.
+        # MAX_SPEED_RAD_S is unphysical too. Either terminates the episode (Gymnasium's MujocoEnv: divergence is
+        # ``terminated``), from a sane (rest) state, so the observation holds no NaN.
         unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
+        done = self._steps >= self._n_steps
+        if unstable or done:  # MuJoCo's warnings, read from its counters after the step (never raised inside MuJoCo)
+            self._warnings_seen = report_mujoco_warnings(d, self._warnings_seen, f"t={self._steps * self.control_dt:g} s")
         if unstable:
             sim.reset()
             dev.restart(self)
@@ -552,8 +529,7 @@ class ExoEnv(gym.Env):
             obs, reward, info = self._observe_and_reward(used)
         info["unstable"] = unstable
         info["outside_envelope"] = not unstable and self._outside
-        truncated = unstable or self._steps >= self._n_steps
-        return obs, reward, False, truncated, info
+        return obs, reward, unstable, done and not unstable, info
 
     def _observation(self) -> np.ndarray:
         return self._observe_and_reward([0.0])[0]
@@ -613,35 +589,6 @@ class ExoEnv(gym.Env):
             return None
         return (np.arange(n_act, dtype=np.int64) + off["ctrl"], np.arange(self._nm, dtype=np.int64) + off["actuator_velocity"],
                 np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
-
-    def _fused_inputs(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """:func:`exo_gym.kernels.device_step`'s native header and time/status row, or None where ``step`` keeps
-        its separate calls: joint control, the Python observation or action, a device with its own ``advance``,
-        a patient without ``fused_args`` (the passive one), MuJoCo's functions not found
-        (:func:`exo_gym.kernels.native_header`). Steps with the patient's numpy path (spasticity, u_max = 0) or
-        a list action take the separate calls too."""
-        if (not self._is_device or self._compiled is None or self._compiled_apply is None
-                or type(self.device).advance is not Device.advance or not hasattr(self.patient, "fused_args")):
-            return None
-        if self._has_extra:  # the device's own reward terms and signals: Python's
-            return None
-        X = kernels.native_header(self.sim.model, self.sim.data)
-        # the kernel's output row: observe_reward's 7 values, then device_step's T (time, status, reward terms)
-        return None if X is None else (X, np.zeros(17), _FusedContext(*(None,) * 7))
-
-    def _fused_context(self, pa: tuple) -> tuple:
-        """:func:`exo_gym.kernels.fused_step`'s context for the patient's ``drive_args`` ``pa`` and the current
-        reference, kept with the arrays whose addresses it holds (the plan, the reference, the patient's mass
-        matrix: :meth:`step` rebuilds it when one of them is another object)."""
-        X, O, _ = self._fused
-        D, I, F, _ = self._compiled
-        M, Dp, Mo, P, idx, prm, out = pa
-        W = np.array([*self.w, TRACK_SCALE_RAD**2, JRF_SCALE_N, 180.0 / math.pi, self.control_dt])
-        C = kernels.fused_context(dict(D=D, ctrl_at=self._compiled_apply[0], M=M, Dp=Dp, Mo=Mo, P=P, drive_idx=idx, prm=prm,
-                                       out=out, R=self._ref_arr, I=I, F=F, S=O[:7], T=O[7:], W=W), X, self.n_substeps)
-        ctx = _FusedContext(P, self._ref_arr, M, self.w, self.n_substeps, C, (pa, W))
-        self._fused = (X, O, ctx)
-        return ctx
 
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
         """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)
@@ -769,7 +716,13 @@ class ExoEnv(gym.Env):
             return None
         if self._renderer is None:
             h, w = self._size
-            self._renderer = mujoco.Renderer(self.sim.model, height=h, width=w)
+            try:
+                self._renderer = mujoco.Renderer(self.sim.model, height=h, width=w)
+            except Exception as e:
+                raise RuntimeError(
+                    f"rendering needs an OpenGL context and none could be made ({type(e).__name__}: {e}); on a machine "
+                    f"without a display set MUJOCO_GL=egl (or osmesa) before mujoco is first imported "
+                    f"(MUJOCO_GL is {os.environ.get('MUJOCO_GL')!r} now)") from None
         self._renderer.update_scene(self.sim.data, camera="side")
         return self._renderer.render()
 
@@ -777,3 +730,9 @@ class ExoEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def make_env(**kwargs) -> ExoEnv:
+    """The registry's entry point (``envs/*.yaml``): :class:`ExoEnv` with these keywords. A function, so that
+    ``gymnasium.make`` passes ``render_mode`` on untouched and the env refuses a bad one by name."""
+    return ExoEnv(**kwargs)

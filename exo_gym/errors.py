@@ -18,15 +18,45 @@ class MuJoCoWarning(RuntimeWarning):
     """A warning MuJoCo's C library raised (e.g. an unstable simulation), routed through Python's warnings."""
 
 
+#: MuJoCo's last warning texts (newest last, at most 16), kept by :func:`route_mujoco_warnings`' handler
+MUJOCO_MESSAGES: list[str] = []
+
+
+def _keep_message(msg: str) -> None:
+    """MuJoCo's warning handler: stores the text and returns. It runs inside MuJoCo's C code, so it must never
+    raise (a Python warning there, under ``-W error``, would abort the process); the env reports the warning
+    from MuJoCo's counters after the step (:func:`report_mujoco_warnings`)."""
+    MUJOCO_MESSAGES.append(str(msg))
+    del MUJOCO_MESSAGES[:-16]
+
+
 def route_mujoco_warnings() -> None:
-    """Send MuJoCo's warnings to Python's ``warnings`` instead of stdout and ``./MUJOCO_LOG.TXT`` in the user's
-    working folder (called before the first model is built; only if nobody installed a handler of their own)."""
+    """Keep MuJoCo's warnings out of stdout and ``./MUJOCO_LOG.TXT`` in the user's working folder (called before
+    the first model is built; only if nobody installed a handler of their own): the text is stored, and
+    :func:`report_mujoco_warnings` turns MuJoCo's warning counters into Python warnings after a step."""
+    import mujoco
+
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_keep_message)
+
+
+def report_mujoco_warnings(data, seen: tuple[int, ...] | None, where: str = "") -> tuple[int, ...]:
+    """Python :class:`MuJoCoWarning` for each kind of MuJoCo warning whose counter in ``data.warning`` grew since
+    ``seen`` (the counts this returned last time; None: zeros), with MuJoCo's last text; returns the counts now.
+    Called outside MuJoCo (after a step), like MuJoCo's own ``rollout`` module reads the counters, so
+    ``python -W error`` makes it an exception instead of an abort."""
     import warnings
 
     import mujoco
 
-    if mujoco.get_mju_user_warning() is None:
-        mujoco.set_mju_user_warning(lambda msg: warnings.warn(f"MuJoCo: {msg}", MuJoCoWarning, stacklevel=2))
+    counts = tuple(int(w.number) for w in data.warning)
+    seen = seen or (0,) * len(counts)
+    grew = [(i, c - s if c >= s else c) for i, (c, s) in enumerate(zip(counts, seen)) if c != s and c > 0]
+    if grew:
+        kinds = ", ".join(f"{mujoco.mjtWarning(i).name} x{n}" for i, n in grew)
+        last = f": {MUJOCO_MESSAGES[-1]}" if MUJOCO_MESSAGES else ""
+        warnings.warn(f"MuJoCo{' at ' + where if where else ''} ({kinds}){last}", MuJoCoWarning, stacklevel=3)
+    return counts
 
 
 def check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool = False) -> float:
@@ -41,6 +71,17 @@ def check_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool 
     if not math.isfinite(v) or v > hi or v < lo or (lo_open and v == lo):
         raise ParameterError(f"{name}={value!r} is out of range; valid range is {_fmt_range(lo, hi, lo_open)}")
     return v
+
+
+def check_int(name: str, value, lo: int) -> int:
+    """Return ``int(value)`` if a whole number (not a bool, not a string) >= ``lo``."""
+    try:
+        ok = not isinstance(value, (bool, str, bytes)) and int(value) == value and value >= lo
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"{name}={value!r} must be an integer >= {lo}")
+    return int(value)
 
 
 def check_positive(name: str, value: float, *, allow_zero: bool = False) -> float:

@@ -110,3 +110,15 @@ def load_object(spec: str, what: str, missing_ok: bool = False):
             return None
         raise ParameterError(f"{what}={spec!r}: {mod_name!r} has no attribute {attr!r}")
     return getattr(mod, attr)
+
+
+def package_dir(package: str) -> Path:
+    """The folder of one of the project's data packages (``exo_gym.agents``, ``exo_gym.configs``, ``exo_gym.envs``):
+    the top-level folder of the source tree in an editable install, the installed package data in a wheel
+    install; from a bare checkout on ``PYTHONPATH`` (no install), the source tree's folder."""
+    from importlib.resources import files
+
+    try:
+        return Path(str(files(package)))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parents[1] / package.rsplit(".", 1)[-1]

@@ -172,12 +172,6 @@ class VoluntaryPatient:
         M, D, Mo, P, idx, prm, out = args
         return kernels.patient_drive(M, D, Mo, P, k, idx, prm, out) >= 0
 
-    def fused_args(self, k: int) -> tuple | None:
-        """:meth:`drive_args` for a caller that runs the kernel itself (the env's fused step,
-        :func:`exo_gym.kernels.fused_step`); None also where :meth:`drive` is overridden or patched on the
-        instance (that code must run)."""
-        return None if "drive" in self.__dict__ or not self._own_drive else self.drive_args(k)
-
     def drive_args(self, k: int) -> tuple | None:
         """:func:`exo_gym.kernels.patient_drive`'s arguments but ``k`` (the mass matrix ``M`` is filled by the
         caller, MuJoCo's ``mj_fullM``), with this step's u_max set; None where :meth:`drive` does not apply."""

@@ -19,7 +19,7 @@ import yaml
 
 from exo_gym.errors import ParameterError
 
-DEFAULT_ENTRY_POINT = "exo_gym.env:ExoEnv"
+DEFAULT_ENTRY_POINT = "exo_gym.env:make_env"
 NAMESPACE = "exo_gym/"
 
 

@@ -143,20 +143,11 @@ class ExoVectorEnv(gym.vector.VectorEnv):
                 obs, info = env.reset()
                 results[i] = (obs, 0.0, False, False, info)
         stepping = [i for i in range(self.num_envs) if not resetting[i]]
-        if all(envs[i]._fused is not None for i in stepping):
-            # each plant's whole step is one compiled call that releases the GIL (kernels.fused_step): the
-            # plants' steps, one chunk per thread, run in parallel but for their few lines of Python
-            def run(chunk):
-                for i in chunk:
-                    results[i] = envs[i].step(a[i])
-
-            self._pool.run_chunks(run, stepping)
-        else:
-            for i in stepping:  # Python before the physics, in this thread
-                used[i] = envs[i]._begin_step(a[i])
-            self._pool.physics(envs, stepping)  # every plant's physics, in parallel threads (mj_step releases the GIL)
-            for i in stepping:  # Python after the physics
-                results[i] = envs[i]._end_step(used[i])
+        for i in stepping:  # Python before the physics, in this thread
+            used[i] = envs[i]._begin_step(a[i])
+        self._pool.physics(envs, stepping)  # every plant's physics, in parallel threads (mj_step releases the GIL)
+        for i in stepping:  # Python after the physics
+            results[i] = envs[i]._end_step(used[i])
         obs = np.stack([r[0] for r in results])
         rew = np.array([r[1] for r in results], dtype=np.float64)
         term = np.array([r[2] for r in results], dtype=bool)

@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not ins
 
 
 def _python_path(env: ExoEnv) -> ExoEnv:
-    env._compiled = env._compiled_apply = env._fused = None
+    env._compiled = env._compiled_apply = None
     env._drives = False
     return env
 

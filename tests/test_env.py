@@ -278,13 +278,14 @@ def test_the_registry_is_the_envs_folder(tmp_path):
 
 
 def test_pyproject_lists_every_package():
-    """pyproject lists the packages by hand (envs/ ships as exo_gym.envs): none may be forgotten."""
+    """pyproject lists the packages by hand (envs/, agents/, configs/ ship as exo_gym.envs, .agents, .configs): none
+    may be forgotten."""
     import pathlib
     import tomllib
 
     root = pathlib.Path(__file__).resolve().parents[1]
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "exo_gym").rglob("__init__.py")} | {"exo_gym.envs"}
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "exo_gym").rglob("__init__.py")} | {"exo_gym.envs", "exo_gym.agents", "exo_gym.configs"}
     assert listed == found
 
 
@@ -305,13 +306,24 @@ def test_a_built_wheel_ships_the_env_files(tmp_path):
     wheel = next(tmp_path.glob("*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert {f"exo_gym/envs/{p.name}" for p in (root / "envs").glob("*.yaml")} <= set(names)
+    # the shipped agents and the configs (every file of them) are package data too
+    for folder in ("agents", "configs"):
+        files = {f"exo_gym/{p.relative_to(root).as_posix()}" for p in (root / folder).rglob("*") if p.is_file()
+                 and "__pycache__" not in p.parts}
+        assert files and files <= set(names), sorted(files - set(names))[:5]
     # installed (not editable) elsewhere, the package registers every id from its own copy of the files
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"), str(wheel)],
                    check=True, capture_output=True)
-    code = "import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')))"
+    code = ("import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')));"
+            "from exo_gym.cli import AGENTS_DIR; from exo_gym.experiments.train import CONFIG_DIR;"
+            "print(AGENTS_DIR); print(sorted(p.name for p in AGENTS_DIR.glob('*/best_model.zip'))); print(sorted(p.name for p in CONFIG_DIR.glob('*.yaml')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path,
                          env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}).stdout.splitlines()
     assert out[0].startswith(str(tmp_path / "site")) and eval(out[1]) == sorted(ENV_SPECS)
+    # a wheel install finds the shipped agents and the default training configs in its own copy
+    assert out[2].startswith(str(tmp_path / "site")), out[2]
+    assert eval(out[3]) == ["best_model.zip"] * len(list((root / "agents").glob("*/best_model.zip")))
+    assert "ppo.yaml" in eval(out[4])
 
 
 def test_numbers_are_kept_as_floats_and_numeric_strings_refused():

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from exo_gym.cli import main
@@ -278,6 +279,9 @@ def test_linkage_bushings_the_step_cannot_hold_are_refused_by_their_user_names()
 
 
 def test_mujoco_warnings_become_python_warnings_not_a_log_file_in_the_working_folder(tmp_path, monkeypatch, capfd):
+    """MuJoCo's warning is read from its counters after the step and warned from Python (MuJoCo's handler only
+    stores the text): the divergence terminates the episode, nothing goes to stdout or ./MUJOCO_LOG.TXT, and
+    under ``-W error`` it is an exception, not an abort inside MuJoCo's callback."""
     import warnings
 
     import gymnasium as gym
@@ -288,14 +292,24 @@ def test_mujoco_warnings_become_python_warnings_not_a_log_file_in_the_working_fo
     monkeypatch.chdir(tmp_path)
     env = gym.make("exo_gym/Sinusoid-v0").unwrapped
     env.reset(seed=0)
-    m, d = env.sim.model, env.sim.data
-    d.qvel[:] = 1e30  # a blow-up MuJoCo warns about
+    d = env.sim.data
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        mujoco.mj_step(m, d)
-    assert any(issubclass(w.category, MuJoCoWarning) and "unstable" in str(w.message) for w in caught)
+        mujoco.mj_step(env.sim.model, d)  # a healthy step warns of nothing
+        assert not caught
+        d.qvel[:] = 1e30  # a blow-up MuJoCo warns about
+        obs, _, terminated, truncated, info = env.step(env.action_space.sample())
+    assert terminated and not truncated and info["unstable"] and np.all(np.isfinite(obs))
+    assert any(issubclass(w.category, MuJoCoWarning) and "unstable" in str(w.message) and "BADQVEL" in str(w.message)
+               for w in caught), [str(w.message) for w in caught]
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     assert "unstable" not in capfd.readouterr().out
+    env.reset(seed=0)
+    d.qvel[:] = 1e30
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(MuJoCoWarning, match="unstable"):
+            env.step(env.action_space.sample())
 
 
 def test_an_empty_train_config_is_refused_not_read_as_all_defaults(tmp_path):

@@ -146,3 +146,24 @@ def require_tendon_actuation(name: str, env) -> None:
             f"controller={name!r} allocates joint torques to tendon actuators; device={dev.name!r} in control='device' has "
             f"{'none' if not dev.actuator_names else 'actuators of another kind (' + ', '.join(dev.actuator_names) + ')'}; "
             f"valid here: {', '.join(sorted(set(ok) - {name}))}" + (" (or control='joint')" if "joint" in dev.controls else ""))
+
+
+def check_controller_spec(spec) -> None:
+    """Refuse, by name and before any env is built, a controller spec that :func:`make_controller` could never
+    resolve: an empty or unknown name, an agent path that does not exist. (Whether a controller can drive a given
+    env is for :func:`make_controller` and :func:`check_actions` to say.)"""
+    if not isinstance(spec, str):
+        return
+    from pathlib import Path
+
+    p = Path(spec) if spec else None
+    if spec in CONTROLLERS or (":" in spec and not (p and p.exists()) and spec.rsplit(":", 1)[1]):
+        return
+    if p is not None and (p.suffix == ".zip" or p.is_dir()):
+        if not p.exists():
+            raise ParameterError(f"controller={spec!r} does not exist")
+        return
+    raise ParameterError(
+        f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}, a trained agent (.zip or "
+        "run folder) or your own class as module:Class / file.py:Class"
+    )

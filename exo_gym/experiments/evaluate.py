@@ -23,7 +23,7 @@ from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
 from exo_gym.controllers.base import ZeroController, check_actions
 from exo_gym.fileio import output_lock
-from exo_gym.errors import ParameterError, check_range
+from exo_gym.errors import ParameterError, check_int, check_range
 from exo_gym.model.params import JOINTS
 from exo_gym.registry import check_env_id, make_env
 from exo_gym.rollout import Rollout, rollout
@@ -177,10 +177,7 @@ def evaluate(
     progress: bool = True,
 ) -> EvalResult:
     """Run every controller at every recovery level; write CSVs to ``out`` if given."""
-    if int(episodes) != episodes or episodes < 1:
-        raise ParameterError(f"episodes={episodes!r} must be an integer >= 1")
-    if int(seed) != seed or seed < 0:
-        raise ParameterError(f"seed={seed!r} must be an integer >= 0")
+    episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
     if not controllers:
         raise ParameterError("controllers=() is empty; give at least one controller")
     recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in recoveries)

@@ -26,10 +26,10 @@ from pathlib import Path
 import yaml
 
 from exo_gym.errors import ParameterError, check_range
-from exo_gym.fileio import out_dir, output_lock, read_yaml
+from exo_gym.fileio import out_dir, output_lock, package_dir, read_yaml
 
 ALGOS = ("ppo", "sac", "td3")
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "train"
+CONFIG_DIR = package_dir("exo_gym.configs") / "train"  # configs/train in the source tree, package data in a wheel
 INFO_KEYWORDS = ("tracking_error_deg", "jrf_mean_n", "recovery")
 
 

@@ -1,0 +1,2 @@
+"""Experiment configs (paper reproductions, sweeps, training, design optimisation), installed as the package data
+``exo_gym.configs``."""
