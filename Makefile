@@ -3,7 +3,7 @@ PY ?= $(shell command -v python3.11 || command -v python3)
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-fast bench clean
+.PHONY: setup demo test test-fast bench docs clean
 
 $(BIN)/exo-gym: pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -28,6 +28,10 @@ test-fast: setup
 
 bench: setup
 	$(BIN)/exo-gym bench
+
+docs: setup
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	$(BIN)/python -m mkdocs build --strict --site-dir site
 
 clean:
 	rm -rf $(VENV) *.egg-info
