@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 LOCK := requirements/lock.txt
 
-.PHONY: setup demo test test-all test-newest lint bench lock clean
+.PHONY: setup demo test test-all test-newest lint docs bench lock clean
 
 # The set-up installs the lock file (every package pinned, with hashes): a reproducible install. torch is the CPU
 # build 2.13.0+cpu; on the project's machines pip finds it in a local wheel folder, elsewhere add PyTorch's CPU
@@ -45,10 +45,14 @@ lint: setup
 bench: setup
 	$(BIN)/exo-gym bench
 
+# The docs site (docs/, mkdocs.yml) built offline into site/; a warning fails the build (tests/test_docs.py too).
+docs: setup
+	$(BIN)/python -m mkdocs build --strict --site-dir site
+
 # Re-resolve the lock from pyproject's ranges (newest allowed versions; torch pinned to the CPU build).
 lock:
 	$(PY) -m pip install --quiet pip-tools
-	$(PY) -m piptools compile --quiet --allow-unsafe --extra=test --generate-hashes --no-emit-index-url \
+	$(PY) -m piptools compile --quiet --allow-unsafe --extra=test --extra=docs --generate-hashes --no-emit-index-url \
 	  --no-emit-find-links --strip-extras -o $(LOCK) pyproject.toml requirements/torch-cpu.in
 
 clean:
