@@ -87,7 +87,7 @@ def bench_pruning(steps: int = 1000, rounds: int = 7, timestep: float = 0.001) -
     on the environments' pruned ones (:mod:`exo_gym.model.prune`), timed in alternation ``rounds`` times: the
     median of the per-round ratios."""
     from exo_gym.devices import make_device
-    from exo_gym.env import built_model
+    from exo_gym.model_cache import built_model
     from exo_gym.model.build import build_model
     from exo_gym.model.hands import hand_from_options
 

@@ -36,11 +36,9 @@ device's effort: mean u^2 over the commanded actuators; linkage: (servo torque /
 
 from __future__ import annotations
 
-import copy
 import math
 import os
-from collections import OrderedDict
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from time import perf_counter
 
@@ -50,19 +48,16 @@ import numpy as np
 
 from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
-from exo_gym.errors import ParameterError, check_choice, check_range, check_vector, report_mujoco_warnings
-from exo_gym.impairment import Impairment
-from exo_gym.model.build import BuiltModel, build_model
-from exo_gym.model.hands import hand_from_options
-from exo_gym.model.params import FINGERS, MAX_TIMESTEP_S, SUBJECTS
-from exo_gym.model.paths import PathOffsets, resolve_path_offsets
+from exo_gym.errors import ParameterError, check_choice, report_mujoco_warnings
+from exo_gym.model.paths import PathOffsets
+from exo_gym.model_cache import built_model
 from exo_gym.patient import PATIENTS, movement_plan
+from exo_gym.reward import ENV_TERMS, check_weights, reward_terms
+from exo_gym.settings import CONTROL_MODES, common_settings
 from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import ROM_DEG, Reference, make_task
 from exo_gym.variability import make_variability
 
-CONTROL_MODES = ("device", "joint")
-TRACK_SCALE_RAD = math.radians(10.0)
 #: Joint speed above which the simulation is declared unstable [rad/s] [OWN]: 1000 rad/s = 57,000 deg/s,
 #: beyond anything a finger does (the sinusoid peaks at ~1.1 rad/s; the step task, measured, < 60 rad/s).
 MAX_SPEED_RAD_S = 1000.0
@@ -73,12 +68,6 @@ MAX_SPEED_RAD_S = 1000.0
 #: blow-up, but no finger does it: its numbers describe the model, not a patient.
 ENVELOPE_SPEED_RAD_S = math.radians(7800.0)
 ENVELOPE_MARGIN_DEG = 10.0
-JRF_SCALE_N = 10.0
-ENV_TERMS = ("reward_tracking", "reward_effort", "reward_jrf")
-
-
-_CACHE: OrderedDict[tuple, BuiltModel] = OrderedDict()
-_CACHE_SIZE = 32
 
 
 #: the action dtypes the compiled step takes (native byte order); any other goes through ``_check_action``
@@ -86,84 +75,6 @@ _COMPILED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _F32, _F64 = _COMPILED_DTYPES  # (numpy's native dtypes are singletons: ``is`` is the cheap test)
 #: the MjData arrays the compiled step reads and writes (one view of the buffer that holds them, ``kernels.arena``)
 _ARENA = ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force")
-
-
-def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None,
-           device: Device) -> BuiltModel:
-    """The compiled model, built once per (hand, subject, finger, timestep, paths, muscles, device.build_key())."""
-    key = (hand, subject, finger, timestep, paths, muscles, device.build_key())
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    b = _CACHE[key] = build_model(hand_from_options(hand, subject, finger, timestep, paths, muscles), device.copy(), prune=True)
-    if len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return b
-
-
-def built_model(subject: str = "TH1", finger: str = "index", device: str | Device = "serial", timestep: float = 0.001,
-                muscle_paths=None, hand: str = "mobl", muscles: str | None = None, **device_options) -> BuiltModel:
-    """A fresh copy of the (cached) compiled model of this hand wearing this device (``muscle_paths``: see
-    the env)."""
-    for name, v in (("subject", subject), ("finger", finger), ("hand", hand)):
-        if not isinstance(v, str):
-            raise ParameterError(f"{name}={v!r} must be a name (a string)")
-    if muscles is not None and not isinstance(muscles, str):
-        raise ParameterError(f"muscles={muscles!r} must be None or a muscle set's name, e.g. 'all' or 'extrinsic'")
-    check_choice("subject", subject, SUBJECTS)
-    check_choice("finger", finger, FINGERS)
-    dev = device if isinstance(device, Device) and not device_options else make_device(device, **device_options)
-    # the cache builds with a copy, so it holds no env's device; the Sim binds this one
-    b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), muscles, dev)
-    return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
-
-
-@dataclass(frozen=True)
-class CommonSettings:
-    """The validated settings of an environment that do not depend on its device."""
-
-    timestep: float
-    control_dt: float
-    n_substeps: int
-    impairment: Impairment
-    recovery_range: tuple[float, float] | None
-    preview_s: tuple[float, ...]
-
-
-def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticity, patient, control_dt, timestep,
-                    preview_s, task_kwargs, render_mode, render_modes, width, height) -> CommonSettings:
-    """Validate the keyword arguments every environment has (one error per bad value, naming it and its
-    valid range)."""
-    check_choice("patient", patient, PATIENTS)
-    timestep = check_range("timestep", timestep, 1e-4, MAX_TIMESTEP_S)  # the device may allow less (ExoEnv)
-    control_dt = check_range("control_dt", control_dt, timestep, 0.1)
-    n_sub = round(control_dt / timestep)
-    if abs(n_sub * timestep - control_dt) > 1e-9:
-        raise ParameterError(f"control_dt={control_dt!r} must be a multiple of timestep={timestep!r}")
-    rr = None
-    if recovery_range is not None:
-        rr = check_vector("recovery_range", recovery_range, 2, 0.0, 1.0)
-        check_range("recovery_range[1]", rr[1], rr[0], 1.0)
-        rr = (rr[0], rr[1])
-    impairment = Impairment(
-        recovery=check_range("recovery", recovery, 0.0, 1.0), weakness=check_range("weakness", weakness, 0.0, 0.99),
-        hypertonia=check_range("hypertonia", hypertonia, 1.0, 50.0), spasticity=check_range("spasticity", spasticity, 0.0, 20.0),
-    )
-    if render_mode is not None:
-        check_choice("render_mode", render_mode, render_modes)
-    for name, v in (("width", width), ("height", height)):
-        ok = isinstance(v, (int, np.integer)) and not isinstance(v, bool) or (isinstance(v, float) and v.is_integer())
-        if not ok or not 16 <= v <= 4096:
-            raise ParameterError(f"{name}={v!r} must be an integer pixel count in [16, 4096]")
-    if task_kwargs is not None and not isinstance(task_kwargs, dict):
-        raise ParameterError(f"task_kwargs={task_kwargs!r} must be a dict of task parameters")
-    if np.ndim(preview_s) != 1:
-        raise ParameterError(f"preview_s={preview_s!r} must be a sequence of look-ahead times in [0, 2] s")
-    pv = check_vector("preview_s", preview_s, len(preview_s), 0.0, 2.0)
-    for i, p in enumerate(pv):
-        if abs(round(p / control_dt) * control_dt - p) > 1e-9:
-            raise ParameterError(f"preview_s[{i}]={p!r} must be a multiple of control_dt={control_dt!r}")
-    return CommonSettings(timestep, control_dt, n_sub, impairment, rr, pv)
 
 
 class ExoEnv(gym.Env):
@@ -255,8 +166,7 @@ class ExoEnv(gym.Env):
             raise ParameterError(f"task duration_s={self.task.duration_s!r} must be at least control_dt={control_dt!r}")
         dev.check_task(self.task)
         self.control = control
-        self.w = (check_range("w_track", w_track, 0.0, 1e6), check_range("w_effort", w_effort, 0.0, 1e6),
-                  check_range("w_jrf", w_jrf, 0.0, 1e6))
+        self.w = check_weights(w_track=w_track, w_effort=w_effort, w_jrf=w_jrf)  # exo_gym.reward.TERMS' order
         self.control_dt = control_dt
         self.n_substeps = n_sub
         if round(1.0 / control_dt, 9) != ExoEnv.metadata["render_fps"]:
@@ -626,14 +536,11 @@ class ExoEnv(gym.Env):
         errors, their mean square, the mean joint reaction force) and the effort term's input."""
         if self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
-        w_track, w_eff, w_jrf = self.w
-        r_track = -w_track * e2 / TRACK_SCALE_RAD**2
         if used.__class__ is float:  # the compiled action's effort
             effort = used
         else:
             effort = self.device.effort(self, used) if self._is_device else mean_square(used)
-        r_eff = -w_eff * effort
-        r_jrf = -w_jrf * jrf_mean / JRF_SCALE_N
+        r_track, r_eff, r_jrf = reward_terms(self.w, e2, effort, jrf_mean)  # exo_gym.reward.TERMS
         info = {
             "time": self._steps * self.control_dt,
             "reward_tracking": r_track,

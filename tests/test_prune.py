@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import exo_gym  # noqa: F401
-import exo_gym.env as E
+import exo_gym.model_cache as MC
 from exo_gym.devices import make_device
 from exo_gym.model.build import build_model
 from exo_gym.model.hands import hand_from_options
@@ -108,7 +108,7 @@ def test_the_default_plant_loses_the_forearm_and_palm_parts_of_its_paths():
                                        ("exo_gym/LinkageOpen-v0", {})])
 def test_an_env_on_pruned_paths_makes_the_same_transitions_as_on_the_full_ones(env_id, kw, monkeypatch):
     def run(prune):
-        E._CACHE.clear()
+        MC._CACHE.clear()
         monkeypatch.setattr(E, "build_model", lambda h, d, prune=True, _b=build_model, _p=prune: _b(h, d, prune=_p))
         env = gym.make(env_id, recovery=0.5, **kw)
         obs, _ = env.reset(seed=3)
@@ -124,7 +124,7 @@ def test_an_env_on_pruned_paths_makes_the_same_transitions_as_on_the_full_ones(e
 
     nf, of, rf = run(False)
     np_, op, rp = run(True)
-    E._CACHE.clear()
+    MC._CACHE.clear()
     assert np_ < nf
     np.testing.assert_allclose(op, of, rtol=1e-6, atol=1e-6)  # float32 observations
     np.testing.assert_allclose(rp, rf, rtol=1e-9, atol=1e-9)
