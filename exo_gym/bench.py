@@ -168,7 +168,7 @@ def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
     from exo_gym import kernels
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from exo_gym.experiments.train import _make_vec, load_hyperparams
+    from exo_gym.experiments.train import make_vec, load_hyperparams
     from exo_gym.vector import sb3_vec_env_cls, threaded_vec_env_cls
 
     torch.set_num_threads(1)
@@ -182,7 +182,7 @@ def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
             residual = hp.pop("residual", None)
             for k in ("n_timesteps", "n_envs", "normalize"):
                 hp.pop(k, None)
-            venv = VecNormalize(_make_vec("exo_gym/Sinusoid-v0", n_envs, 0, env_kwargs, None, vec_env_cls=cls, residual=residual))
+            venv = VecNormalize(make_vec("exo_gym/Sinusoid-v0", n_envs, 0, env_kwargs, None, vec_env_cls=cls, residual=residual))
             venv.reset()
             rng = np.random.default_rng(0)
             t0 = time.perf_counter()

@@ -2,8 +2,8 @@
 "Residual reinforcement learning for robot control"; Silver et al. 2018).
 
 The env action is ``clip(a_base + scale * clip(a_policy, -1, 1), -1, 1)``, where ``a_base`` is what the base
-controller (``pid`` or ``cmc``, or any controller name ``make_controller`` takes) commands for the current
-observation. The policy observes the env's observation followed by ``a_base`` (it sees what it corrects).
+controller (``pid`` or ``cmc``; the env's own entry for the name first, as ``make_controller`` picks it) commands
+for the current observation. The policy observes the env's observation followed by ``a_base`` (it sees what it corrects).
 A policy that outputs 0 is exactly its base controller, which is where training starts: SB3's PPO initialises
 its action head with gain 0.01, so the first deterministic actions are within 1 % of ``scale`` of 0.
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from exo_gym.controllers.registry import named_factory
 from exo_gym.errors import ParameterError, check_range
 
 #: the bases ``exo-gym train --residual`` offers (any controller name works from Python)
@@ -49,10 +50,8 @@ class Residual:
         self.base = None
 
     def reset(self, env) -> None:
-        from exo_gym.controllers import make_controller
-
         env = env.unwrapped
-        self.base = make_controller(self.base_name, env)
+        self.base = named_factory(self.base_name, env)()  # a name of BASES: always known
         self.base.reset(env)
 
     def base_action(self, obs: np.ndarray, env) -> np.ndarray:

@@ -78,7 +78,7 @@ def test_tune_study_resumes_and_writes_a_usable_config(tmp_path):
     pytest.importorskip("optuna")
     import optuna
 
-    from exo_gym.experiments.train import _algo_class, check_hyperparams, load_hyperparams
+    from exo_gym.experiments.train import algo_class, check_hyperparams, load_hyperparams
     from exo_gym.experiments.tune import tune
 
     kw = dict(algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=128, n_evaluations=1, eval_episodes=1,
@@ -95,6 +95,6 @@ def test_tune_study_resumes_and_writes_a_usable_config(tmp_path):
     hp.pop("env_kwargs", None)
     for k in ("n_envs", "n_timesteps", "normalize"):
         hp.pop(k, None)
-    check_hyperparams(_algo_class("ppo"), {k: v for k, v in hp.items()})
+    check_hyperparams(algo_class("ppo"), {k: v for k, v in hp.items()})
     with pytest.raises(ParameterError, match="backend='gpu'"):
         tune(trials=1, backend="gpu", **{k: v for k, v in kw.items()})

@@ -341,7 +341,7 @@ def test_fast_path_from_a_moved_start_equals_the_builder_on_other_fingers(subjec
 
 
 def test_every_registered_environment_and_controller_runs_on_the_shipped_optimised_paths():
-    from exo_gym.controllers.base import make_controller
+    from exo_gym.controllers import make_controller
     from exo_gym.registry import ENV_SPECS
 
     path = "configs/muscle_paths/ketchum1978.yaml"

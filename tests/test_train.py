@@ -171,9 +171,9 @@ def test_resume_continues_the_random_streams_instead_of_replaying_patients(tiny_
 
 
 def test_rng_streams_round_trip():
-    from exo_gym.experiments.train import _make_vec, restore_rng, save_rng
+    from exo_gym.experiments.train import make_vec, restore_rng, save_rng
 
-    a = _make_vec("exo_gym/Sinusoid-v0", 2, 5, {"recovery_range": (0.0, 1.0)}, None)
+    a = make_vec("exo_gym/Sinusoid-v0", 2, 5, {"recovery_range": (0.0, 1.0)}, None)
     a.reset()
     import tempfile
 
@@ -181,7 +181,7 @@ def test_rng_streams_round_trip():
         p = Path(d) / "rng.json"
         save_rng(a, p)
         expected = [g.uniform() for g in a.get_attr("np_random")]
-        b = _make_vec("exo_gym/Sinusoid-v0", 2, None, {"recovery_range": (0.0, 1.0)}, None)
+        b = make_vec("exo_gym/Sinusoid-v0", 2, None, {"recovery_range": (0.0, 1.0)}, None)
         assert restore_rng(b, p)
         assert [g.uniform() for g in b.get_attr("np_random")] == expected
         p.write_text("not json")

@@ -1,14 +1,15 @@
-"""The Controller protocol and the controller registry.
+"""The Controller protocol and what every controller module shares (it imports no concrete controller).
 
 A controller is reset with the (unwrapped) environment it will drive and is then asked, once per
 control step, for an action in the env's action space. Model-based controllers read the state through
 ``env.sim`` (named accessors, ``env.layout``) and the reference through ``env.current_reference()``;
 learned controllers use ``obs``.
 
-Controllers are chosen by capability, not by device: ``make_controller(name, env)`` takes the env's own
-entry for ``name`` when its device brings one (``env.controller_entries()``, e.g. the linkage's speed PID
-for ``pid``), else the generic controller, which checks in ``reset`` that the env offers what it needs
-(e.g. PID's and CMC's allocations need device actuators with ``tendon_actuation``).
+Controllers are chosen by capability, not by device: ``make_controller(name, env)``
+(:mod:`exo_gym.controllers.factory`) takes the env's own entry for ``name`` when its device brings one
+(``env.controller_entries()``, e.g. the linkage's speed PID for ``pid``), else the generic controller of
+:mod:`exo_gym.controllers.registry`, which checks in ``reset`` that the env offers what it needs (e.g. PID's
+and CMC's allocations need device actuators with ``tendon_actuation``, :func:`require_tendon_actuation`).
 """
 
 from __future__ import annotations
@@ -42,21 +43,6 @@ class ZeroController:
     def act(self, obs, env) -> np.ndarray:
         del obs
         return env.passive_action()
-
-
-def _pid(**kw):
-    from exo_gym.controllers.pid import PIDController
-
-    return PIDController(**kw)
-
-
-def _cmc(**kw):
-    from exo_gym.controllers.cmc_qp import CMCController
-
-    return CMCController(**kw)
-
-
-CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
 def load_controller(spec: str, **kw) -> Controller:
@@ -102,38 +88,6 @@ def check_actions(ctrl: Controller, env) -> None:
                              f"space is {shape} (in [-1, 1]); see `exo-gym envs` for the layout")
     if not np.all(np.isfinite(a)):
         raise ParameterError(f"controller={ctrl.name!r} returned a non-finite action {a.tolist()}")
-
-
-def make_controller(spec, env=None, **kw) -> Controller:
-    """A controller by name (``pid``, ``cmc``, ``none``), the path of a trained agent (a model ``.zip`` or
-    a run/agent folder; loading it runs pickle code, so only paths the user names are loaded), a user's class
-    as ``module:Class`` or ``path/file.py:Class``, or a controller object (returned as it is). With ``env``,
-    the env's own entry for the name comes first (its device's controller, e.g. the linkage's ``pid``)."""
-    if not isinstance(spec, str):
-        if kw:
-            raise ParameterError(f"controller={spec!r} is already built; keyword arguments {sorted(kw)} do not apply")
-        return as_controller(spec)
-    if env is not None:
-        own = env.unwrapped.controller_entries()
-        if spec in own:
-            return own[spec](**kw)
-    if spec in CONTROLLERS:
-        return CONTROLLERS[spec](**kw)
-    from pathlib import Path
-
-    p = Path(spec)
-    if ":" in spec and not p.exists():
-        return load_controller(spec, **kw)
-    if p.suffix == ".zip" or p.is_dir():
-        if not p.exists():
-            raise ParameterError(f"controller={spec!r} does not exist")
-        from exo_gym.controllers.policy import PolicyController
-
-        return PolicyController(p)
-    raise ParameterError(
-        f"controller={spec!r} is unknown; valid values are {', '.join(map(repr, CONTROLLERS))}, a trained agent (.zip or "
-        "run folder) or your own class as module:Class / file.py:Class"
-    )
 
 
 def require_tendon_actuation(name: str, env) -> None:

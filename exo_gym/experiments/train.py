@@ -33,7 +33,8 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs" / "train"
 INFO_KEYWORDS = ("tracking_error_deg", "jrf_mean_n", "recovery")
 
 
-def _algo_class(algo: str):
+def algo_class(algo: str):
+    """The Stable-Baselines3 class of ``algo`` (one of :data:`ALGOS`)."""
     import stable_baselines3 as sb3
 
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
@@ -66,8 +67,11 @@ def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
     return base / f"{name}_{n}"
 
 
-def _make_vec(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict, monitor_dir: Path | None, append: bool = False,
-              vec_env_cls=None, residual: dict | None = None):
+def make_vec(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict, monitor_dir: Path | None, append: bool = False,
+             vec_env_cls=None, residual: dict | None = None):
+    """``n_envs`` training copies of ``env_id`` as an SB3 vector env (Monitor logs in ``monitor_dir`` unless None,
+    appended with ``append``; ``residual``: each wrapped in :class:`~exo_gym.residual.ResidualWrapper`), the one
+    way ``train``, ``tune`` and ``bench`` build them."""
     from stable_baselines3.common.env_util import make_vec_env
 
     import exo_gym  # noqa: F401
@@ -411,7 +415,7 @@ def train(
         cfg["physics_timestep_s"] = float(probe.unwrapped.sim.model.opt.timestep)
     probe.close()
 
-    algo_cls = _algo_class(cfg["algo"])
+    algo_cls = algo_class(cfg["algo"])
     if resume is None:
         check_hyperparams(algo_cls, cfg["hyperparams"])
     ne = cfg["n_envs"]
@@ -425,11 +429,11 @@ def train(
     out_dir(run)  # an unwritable --out is a one-line error
     with output_lock(run):  # a second train into this folder is refused, not interleaved
         if resume is None:
-            venv = _make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor", residual=cfg.get("residual"))
+            venv = make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor", residual=cfg.get("residual"))
         else:  # continue the envs' random streams where the checkpoint left them (new patients, not a replay)
             rng_path = _rng_file(run, None if zip_path.name == "model.zip" else steps)
-            venv = _make_vec(cfg["env"], ne, None, cfg["env_kwargs"], run / "monitor", append=True, residual=cfg.get("residual"))
-        eval_env = _make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None, residual=cfg.get("residual"))
+            venv = make_vec(cfg["env"], ne, None, cfg["env_kwargs"], run / "monitor", append=True, residual=cfg.get("residual"))
+        eval_env = make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None, residual=cfg.get("residual"))
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False) if cfg["normalize"] else eval_env
         if resume is not None:
             venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] and vn_path is not None else venv

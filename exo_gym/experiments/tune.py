@@ -21,7 +21,7 @@ from pathlib import Path
 import yaml
 
 from exo_gym.errors import ParameterError, check_range
-from exo_gym.experiments.train import ALGOS, _algo_class, _make_vec, check_hyperparams, load_hyperparams
+from exo_gym.experiments.train import ALGOS, algo_class, check_hyperparams, load_hyperparams, make_vec
 
 
 def sample_params(trial, algo: str) -> dict:
@@ -66,13 +66,13 @@ def _objective(algo, env_id, timesteps, n_evaluations, eval_episodes, base, seed
         normalize = hp.pop("normalize", True)
         policy = hp.pop("policy", "MlpPolicy")
         hp.update(sample_params(trial, algo))
-        cls = _algo_class(algo)
+        cls = algo_class(algo)
         check_hyperparams(cls, hp)
         from exo_gym.residual import check_residual
 
         res = check_residual(residual) if isinstance(residual, dict) else None
-        venv = _make_vec(env_id, n_envs, seed + trial.number, env_kwargs, None, residual=res)
-        eval_env = _make_vec(env_id, 1, seed + 10_000, env_kwargs, None, residual=res)
+        venv = make_vec(env_id, n_envs, seed + trial.number, env_kwargs, None, residual=res)
+        eval_env = make_vec(env_id, 1, seed + 10_000, env_kwargs, None, residual=res)
         if normalize:
             venv = VecNormalize(venv, gamma=hp["gamma"])
             eval_env = VecNormalize(eval_env, training=False, norm_reward=False)

@@ -1,7 +1,7 @@
 """Seed 000 §III-C2 (eq. 2) on the MoBL-ARMS finger: move MyoHand's own path sites to match fitted moment arms.
 
-The same objective, bounds and solver as :mod:`exo_gym.fidelity.optimize` (which it reuses through
-:func:`~exo_gym.fidelity.optimize.optimize_muscle`); what differs is the path: for one muscle, X holds the
+The same objective, bounds and solver as :mod:`exo_gym.fidelity.optimize` (both build on
+:mod:`exo_gym.fidelity.eq2` and its :func:`~exo_gym.fidelity.eq2.optimize_muscle`); what differs is the path: for one muscle, X holds the
 (dx, dz) offsets [mm at the subject's size, body frame: x along the bone, z dorsal] of the sites
 ``MoblHand.path_sites`` lists (its via points on the phalanges, the last one before the MCP, and its side
 sites). MoBL's wrapping surfaces are shared between muscles (the MCP's ellipsoid carries FDP, EDC, EIP and RI),
@@ -24,7 +24,7 @@ import numpy as np
 from scipy.optimize import Bounds
 
 from exo_gym.errors import ParameterError, check_range
-from exo_gym.fidelity.optimize import Eq2, Target, optimize_muscle
+from exo_gym.fidelity.eq2 import Eq2, Target, optimize_muscle
 from exo_gym.model.build import build_model
 from exo_gym.model.hands.mobl import MoblHand, arm_defects
 from exo_gym.model.hands.parametric import sweep_moment_arms

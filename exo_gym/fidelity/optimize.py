@@ -25,31 +25,20 @@ rebuilt through ``build_model``, and the tests check that both give the same mom
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import mujoco
 import numpy as np
-from scipy.optimize import Bounds, NonlinearConstraint, minimize
-from threadpoolctl import threadpool_limits
+from scipy.optimize import Bounds
 
 from exo_gym.errors import ParameterError, check_range
+# eq. 2's hand-independent part (also imported from here, where it was first defined)
+from exo_gym.fidelity.eq2 import FD_STEP_MM, Eq2, MuscleResult, Target, optimize_muscle  # noqa: F401
 from exo_gym.fidelity.moment_data import CROSSES, Fit, panel_grid
 from exo_gym.model.build import build_model
 from exo_gym.model.hands.parametric import clearance_lower_bounds, wrap_clearances
 from exo_gym.model.params import JOINTS, ModelParams
 from exo_gym.model.paths import COORDS, MIN_WRAP_RADIUS_M, PathOffsets, path_elements
-
-#: Central-difference step for the residual Jacobian [mm] [OWN]: the wrap geometry is smooth; at 1e-4 mm
-#: the truncation error (~h^2) and round-off (~1e-12 m / h) are both below 1e-6 mm.
-FD_STEP_MM = 1e-4
-
-
-@dataclass
-class Target:
-    """Moment arms [mm, magnitude] to match at a grid of joint angles [deg]."""
-
-    theta_deg: np.ndarray
-    arm_mm: np.ndarray
 
 
 def targets_from_fits(muscle: str, fits: dict[str, Fit], params: ModelParams, n_grid: int = 19,
@@ -74,29 +63,6 @@ def targets_from_fits(muscle: str, fits: dict[str, Fit], params: ModelParams, n_
                 init = PathProblem(muscle, {}, params)
             out[j] = Target(th, init.model_arms_at(j, th, init.x0))
     return out
-
-
-class Eq2:
-    """Eq. 2 on top of a problem's ``model_arms_at(joint, theta_deg, x)`` and ``targets``: residuals, their
-    central-difference Jacobian, the objective. Shared by both hands' path problems."""
-
-    targets: dict
-
-    def residuals(self, x: np.ndarray) -> np.ndarray:
-        return np.concatenate([self.model_arms_at(j, t.theta_deg, x) - t.arm_mm for j, t in self.targets.items()])
-
-    def jacobian(self, x: np.ndarray) -> np.ndarray:
-        cols = []
-        for k in range(len(x)):
-            e = np.zeros(len(x))
-            e[k] = FD_STEP_MM
-            cols.append((self.residuals(x + e) - self.residuals(x - e)) / (2 * FD_STEP_MM))
-        return np.array(cols).T
-
-    def objective(self, x: np.ndarray) -> float:
-        """Eq. 2 [mm^2]."""
-        r = self.residuals(x)
-        return float(r @ r)
 
 
 def finger_of(params):
@@ -210,83 +176,6 @@ class PathProblem(Eq2):
         keep = tuple(e for e in base.entries if e[0] != self.muscle)
         mine = tuple((self.muscle, el, tuple(v)) for el, v in vals.items() if any(abs(c) > 0 for c in v))
         return PathOffsets(keep + mine)
-
-
-@dataclass
-class MuscleResult:
-    muscle: str
-    x0: np.ndarray
-    x: np.ndarray
-    j0: float
-    j: float
-    rmse0: dict[str, float]
-    rmse: dict[str, float]
-    nit: int
-    n_evals: int
-    message: str
-    lower: np.ndarray = field(repr=False, default=None)
-    upper: np.ndarray = field(repr=False, default=None)
-    layout: list = field(repr=False, default_factory=list)
-    #: how far the solver's own x left the bounds [mm] (before the final clip) and the final x's worst
-    #: wrap-constraint violation [mm]
-    raw_bound_violation: float = 0.0
-    constraint_violation: float = 0.0
-
-
-def _rmse_per_joint(prob: PathProblem, x: np.ndarray) -> dict[str, float]:
-    return {j: float(np.sqrt(np.mean((prob.model_arms_at(j, t.theta_deg, x) - t.arm_mm) ** 2))) for j, t in prob.targets.items()}
-
-
-def optimize_muscle(prob, maxiter: int = 200) -> MuscleResult:
-    """Minimise eq. 2 with trust-constr (interior point: bounds + wrap-validity constraints) for a
-    :class:`PathProblem` (parametric hand) or a :class:`~exo_gym.fidelity.mobl_paths.MoblPathProblem`."""
-    cache: dict = {}
-
-    def fun(x):
-        key = x.tobytes()
-        if cache.get("key") != key:
-            r = prob.residuals(x)
-            Jr = prob.jacobian(x)
-            cache.update(key=key, r=r, Jr=Jr)
-        r, Jr = cache["r"], cache["Jr"]
-        return float(r @ r), 2.0 * Jr.T @ r
-
-    def hess(x):
-        fun(x)
-        return 2.0 * cache["Jr"].T @ cache["Jr"]
-
-    x0 = prob.x0.copy()
-    j0 = prob.objective(x0)
-    rmse0 = _rmse_per_joint(prob, x0)
-    lb = prob.clearance_lower_bounds()
-    keep = np.isfinite(lb)
-
-    def violation(x) -> float:  # worst wrap-constraint violation [mm] (0 when feasible)
-        return float(max(0.0, np.max(lb[keep] - prob.clearances(x)[keep]))) if keep.any() else 0.0
-
-    n = len(x0)  # the clearances are near-linear in the offsets: a zero Hessian, a finite-difference Jacobian
-    cons = [NonlinearConstraint(lambda x: prob.clearances(x)[keep], lb[keep], np.inf, jac="2-point",
-                                hess=lambda x, v: np.zeros((n, n)))] if keep.any() else []
-    # the interior point's QR factorisations are of ~100-400 rows: BLAS threads only contend (measured: 14 s
-    # instead of 1 s on 2 busy cores), so one thread
-    with threadpool_limits(limits=1, user_api="blas"):
-        res = minimize(fun, x0, method="trust-constr", jac=True, hess=hess, bounds=prob.bounds, constraints=cons,
-                       options={"maxiter": maxiter, "gtol": 1e-10, "xtol": 1e-10, "verbose": 0})
-    raw = np.asarray(res.x, float)
-    bound_violation = float(max(0.0, np.max(prob.bounds.lb - raw), np.max(raw - prob.bounds.ub)))
-    x = np.clip(raw, prob.bounds.lb, prob.bounds.ub)  # removes interior-point round-off only (checked below)
-    j, message = prob.objective(x), str(res.message)
-    if bound_violation > 1e-6 or violation(x) > 1e-6:  # never return a path the builder would reject
-        message = (f"infeasible result (bounds off by {bound_violation:.2g} mm, wrap constraints by "
-                   f"{violation(x):.2g} mm): kept the initial path; {message}")
-        x, j = x0, j0
-    elif prob.acceptable(x) is not None:  # e.g. a MoBL path that gained a moment-arm jump
-        message = f"refused ({prob.acceptable(x)}): kept the initial path; {message}"
-        x, j = x0, j0
-    elif j > j0:  # never return something worse than the start
-        x, j, message = x0, j0, f"no improvement: kept the initial path; {message}"
-    return MuscleResult(prob.muscle, x0, x, j0, j, rmse0, _rmse_per_joint(prob, x), int(res.nit), prob.n_evals,
-                        message, prob.bounds.lb, prob.bounds.ub, list(prob.layout), bound_violation, violation(x))
 
 
 def optimize_paths(fits: dict[str, Fit], params: ModelParams | None = None, epsilon_mm: float = 2.0,

@@ -11,7 +11,7 @@ import math
 
 import mujoco
 
-from exo_gym.model.hands.parametric import _DEPTH, _ALONG, _Y, SEGMENTS, _site
+from exo_gym.model.hands.parametric import ALONG, DEPTH, SEGMENTS, Y_AXIS, add_site
 from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, JOINTS, ExoParams, ModelParams
 
 SPRINGS = ("k1", "k2", "k3", "k4")
@@ -39,7 +39,7 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         # The exo link pivots coaxially with the finger joint it sits behind (frame = the phalanx frame at
         # exo angle 0). A dorsal bar at the stand-off height runs from the pivot plate to link_length_frac x l (0.9).
         b = ph.add_body(name=f"exo_{seg}", pos=[0.0, 0.0, 0.0])
-        j = b.add_joint(name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(_Y))
+        j = b.add_joint(name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(Y_AXIS))
         j.range = [-math.radians(30), math.radians(30)]  # mechanical stops of the pivot [OWN]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
         j.damping = [exo.pivot_damping, 0.0, 0.0]
@@ -56,20 +56,20 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
             g.contype = g.conaffinity = 0
             g.mass = frac * exo.link_mass_per_m * (lk + top)
             g.rgba = [0.3, 0.3, 0.35, 1]
-        _site(b, f"exo{i + 1}_tip", [lk, 0, top])
-        _site(b, f"exo{i + 1}_top_d", [lk, 0, top + gofs])
-        _site(b, f"exo{i + 1}_palm_d", [lk, 0, -(R[i] + gofs)])  # palmar guide ring, gofs below
+        add_site(b, f"exo{i + 1}_tip", [lk, 0, top])
+        add_site(b, f"exo{i + 1}_top_d", [lk, 0, top + gofs])
+        add_site(b, f"exo{i + 1}_palm_d", [lk, 0, -(R[i] + gofs)])  # palmar guide ring, gofs below
         # strap spring from the link tip around the finger to the palmar side of the phalanx: 2r + stand-off
         # long, so the +/-30 deg the pivot allows never collapses it (a short dorsal spring would snap through)
-        _site(ph, f"{seg}_strap", [lk, 0, -R[i]])
+        add_site(ph, f"{seg}_strap", [lk, 0, -R[i]])
         if i == 0:
-            _site(b, "exo1_tail", [0.0, 0, top])
+            add_site(b, "exo1_tail", [0.0, 0, top])
         links.append(b)
     rh = R[0] * 1.1
-    _site(hand, "base_k1", [-0.02 * fp.scale, 0, rh + exo.standoff_m])
-    _site(hand, "TE_origin", [-0.04 * fp.scale, 0, 0.9 * (R[0] + exo.standoff_m + gofs)])
-    _site(hand, "TFP_origin", [-0.04 * fp.scale, 0.001, -_DEPTH * (R[0] + gofs)])
-    _site(hand, "TFD_origin", [-0.04 * fp.scale, -0.001, -_DEPTH * (R[0] + gofs)])
+    add_site(hand, "base_k1", [-0.02 * fp.scale, 0, rh + exo.standoff_m])
+    add_site(hand, "TE_origin", [-0.04 * fp.scale, 0, 0.9 * (R[0] + exo.standoff_m + gofs)])
+    add_site(hand, "TFP_origin", [-0.04 * fp.scale, 0.001, -DEPTH * (R[0] + gofs)])
+    add_site(hand, "TFD_origin", [-0.04 * fp.scale, -0.001, -DEPTH * (R[0] + gofs)])
     k = exo.stiffness
     _add_spring(spec, "k1", "base_k1", "exo1_tail", k[0], exo.spring_damping)
     for i, seg in enumerate(SEGMENTS):
@@ -87,11 +87,11 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         if dorsal:  # over the exo links: radius = height of the dorsal cable above the joint axis
             rc, sg, along, depth, tag = R[j] + exo.standoff_m + gofs, 1.0, 1.0, 0.9, "top"
         else:
-            rc, sg, along, depth, tag = R[j] + gofs, -1.0, _ALONG, _DEPTH, "palm"
+            rc, sg, along, depth, tag = R[j] + gofs, -1.0, ALONG, DEPTH, "palm"
         if j == 0:
-            t.wrap_site(_site(hand, f"{name}_mcp_in", [-along * rc, 0, sg * depth * rc]))
+            t.wrap_site(add_site(hand, f"{name}_mcp_in", [-along * rc, 0, sg * depth * rc]))
         else:
-            t.wrap_site(_site(links[j - 1], f"{name}_{JOINTS[j]}_in", exo_local(j - 1, L[j - 1] - along * rc, sg * depth * rc)))
+            t.wrap_site(add_site(links[j - 1], f"{name}_{JOINTS[j]}_in", exo_local(j - 1, L[j - 1] - along * rc, sg * depth * rc)))
         cyl = f"pulley_{tag}_{JOINTS[j]}"
         if spec.geom(cyl) is None:
             g = links[j].add_geom(name=cyl, type=mujoco.mjtGeom.mjGEOM_CYLINDER)
@@ -106,9 +106,9 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
             else:
                 side_body = hand if j == 0 else links[j - 1]
                 side_pos = [0, 0, -2 * rc] if j == 0 else exo_local(j - 1, L[j - 1], -2 * rc)
-            _site(side_body, f"{cyl}_side", side_pos)
+            add_site(side_body, f"{cyl}_side", side_pos)
         t.wrap_geom(cyl, f"{cyl}_side")
-        t.wrap_site(_site(links[j], f"{name}_{JOINTS[j]}_out", exo_local(j, along * rc, sg * depth * rc)))
+        t.wrap_site(add_site(links[j], f"{name}_{JOINTS[j]}_out", exo_local(j, along * rc, sg * depth * rc)))
 
     te = spec.add_tendon(name="TE")
     te.wrap_site("TE_origin")

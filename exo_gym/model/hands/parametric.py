@@ -47,21 +47,22 @@ import math
 import mujoco
 import numpy as np
 
-from exo_gym.errors import ParameterError
+from exo_gym.errors import ParameterError, route_mujoco_warnings
 from exo_gym.model.params import JOINTS, MUSCLES, ModelParams, MuscleParams
 from exo_gym.model.paths import MIN_WRAP_RADIUS_M, PathOffsets
 from exo_gym.model.passive import add_passive_moments
 
 SEGMENTS = ("proximal", "middle", "distal")
-_Y = (0.0, 1.0, 0.0)
+#: The joints' hinge axis (+y; flexion to -z), shared with devices that add their own hinges.
+Y_AXIS = (0.0, 1.0, 0.0)
 #: Via sites this many r0 from the wrap cylinder along the bone, and this many r0 from the bone axis [OWN]
 #: (shared with devices that route cables the same way, e.g. the serial exotendons).
 ALONG = 1.1
 DEPTH = 0.3
-_ALONG, _DEPTH = ALONG, DEPTH
 
 
-def _site(body: mujoco.MjsBody, name: str, pos, size: float = 0.0008, rgba=(0.9, 0.9, 0.2, 1.0)) -> str:
+def add_site(body: mujoco.MjsBody, name: str, pos, size: float = 0.0008, rgba=(0.9, 0.9, 0.2, 1.0)) -> str:
+    """A small site on ``body`` at ``pos`` (body frame) in the hidden group 4; returns its name."""
     s = body.add_site(name=name, pos=list(pos))
     s.size = [size, 0, 0]
     s.rgba = list(rgba)
@@ -97,7 +98,7 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
     for i, (seg, joint) in enumerate(zip(SEGMENTS, JOINTS)):
         pos = [0.0, 0.0, 0.0] if i == 0 else [lengths[i - 1], 0.0, 0.0]
         b = parent.add_body(name=seg, pos=pos)
-        j = b.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(_Y))
+        j = b.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_HINGE, axis=list(Y_AXIS))
         lo, hi = fp.rom_deg[i]
         j.range = [math.radians(lo), math.radians(hi)]
         j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -111,7 +112,7 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
         g.rgba = [0.9, 0.75, 0.65, 1]
         set_cylinder_inertia(b, masses[i], lengths[i], radii[i])
         # joint-centre site for the reaction force sensor
-        _site(b, f"{joint}_jc", [0, 0, 0], size=0.0015, rgba=(1, 0, 0, 1))
+        add_site(b, f"{joint}_jc", [0, 0, 0], size=0.0015, rgba=(1, 0, 0, 1))
         bodies.append(b)
         parent = b
     add_passive_moments(spec, fp)  # the non-linear passive joint moments (exo_gym.model.passive)
@@ -128,7 +129,7 @@ def _finger(spec: mujoco.MjSpec, p: ModelParams) -> list[mujoco.MjsBody]:
 def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -> mujoco.MjsTendon:
     """Spatial tendon: origin, metacarpal pulley, then per crossed joint a wrap cylinder on the child.
 
-    Via sites flank each cylinder at ``_ALONG`` r0 from it and ``_DEPTH`` r0 below (above) the bone axis,
+    Via sites flank each cylinder at ``ALONG`` r0 from it and ``DEPTH`` r0 below (above) the bone axis,
     i.e. inside the cylinder's tangent band, so the path wraps the cylinder over the whole range of motion
     (a tendon held in its sheath, no bowstringing). The cylinder centre sits ``e`` distal of the joint on
     the child, so the arm is about r0 - e at 0 deg, r0 at 45 deg and r0 + e at 90 deg (measured: see the
@@ -146,7 +147,7 @@ def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -
 
     def site(body, element: str, x: float, z: float) -> str:
         dx, dz = off(element, 2)
-        return _site(body, f"{m.name}_{element}", [x + dx, 0, z + dz])
+        return add_site(body, f"{m.name}_{element}", [x + dx, 0, z + dz])
 
     t = spec.add_tendon(name=m.name)
     t.width = 0.0008
@@ -155,7 +156,7 @@ def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -
     r_mcp = arms[0][0]
     # extensors wrap the outside of the bend: sites nearly level with the cylinder top keep the straight
     # line through the cylinder and the wrap arc below 180 deg up to full flexion
-    along, depth = (_ALONG, _DEPTH) if m.flexor else (1.0, 0.9)
+    along, depth = (ALONG, DEPTH) if m.flexor else (1.0, 0.9)
     t.wrap_site(site(hand, "origin", -0.07 * s, sign * depth * r_mcp))
     for i in range(m.insertion):  # FDS (insertion 2) crosses MCP and PIP only
         r0, e = arms[i]
@@ -171,7 +172,7 @@ def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -
         # side site: flexors on the parent, extensors on the child (each keeps the wrap on the right side
         # up to full flexion); in the child frame at 0 deg both sit at (side_x, 2 r0) from the joint
         side_body, side_x = (parent, x_joint) if m.flexor else (child, e)
-        side = _site(side_body, f"{m.name}_side_{JOINTS[i]}", [side_x, 0, sign * 2.0 * r0])
+        side = add_site(side_body, f"{m.name}_side_{JOINTS[i]}", [side_x, 0, sign * 2.0 * r0])
         gap = math.hypot((0.0 if m.flexor else e) - (e + dx), sign * 2.0 * r0 - dz) - radius
         if gap <= 0:
             raise ParameterError(f"muscle_paths[{m.name}][wrap_{JOINTS[i]}] puts the cylinder over its side site: the "
@@ -463,11 +464,17 @@ HANDS = {"parametric": ParametricHand}
 
 def moment_arm_table(p: ModelParams | None = None, angles_deg=((0, 45, 90), (0, 45, 90), (0, 45, 80))) -> dict:
     """Moment arms [mm] (flexion positive) of each muscle at the given angles of each joint, the other
-    joints at 0 deg, from central finite differences of tendon length."""
-    from exo_gym.model.build import build_model  # the builder composes hands: imported where used
+    joints at 0 deg, from central finite differences of tendon length.
 
-    bm = build_model(p or ModelParams())
-    m, d = bm.model, mujoco.MjData(bm.model)
+    Tendon lengths are the paths' geometry alone, so the hand's own spec (the builder's first pass: bodies and
+    paths, checked as :meth:`ParametricHand.finalize` checks them) gives the numbers ``build_model`` would; the
+    builder composes hands, so a hand does not import it."""
+    route_mujoco_warnings()
+    p = p or ModelParams()
+    spec, _ = ParametricHand(p).make_spec()
+    m = spec.compile()
+    check_paths(m, p)
+    d = mujoco.MjData(m)
     out: dict[str, dict[str, list[float]]] = {}
     h = 1e-5
     for mus in MUSCLES:
