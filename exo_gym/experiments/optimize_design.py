@@ -84,6 +84,7 @@ import numpy as np
 import yaml
 
 from exo_gym.errors import ParameterError
+from exo_gym.experiments.runner import Runner
 
 KEYS = {"name", "description", "device", "tasks", "env_kwargs", "controller", "recoveries", "seed", "variables",
         "mode", "objectives", "sampler", "population", "trials", "constraints"}
@@ -926,70 +927,20 @@ def _failed(e: BaseException) -> dict:
             "duration_s": 0.0}
 
 
-class _Runner:
-    """Runs ``score_design`` on a spawn process pool or as Ray tasks; the parent only asks and tells."""
+class _Runner(Runner):
+    """Runs ``score_design`` on a spawn process pool or as Ray tasks (:class:`~exo_gym.experiments.runner.Runner`);
+    the parent only asks and tells. A worker that fails gives its trial a failed result (:func:`_failed`)."""
 
     def __init__(self, backend: str, workers: int, address: str | None):
-        self.backend = backend
-        self._ray_started = False
-        if backend == "pool":
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            from exo_gym.experiments.sweep import _die_with_parent
-
-            def make():
-                return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                                           initializer=_die_with_parent, initargs=(os.getpid(),))
-
-            self._make_pool = make
-            self.ex = make()
-        else:
-            try:
-                import ray
-            except ImportError:
-                raise ParameterError("backend='ray' needs Ray: pip install 'ray>=2.9'") from None
-            if not ray.is_initialized():
-                ray.init(address=address, num_cpus=None if address else workers, include_dashboard=False,
-                         log_to_driver=False, ignore_reinit_error=True)
-                self._ray_started = True
-            self._remote = ray.remote(num_cpus=1)(score_design)
+        super().__init__(score_design, backend, workers, address)
 
     def submit(self, core: dict, params: dict):
-        if self.backend == "pool":
-            from concurrent.futures.process import BrokenProcessPool
-
-            try:
-                return self.ex.submit(score_design, core, dict(params))
-            except BrokenProcessPool:  # a worker died (its trial is told failed): a fresh pool for the rest
-                self.ex.shutdown(wait=False, cancel_futures=True)
-                self.ex = self._make_pool()
-                return self.ex.submit(score_design, core, dict(params))
-        return self._remote.remote(core, dict(params))
+        return super().submit(core, dict(params))
 
     def next_done(self, futs: list):
         """(future, result) of the first of ``futs`` to finish."""
-        if self.backend == "pool":
-            from concurrent.futures import FIRST_COMPLETED, wait
-
-            done, _ = wait(futs, return_when=FIRST_COMPLETED)
-            f = next(iter(done))
-            try:
-                return f, f.result()
-            except Exception as e:  # noqa: BLE001 - e.g. a worker killed by a crash in native code
-                return f, _failed(e)
-        import ray
-
-        ready, _ = ray.wait(futs, num_returns=1)
+        f = self.first_done(futs)
         try:
-            return ready[0], ray.get(ready[0])
-        except Exception as e:  # noqa: BLE001
-            return ready[0], _failed(e)
-
-    def close(self) -> None:
-        if self.backend == "pool":
-            self.ex.shutdown(wait=False, cancel_futures=True)
-        elif self._ray_started:
-            import ray
-
-            ray.shutdown()
+            return f, self.result(f)
+        except Exception as e:  # noqa: BLE001 - e.g. a worker killed by a crash in native code
+            return f, _failed(e)

@@ -18,8 +18,8 @@ already in ``results.csv`` and completes the rest, so a sweep killed at any mome
 cells in flight. A cell's key holds everything that defines it (the env id, the fixed env kwargs, the grid
 values, controller, recovery and seed), and ``config.yaml`` records a fingerprint of the config: a folder made
 by another config is refused, not resumed. A partial last line (a write cut by a kill) is dropped; a folder
-being written by another run is refused (``exo_gym.fileio.output_lock``). Backends: a local process pool (default, one worker per core) or Ray (``--backend ray``;
-a local Ray by default, an existing cluster with ``--address``); both run the same cell function, and a
+being written by another run is refused (``exo_gym.fileio.output_lock``). Backends (:mod:`exo_gym.experiments.runner`): a local process pool (default, one worker per core) or Ray
+(``--backend ray``; a local Ray by default, an existing cluster with ``--address``); both run the same cell function, and a
 cell's result depends only on its parameters, so the rows agree (their order in the file follows completion;
 ``sorted_rows`` gives the canonical order).
 """
@@ -38,6 +38,7 @@ from exo_gym.errors import ParameterError
 from exo_gym.fileio import out_dir, output_lock
 from exo_gym.model.paths import relative_to_config
 from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
+from exo_gym.experiments.runner import Runner
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs", "fingerprint"}
 #: Largest process pool accepted [OWN]: beyond a few hundred processes a single machine only thrashes.
@@ -284,10 +285,7 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
             bar.update(1)
 
     try:
-        if backend == "pool":
-            _run_pool(cfg, todo, write, workers)
-        else:
-            _run_ray(cfg, todo, write, address)
+        _run_cells(cfg, todo, write, backend, workers, address)
     finally:
         f.close()
         if bar is not None:
@@ -295,57 +293,21 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
     return res_path
 
 
-def _die_with_parent(parent: int) -> None:
-    """Pool-worker initializer: the worker gets SIGTERM when the sweep's main process dies, however it dies (a
-    SIGKILL runs no clean-up), so no orphan keeps running cells or holding the terminal's pipes (Linux
-    ``prctl(PR_SET_PDEATHSIG)``; elsewhere a no-op). A parent already gone by now ends the worker at once."""
-    import signal
-
+def _run_cells(cfg, todo, write, backend, workers, address):
+    """Every cell of ``todo`` on the backend (:class:`~exo_gym.experiments.runner.Runner`), its rows written as
+    it finishes. A cell's error ends the sweep (after the cells already submitted to the pool have run, as a
+    ``with`` block of the pool waits for them); Ctrl-C cancels those not started."""
+    runner = Runner(run_cell, backend, workers, address)
     try:
-        import ctypes
-
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
-    except (OSError, AttributeError):  # pragma: no cover - not Linux
-        return
-    if os.getppid() != parent:
-        os._exit(1)
-
-
-def _run_pool(cfg, todo, write, workers):
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    n = workers or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_die_with_parent,
-                             initargs=(os.getpid(),)) as ex:
-        futs = [ex.submit(run_cell, cfg["env"], cfg["env_kwargs"], c, cfg["_objects"].get(c["controller"])) for c in todo]
+        futs = [runner.submit(cfg["env"], cfg["env_kwargs"], c, cfg["_objects"].get(c["controller"])) for c in todo]
         try:
-            for fut in as_completed(futs):
-                write(fut.result())
+            for fut in runner.as_completed(futs):
+                write(runner.result(fut))
         except KeyboardInterrupt:
-            for fu in futs:
-                fu.cancel()
+            runner.cancel(futs)
             raise
-
-
-def _run_ray(cfg, todo, write, address):
-    try:
-        import ray
-    except ImportError:
-        raise ParameterError("backend='ray' needs Ray: pip install 'ray>=2.9'") from None
-    started = False
-    if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
-        started = True
-    try:
-        remote = ray.remote(num_cpus=1)(run_cell)
-        pending = [remote.remote(cfg["env"], cfg["env_kwargs"], c, cfg["_objects"].get(c["controller"])) for c in todo]
-        while pending:
-            ready, pending = ray.wait(pending, num_returns=1)
-            write(ray.get(ready[0]))
     finally:
-        if started:
-            ray.shutdown()
+        runner.close(wait=True)
 
 
 def sorted_rows(path: Path) -> list[dict]:
