@@ -640,7 +640,7 @@ def cmd_hand_check(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from exo_gym.bench import format_report, run_bench
+    from exo_gym.experiments.bench import format_report, run_bench
     from exo_gym.errors import ParameterError
 
     if not 1 <= args.steps <= 10**6:

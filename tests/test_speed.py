@@ -100,7 +100,7 @@ def test_myosuite_timing_of_a_python_without_myosuite_is_one_clear_error():
 
     if importlib.util.find_spec("myosuite") is not None:
         pytest.skip("MyoSuite is installed in this interpreter")
-    from exo_gym.bench import bench_vs_myosuite
+    from exo_gym.experiments.bench import bench_vs_myosuite
     from exo_gym.errors import ParameterError
 
     with pytest.raises(ParameterError, match="could not time MyoSuite"):
@@ -110,7 +110,7 @@ def test_myosuite_timing_of_a_python_without_myosuite_is_one_clear_error():
 def test_bench_goals_compare_each_figure_with_its_target():
     """``exo-gym bench``'s goal table: the best of the 1 ms and 2 ms figures against each target, in the
     right direction (a ratio that must be small is met when it is small), and the default (2 ms) step's alone."""
-    from exo_gym.bench import goals
+    from exo_gym.experiments.bench import goals
 
     env = {"patient_ratio_vs_physics": 0.4, "env_overhead_ratio_vs_physics": 0.2}
     env2 = {"patient_ratio_vs_physics": 0.2, "env_overhead_ratio_vs_physics": 0.3}
