@@ -22,21 +22,19 @@ PKG = Path(__file__).resolve().parents[1] / "exo_gym"
 LAYERS = (
     ("base", ("exo_gym.errors", "exo_gym.static_opt", "exo_gym.metrics", "exo_gym.provenance")),
     ("inputs", ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio")),
-    ("model", ("exo_gym.model", "exo_gym.devices", "exo_gym.linkage", "exo_gym.fidelity")),
+    ("model", ("exo_gym.model", "exo_gym.linkage", "exo_gym.fidelity")),
     ("sim", ("exo_gym.sim", "exo_gym.kernels")),
-    ("plant", ("exo_gym.patient", "exo_gym.controllers", "exo_gym.residual", "exo_gym.rollout")),
+    ("plant", ("exo_gym.patient", "exo_gym.controllers", "exo_gym.residual", "exo_gym.rollout",
+               "exo_gym.linkage.metrics", "exo_gym.linkage.control")),
+    ("devices", ("exo_gym.devices",)),
     ("env", ("exo_gym", "exo_gym.env", "exo_gym.vector", "exo_gym.registry")),
     ("tools", ("exo_gym.viz", "exo_gym.experiments", "exo_gym.export")),
     ("cli", ("exo_gym.cli", "exo_gym.__main__", "exo_gym.bench")),
 )
 
-#: Upward edges that exist today, each with why (docs/architecture.md, "Deviations"). Keep it short: an entry
-#: that no longer exists or no longer goes upward fails the test, so it is removed with its fix.
-ALLOWED_UPWARD = {
-    ("exo_gym.devices.base", "exo_gym.sim"): "DeviceState, ObsBlock are defined in sim.py; they belong below it",
-    ("exo_gym.devices.linkage", "exo_gym.sim"): "DeviceState, ObsBlock are defined in sim.py; they belong below it",
-    ("exo_gym.devices.serial", "exo_gym.sim"): "ObsBlock is defined in sim.py; it belongs below it",
-}
+#: Upward edges that exist today, each with a one-line reason (docs/architecture.md). None are left; an entry
+#: that no longer exists or no longer goes upward fails the test, so the list only shrinks with its fixes.
+ALLOWED_UPWARD: dict[tuple[str, str], str] = {}
 
 
 def read_sources(pkg: Path = PKG) -> dict[str, tuple[str, bool]]:

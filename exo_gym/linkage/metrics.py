@@ -14,9 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from exo_gym.linkage.kinematics import phalanx_points
-
-# A rollout here is anything with ``signals``, ``q`` and ``q_ref`` (an :class:`exo_gym.rollout.Rollout`): the
-# device's own metrics sit below the rollout layer that records them, so this module does not import it.
+from exo_gym.rollout import Rollout
 
 
 @dataclass
@@ -33,7 +31,7 @@ class DeviceRecord:
         return cls(np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
-def device_record(ro) -> DeviceRecord:
+def device_record(ro: Rollout) -> DeviceRecord:
     """The linkage's signals of a rollout (``ro.signals``, recorded from the env's ``info`` every step)."""
     s = ro.signals
     if "cable_tension_n" not in s:
@@ -79,7 +77,7 @@ DEVICE_COLUMNS = (
 )
 
 
-def episode_summary(ro, ro_bare, finger, servo, gesture: str) -> dict[str, float]:
+def episode_summary(ro: Rollout, ro_bare: Rollout, finger, servo, gesture: str) -> dict[str, float]:
     """One episode with the device (``ro``) and the same episode on the bare finger (``ro_bare``): the device
     summary, the dorsal points' deviation from the reference (track) and from the bare finger
     (transparency, see ``gesture_transparency_mm``). ``finger``: the FingerParams; ``servo``: the ServoParams."""
