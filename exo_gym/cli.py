@@ -339,7 +339,7 @@ def cmd_evaluate(args) -> int:
 
     from exo_gym.registry import check_env_id
 
-    from exo_gym.controllers.base import check_controller_spec
+    from exo_gym.controllers.factory import check_controller_spec
     from exo_gym.errors import check_int, check_range
 
     check_env_id(args.env)
@@ -648,7 +648,7 @@ def cmd_hand_check(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from exo_gym.bench import format_report, run_bench
+    from exo_gym.experiments.bench import format_report, run_bench
     from exo_gym.errors import ParameterError
 
     if not 1 <= args.steps <= 10**6:
