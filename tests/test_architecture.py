@@ -20,14 +20,14 @@ PKG = Path(__file__).resolve().parents[1] / "exo_gym"
 #: The layers, bottom first; a module belongs to the entry that names it or its package (the longest match;
 #: ``exo_gym`` alone is the package's ``__init__``). A module may import modules of its own layer or below.
 LAYERS = (
-    ("base", ("exo_gym.errors", "exo_gym.static_opt", "exo_gym.metrics", "exo_gym.provenance")),
+    ("base", ("exo_gym.errors", "exo_gym.static_opt", "exo_gym.metrics", "exo_gym.provenance", "exo_gym.reward")),
     ("inputs", ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio")),
     ("model", ("exo_gym.model", "exo_gym.linkage", "exo_gym.fidelity")),
     ("sim", ("exo_gym.sim", "exo_gym.kernels")),
     ("plant", ("exo_gym.patient", "exo_gym.controllers", "exo_gym.residual", "exo_gym.rollout",
                "exo_gym.linkage.metrics", "exo_gym.linkage.control")),
     ("devices", ("exo_gym.devices",)),
-    ("env", ("exo_gym", "exo_gym.env", "exo_gym.vector", "exo_gym.registry")),
+    ("env", ("exo_gym", "exo_gym.model_cache", "exo_gym.settings", "exo_gym.env", "exo_gym.vector", "exo_gym.registry")),
     ("tools", ("exo_gym.viz", "exo_gym.experiments", "exo_gym.export")),
     ("cli", ("exo_gym.cli", "exo_gym.__main__")),
 )

@@ -192,7 +192,8 @@ def test_spasticity_adds_a_velocity_dependent_reflex():
     assert flexor_drive(5.0) > 0.0
 
 
-def test_unstable_simulation_truncates_with_flag():
+def test_unstable_simulation_terminates_with_flag():
+    """Divergence terminates the episode (Gymnasium's MujocoEnv), with a finite observation of the restarted state."""
     env = gym.make("exo_gym/Sinusoid-v0", recovery=0.0).unwrapped
     env.reset(seed=0)
     env.sim.model.opt.timestep = 0.5  # force a blow-up
@@ -200,9 +201,9 @@ def test_unstable_simulation_truncates_with_flag():
     for _ in range(20):
         obs, r, term, trunc, info = env.step(np.ones(3, dtype=np.float32))
         assert np.all(np.isfinite(obs)) and np.isfinite(r)
-        if trunc:
+        if term or trunc:
             break
-    assert trunc and info["unstable"]
+    assert term and not trunc and info["unstable"]
 
 
 @pytest.mark.parametrize(
@@ -300,7 +301,12 @@ def test_a_built_wheel_ships_the_env_files(tmp_path):
 
     root = pathlib.Path(__file__).resolve().parents[1]
     src = tmp_path / "src"  # build from a copy: setuptools writes build/ and *.egg-info next to the sources
-    shutil.copytree(root, src, ignore=shutil.ignore_patterns(".venv", ".git", "runs", "build", "*.egg-info", "__pycache__", "tests"))
+    skip = shutil.ignore_patterns(".venv*", ".git", "build", "site", "*.egg-info", "__pycache__")
+
+    def ignore(folder, names):  # the top-level runs/ (outputs) and tests/ only: agents/*/runs/ ship
+        return set(skip(folder, names)) | ({"runs", "tests"} & set(names) if pathlib.Path(folder) == root else set())
+
+    shutil.copytree(root, src, ignore=ignore)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
                    check=True, capture_output=True)
     wheel = next(tmp_path.glob("*.whl"))
