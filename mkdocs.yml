@@ -70,6 +70,7 @@ nav:
   - Sweeps, reports and design optimisation: sweeps-and-design.md
   - Seed 001's linkage device: linkage.md
   - Extending: extending.md
+  - Architecture: architecture.md
   - Benchmark: benchmark.md
   - Tests: tests.md
   - Layout: layout.md
@@ -78,6 +79,9 @@ nav:
       - Overview: api/index.md
       - Environment and plant:
           - exo_gym.env: api/env.md
+          - exo_gym.settings: api/settings.md
+          - exo_gym.model_cache: api/model_cache.md
+          - exo_gym.reward: api/reward.md
           - exo_gym.sim: api/sim.md
           - exo_gym.patient: api/patient.md
           - exo_gym.tasks: api/tasks.md
@@ -95,10 +99,11 @@ nav:
           - exo_gym.fileio: api/fileio.md
           - exo_gym.provenance: api/provenance.md
           - exo_gym.export: api/export.md
-          - exo_gym.bench: api/bench.md
           - exo_gym.cli: api/cli.md
       - Controllers:
           - exo_gym.controllers.base: api/controllers.base.md
+          - exo_gym.controllers.registry: api/controllers.registry.md
+          - exo_gym.controllers.factory: api/controllers.factory.md
           - exo_gym.controllers.pid: api/controllers.pid.md
           - exo_gym.controllers.cmc_qp: api/controllers.cmc_qp.md
           - exo_gym.controllers.policy: api/controllers.policy.md
@@ -110,9 +115,11 @@ nav:
       - Model:
           - exo_gym.model.params: api/model.params.md
           - exo_gym.model.build: api/model.build.md
+          - exo_gym.model.diskcache: api/model.diskcache.md
           - exo_gym.model.hands.mobl: api/model.hands.mobl.md
           - exo_gym.model.hands.parametric: api/model.hands.parametric.md
           - exo_gym.model.paths: api/model.paths.md
+          - exo_gym.model.passive: api/model.passive.md
           - exo_gym.model.prune: api/model.prune.md
           - exo_gym.model.serial: api/model.serial.md
           - exo_gym.model.names: api/model.names.md
@@ -120,15 +127,19 @@ nav:
           - exo_gym.linkage.kinematics: api/linkage.kinematics.md
           - exo_gym.linkage.mechanism: api/linkage.mechanism.md
           - exo_gym.linkage.synthesis: api/linkage.synthesis.md
+          - exo_gym.linkage.build: api/linkage.build.md
           - exo_gym.linkage.check: api/linkage.check.md
           - exo_gym.linkage.control: api/linkage.control.md
           - exo_gym.linkage.metrics: api/linkage.metrics.md
       - Model fidelity:
           - exo_gym.fidelity.moment_data: api/fidelity.moment_data.md
           - exo_gym.fidelity.optimize: api/fidelity.optimize.md
+          - exo_gym.fidelity.eq2: api/fidelity.eq2.md
           - exo_gym.fidelity.mobl_paths: api/fidelity.mobl_paths.md
       - Experiments:
           - exo_gym.experiments.evaluate: api/experiments.evaluate.md
+          - exo_gym.experiments.runner: api/experiments.runner.md
+          - exo_gym.experiments.bench: api/experiments.bench.md
           - exo_gym.experiments.experiment: api/experiments.experiment.md
           - exo_gym.experiments.train: api/experiments.train.md
           - exo_gym.experiments.tune: api/experiments.tune.md

@@ -218,6 +218,11 @@ class ExoEnv(gym.Env):
         self._views = (d.qpos, d.qvel, d.sensordata)
         self._steps = 0
         self._warnings_seen: tuple[int, ...] | None = None  # MuJoCo's warning counters at the last report
+        # MuJoCo's divergence counters (bad qpos, qvel, qacc: it then resets the state itself), live views read after
+        # every step (0.5 us; data.warning builds all 7 anew, ~100 us)
+        ws = self.sim.data.warning
+        self._divergence = tuple(ws[int(w)] for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                                      mujoco.mjtWarning.mjWARN_BADQACC))
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
@@ -425,15 +430,19 @@ class ExoEnv(gym.Env):
         blow-up, the truncation."""
         sim, dev = self.sim, self.device
         d = sim.data
-        # MuJoCo resets the state itself (time back to 0) on NaN/huge values; a finger faster than
-        # MAX_SPEED_RAD_S is unphysical too. Either terminates the episode (Gymnasium's MujocoEnv: divergence is
-        # ``terminated``), from a sane (rest) state, so the observation holds no NaN.
-        unstable = abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt or self._vmax > MAX_SPEED_RAD_S
+        # MuJoCo resets the state itself on NaN/huge values (its divergence counters count it, and the time goes back to
+        # 0 unless that happened in the step's first substep); a finger faster than MAX_SPEED_RAD_S is unphysical too.
+        # Either terminates the episode (Gymnasium's MujocoEnv: divergence is ``terminated``), from a sane (rest)
+        # state, so the observation holds no NaN.
+        c = self._divergence
+        unstable = (c[0].number or c[1].number or c[2].number or self._vmax > MAX_SPEED_RAD_S
+                    or abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt)
         done = self._steps >= self._n_steps
         if unstable or done:  # MuJoCo's warnings, read from its counters after the step (never raised inside MuJoCo)
             self._warnings_seen = report_mujoco_warnings(d, self._warnings_seen, f"t={self._steps * self.control_dt:g} s")
         if unstable:
-            sim.reset()
+            sim.reset()  # mj_resetData: the counters back to 0
+            self._warnings_seen = None
             dev.restart(self)
             d.time = self._steps * self.control_dt
             obs, reward, info = self._observe_and_reward(used)

@@ -15,9 +15,9 @@ def no_build(monkeypatch):
         raise AssertionError("a model was built before the usage error was reported")
 
     monkeypatch.setattr(build, "build_model", refuse)
-    import exo_gym.env as env_mod
+    import exo_gym.model_cache as model_cache
 
-    monkeypatch.setattr(env_mod, "build_model", refuse, raising=False)
+    monkeypatch.setattr(model_cache, "build_model", refuse)
 
 
 CASES = [

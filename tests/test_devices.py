@@ -38,8 +38,10 @@ def test_every_device_runs_every_task_it_can(env_id, device, control):
     assert ro.n == base._n_steps and not ro.unstable
     assert np.all(np.isfinite(ro.q)) and ro.tension.shape[1] == len(base.layout.actuators)
     # the observation blocks tile the observation exactly
-    sl = base.observation_structure
-    assert sum(s.stop - s.start for s in sl.values()) == base.observation_space.shape[0]
+    sl, sizes = base.observation_slices, base.observation_structure  # slices; sizes, as Gymnasium's MuJoCo envs
+    assert sum(sizes.values()) == base.observation_space.shape[0] and list(sizes) == list(sl)
+    assert [s.start for s in sl.values()] == list(np.cumsum([0, *sizes.values()])[:-1])  # they tile it in order
+    assert all(s.stop - s.start == sizes[k] for k, s in sl.items())
     assert list(sl)[:2] == ["q", "qd"] and list(sl)[-1] == "recovery"
 
 

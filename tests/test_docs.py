@@ -69,3 +69,18 @@ def test_mkdocs_build_strict_without_warnings(tmp_path: Path):
     warnings = [line for line in out.splitlines() if "WARNING" in line]
     assert not warnings, "mkdocs build printed warnings:\n" + "\n".join(warnings)
     assert (tmp_path / "site" / "index.html").is_file()
+
+
+def test_every_module_has_an_api_page_in_the_nav():
+    """Each module of exo_gym/ (not a package __init__, not __main__) has its page docs/api/<dotted>.md, rendered by
+    mkdocstrings (``::: exo_gym.<dotted>``) and listed in mkdocs.yml's nav: a new module cannot go undocumented."""
+    nav = (ROOT / "mkdocs.yml").read_text()
+    missing = []
+    for p in sorted((ROOT / "exo_gym").rglob("*.py")):
+        if p.name in ("__init__.py", "__main__.py"):
+            continue
+        dotted = ".".join(p.relative_to(ROOT / "exo_gym").with_suffix("").parts)
+        page = ROOT / "docs" / "api" / f"{dotted}.md"
+        if not page.exists() or f"::: exo_gym.{dotted}" not in page.read_text() or f"api/{dotted}.md" not in nav:
+            missing.append(dotted)
+    assert not missing, f"modules without an API page in docs/api/ and mkdocs.yml's nav: {missing}"

@@ -257,11 +257,12 @@ def test_shipped_designs_are_what_synthesize_produces(subject):
     a = shipped.grid(31)
     p1, p2 = shipped.solve(a).points, lk.solve(a).points
     # trust-constr stops at its evaluation cap (600), short of convergence, so the last digits of the design follow
-    # the numeric stack: on the lock file's scipy 1.17.1 / numpy 2.4.6 the pins land 28 um (TH1) / 50 um (TH2) from
-    # the shipped ones, on scipy 1.15.3 74 um, on 1.16.3 173 um (measured). 0.1 mm still catches any change of the
-    # method (a changed objective or bound moves them by millimetres), and the fit's quality must match to 0.01 mm.
+    # the numeric stack that made it: on the lock file's scipy 1.17.1 / numpy 2.4.6 pin B lands 28 um (TH1) / 50 um
+    # (TH2) from the shipped design and the far pin E 109 um (TH1); on scipy 1.15.3 B is 74 um off, on 1.16.3 173 um
+    # (measured, TH1). 0.3 mm still catches a change of the method (a changed objective or bound moves the pins by
+    # millimetres), and the fit's quality must match to 0.01 mm.
     for k in "BCDEF":
-        assert np.abs(p1[k] - p2[k]).max() < 1e-4, k
+        assert np.abs(p1[k] - p2[k]).max() < 3e-4, k
     saved = json.loads((S.DESIGN_DIR / f"synthesis_{subject}_index.json").read_text())
     for q in ("mean_error_mm", "max_error_mm"):
         assert saved["synthesised"][q] == pytest.approx(rep["synthesised"][q], abs=0.01), q

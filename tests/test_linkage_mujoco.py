@@ -235,9 +235,9 @@ def test_linkage_env_recovery_range_and_instability_flag():
     for _ in range(20):
         obs, rew, term, trunc, info = env.step(np.ones(1, dtype=np.float32))
         assert np.all(np.isfinite(obs)) and np.isfinite(rew)
-        if trunc:
+        if term or trunc:
             break
-    assert trunc and info["unstable"]
+    assert term and not trunc and info["unstable"]  # divergence terminates
 
 
 @pytest.mark.parametrize("argv, needle", [

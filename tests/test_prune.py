@@ -109,7 +109,7 @@ def test_the_default_plant_loses_the_forearm_and_palm_parts_of_its_paths():
 def test_an_env_on_pruned_paths_makes_the_same_transitions_as_on_the_full_ones(env_id, kw, monkeypatch):
     def run(prune):
         MC._CACHE.clear()
-        monkeypatch.setattr(E, "build_model", lambda h, d, prune=True, _b=build_model, _p=prune: _b(h, d, prune=_p))
+        monkeypatch.setattr(MC, "build_model", lambda h, d, prune=True, _b=build_model, _p=prune: _b(h, d, prune=_p))
         env = gym.make(env_id, recovery=0.5, **kw)
         obs, _ = env.reset(seed=3)
         rng = np.random.default_rng(0)

@@ -72,7 +72,7 @@ class ServoParams:
     * ``pulley_radius_m`` 14 mm [OWN]: the cable travels ~43 mm between the closed and the open hand (TH1
       and TH2 designs); a hobby servo turns ~180 deg, so r = 43 mm / pi. Tension limit = tau_stall / r
       (27.3 N at 6 V). (A smaller pulley pulls harder but cannot reel in the whole travel.)
-    * ``output_inertia`` [kg m^2] [OWN]: rotor inertia through the gearbox, referred to the output shaft; a
+    * ``output_inertia`` (kg m^2) [OWN]: rotor inertia through the gearbox, referred to the output shaft; a
       micro servo's ~1e-8 kg m^2 rotor through a ~1:250 gear train gives ~1e-3 kg m^2. It appears as the
       spool joint's armature I / r^2.
     * Speed loop (seed 001 sec. 4.3: "a torque proportional to the velocity error between the desired wire

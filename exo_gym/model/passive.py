@@ -81,7 +81,7 @@ SEGMENTS = 3
 
 def branch_segments(k0: float, b: float, x_max: float, n: int = SEGMENTS) -> list[tuple[float, tuple[float, float, float]]]:
     """Pieces (x_k, (c1, c2, c3)) whose sum  sum_k c1 s + c2 s^2 + c3 s^3,  s = max(x - x_k, 0),  follows the
-    branch (k0/b)(exp(b x) - 1) on [0, x_max] [rad]: the first with c1 = k0 (the slope at rest), each next one
+    branch (k0/b)(exp(b x) - 1) on [0, x_max] (rad): the first with c1 = k0 (the slope at rest), each next one
     with c1 = 0 (so the sum's slope is continuous at its knot), c2, c3 by least squares on its interval."""
     knots = np.linspace(0.0, x_max, n + 1)
     segs: list[tuple[float, tuple[float, float, float]]] = []
