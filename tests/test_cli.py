@@ -10,6 +10,8 @@ import pytest
 
 from exo_gym.cli import main
 
+from conftest import run_cli
+
 METRIC_COLS = {"controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "jrf_peak_n", "jrf_rms_n"}
 ACT_COLS = {"controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean"}
 
@@ -44,7 +46,7 @@ def test_evaluate_writes_contract_csvs(tmp_path, capsys):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, needle, tmp_path):
-    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, "--out", str(tmp_path)], capture_output=True, text=True)
+    p = run_cli([*argv, "--out", str(tmp_path)])
     assert p.returncode == 2
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, p.stderr
@@ -78,15 +80,14 @@ def test_help_is_fast_and_lazy():
     ],
 )
 def test_more_bad_input(argv, needle, tmp_path):
-    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv] + (["--out", str(tmp_path / "o")] if argv[0] == "evaluate" else []),
-                       capture_output=True, text=True)
+    p = run_cli([*argv] + (["--out", str(tmp_path / "o")] if argv[0] == "evaluate" else []))
     assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr
 
 
 def test_unwritable_out_is_a_clear_error(tmp_path):
     f = tmp_path / "a_file"
     f.write_text("x")
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--out", str(f), "--recovery", "0.5"], capture_output=True, text=True)
+    p = run_cli(["evaluate", "--out", str(f), "--recovery", "0.5"])
     assert p.returncode == 2 and "cannot be written" in p.stderr and "Traceback" not in p.stderr
 
 

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import ast
 import csv
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -19,6 +17,8 @@ from exo_gym.controllers import make_controller
 from exo_gym.devices import DEVICES, make_device
 from exo_gym.errors import ParameterError
 from exo_gym.rollout import rollout
+
+from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 GLOVE = str(ROOT / "tests" / "glove_device.py") + ":DorsalSpringGlove"
@@ -128,15 +128,15 @@ def test_glove_bands_assist_extension():
 def test_glove_runs_under_evaluate_controller_none(tmp_path):
     """The CLI loads the device from its file and evaluates the patient wearing it."""
     out = tmp_path / "glove"
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5",
-                        "--device", GLOVE, "--hand", "parametric", "--out", str(out), "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    r = run_cli(["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5",
+                        "--device", GLOVE, "--hand", "parametric", "--out", str(out), "--no-progress"], cwd=ROOT)
     assert r.returncode == 0, r.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [row["joint"] for row in rows] == ["mcp", "pip", "dip"] and all(float(row["rmse_deg"]) < 30 for row in rows)
     acts = [row["actuator"] for row in csv.DictReader(open(out / "actuators.csv"))]
     assert acts == ["FDP", "FDS", "EDC", "EIP"]
-    bad = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--controller", "pid", "--device", GLOVE, "--out",
-                          str(out)], capture_output=True, text=True, cwd=ROOT)
+    bad = run_cli(["evaluate", "--controller", "pid", "--device", GLOVE, "--out",
+                          str(out)], cwd=ROOT)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "device='glove'" in bad.stderr
 
 
@@ -256,7 +256,7 @@ def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
     argv = [a.replace("OUT", str(out)) for a in argv]
     if argv[0] in ("evaluate", "train"):
         argv += ["--out", str(out)]
-    r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
+    r = run_cli([*argv], cwd=ROOT)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, r.stderr
     assert not out.exists()  # nothing written

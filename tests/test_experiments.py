@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import csv
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +10,8 @@ import yaml
 
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.experiment import load_config, run_experiment
+
+from conftest import run_cli
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -38,8 +38,8 @@ def test_recovery_whatif_redistributes_force_to_the_muscles(tmp_path):
 
 def test_stiffness_study_runs_from_the_cli(tmp_path):
     out = tmp_path / "stiff"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "experiment", str(CONFIGS / "stiffness_study.yaml"), "--out", str(out),
-                        "--no-progress"], capture_output=True, text=True)
+    p = run_cli(["experiment", str(CONFIGS / "stiffness_study.yaml"), "--out", str(out),
+                        "--no-progress"])
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert {r["variant"] for r in rows} == {"low", "high"}
@@ -89,7 +89,6 @@ def test_bad_variant_fails_before_anything_is_written(tmp_path):
     p.write_text(yaml.safe_dump({"env": "exo_gym/SinusoidJoint-v0", "controllers": ["pid"], "recoveries": [0.1],
                                  "variants": {"ok": {}, "bad": {"not_a_kwarg": 1}}}))
     out = tmp_path / "out"
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "experiment", str(p), "--out", str(out), "--no-progress"],
-                       capture_output=True, text=True)
+    r = run_cli(["experiment", str(p), "--out", str(out), "--no-progress"])
     assert r.returncode == 2 and "variant 'bad'" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()

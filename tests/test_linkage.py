@@ -10,6 +10,8 @@ import pytest
 from exo_gym.errors import ParameterError
 from exo_gym.linkage import kinematics as K
 
+from conftest import run_cli
+
 
 # ------------------------------------------------------------------------------------------ 3R finger
 @pytest.mark.parametrize("subject", ["TH1", "TH2"])
@@ -292,10 +294,8 @@ def test_synthesize_cli_writes_design_report_and_plot(tmp_path, capsys):
     (["synthesize", "--samples", "2"], "n=2"),
 ])
 def test_synthesize_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
-    import subprocess
-    import sys
 
-    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, "--out", str(tmp_path)], capture_output=True, text=True)
+    p = run_cli([*argv, "--out", str(tmp_path)])
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, p.stderr
 

@@ -72,6 +72,8 @@ from exo_gym.controllers import make_controller  # noqa: E402
 from exo_gym.linkage import metrics as LM  # noqa: E402
 from exo_gym.rollout import rollout  # noqa: E402
 
+from conftest import run_cli
+
 
 def _check_servo_limits(env, rec):
     sv = env.unwrapped.device.servo
@@ -247,12 +249,9 @@ def test_linkage_env_recovery_range_and_instability_flag():
     (["linkage-check", "--subject", "TH2", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
 ])
 def test_linkage_cli_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
-    import subprocess
-    import sys
 
     argv = [str(tmp_path / "o") if a == "OUT" else a for a in argv]
-    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, "--no-progress"] if argv[0] == "evaluate" else
-                       [sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True)
+    p = run_cli([*argv, "--no-progress"] if argv[0] == "evaluate" else [*argv])
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, p.stderr
 

@@ -17,6 +17,8 @@ from exo_gym.errors import ParameterError
 from exo_gym.experiments.sweep import run_sweep
 from exo_gym.fileio import output_lock
 
+from conftest import run_cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -65,8 +67,8 @@ def test_bad_sweep_flags_write_nothing(tmp_path):
     for flags, needle in ((["--workers", "-1"], "workers=-1 is out of range"),
                           (["--workers", "0"], "workers=0 is out of range"),
                           (["--address", "ray://x:1"], "address='ray://x:1' applies to backend='ray'")):
-        r = subprocess.run([sys.executable, "-m", "exo_gym", "sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), *flags,
-                            "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+        r = run_cli(["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), *flags,
+                            "--no-progress"], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
         assert not out.exists()
@@ -81,7 +83,7 @@ def test_a_second_run_into_a_locked_folder_is_refused_by_name(tmp_path):
         assert holder.stdout.readline().strip() == "held"
         for argv in (["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5", "--out", str(out), "--no-progress"],
                      ["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), "--no-progress"]):
-            r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
+            r = run_cli([*argv], cwd=ROOT)
             assert r.returncode == 2 and f"is in use by another exo-gym run (pid {holder.pid})" in r.stderr, r.stderr
             assert not (out / "metrics.csv").exists() and not (out / "results.csv").exists()
     finally:
@@ -141,8 +143,7 @@ def test_actions_of_the_wrong_kind_and_a_step_after_the_end_are_refused():
 
 
 def test_compare_devices_refuses_a_negative_seed(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "compare-devices", "--seed", "-1", "--out", str(tmp_path / "c")],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = run_cli(["compare-devices", "--seed", "-1", "--out", str(tmp_path / "c")], cwd=ROOT)
     assert r.returncode == 2 and "seed=-1 must be an integer >= 0" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -155,8 +156,8 @@ def test_bad_train_configs_are_refused_before_anything_is_written(tmp_path, bloc
     cfg = tmp_path / "ppo.yaml"
     cfg.write_text("default:\n  policy: MlpPolicy\n  n_steps: 64\n  batch_size: 32\nexo_gym/Sinusoid-v0:\n  " + block + "\n")
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "train", "--config", str(cfg), "--timesteps", "64", "--out", str(out),
-                        "--no-progress"], capture_output=True, text=True, cwd=ROOT)
+    r = run_cli(["train", "--config", str(cfg), "--timesteps", "64", "--out", str(out),
+                        "--no-progress"], cwd=ROOT)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
     assert not out.exists()
@@ -251,7 +252,7 @@ def test_binary_files_and_garbage_agents_are_one_line_errors(tmp_path):
              (["evaluate", "--controller", str(agent), "--recovery", "0.5", "--out", out], "is not a VecNormalize pickle"),
              (["view", "--open", y], "is not a Rerun recording")]
     for argv, needle in cases:
-        r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
+        r = run_cli([*argv], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in r.stderr, (argv, r.stderr)
 
@@ -263,7 +264,7 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path):
              (["hand-check", "--out", "/proc/x"], "out='/proc/x' cannot be written"),
              (["evaluate", "--controller", "none", "--recovery", "0.5", "--out", str(ROOT / "README.md" / "x")], "cannot be written")]
     for argv, needle in cases:
-        r = subprocess.run([sys.executable, "-m", "exo_gym", *argv], capture_output=True, text=True, cwd=ROOT)
+        r = run_cli([*argv], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], (argv, r.stderr)
 
@@ -316,8 +317,7 @@ def test_an_empty_train_config_is_refused_not_read_as_all_defaults(tmp_path):
     empty = tmp_path / "empty.yaml"
     empty.write_text("")
     out = tmp_path / "t"
-    r = subprocess.run([sys.executable, "-m", "exo_gym", "train", "--config", str(empty), "--timesteps", "64", "--out", str(out)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = run_cli(["train", "--config", str(empty), "--timesteps", "64", "--out", str(out)], cwd=ROOT)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and "is empty" in lines[0] and not out.exists(), r.stderr
 

@@ -16,6 +16,8 @@ from exo_gym.experiments.train import train
 from exo_gym.residual import Residual, ResidualWrapper, check_residual
 from exo_gym.rollout import rollout
 
+from conftest import run_cli
+
 
 @pytest.mark.parametrize("base, env_id", [("cmc", "exo_gym/Sinusoid-v0"), ("pid", "exo_gym/StepHold-v0"),
                                           ("pid", "exo_gym/LinkageOpen-v0")])
@@ -140,12 +142,10 @@ def test_card_packages_the_best_run_and_checks_the_goal(residual_run, tmp_path):
     (["tune", "--algo", "a2c"], "algo='a2c'"),
 ])
 def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
-    import subprocess
-    import sys
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     extra = ["--out", str(tmp_path / "o")] if argv[0] in ("train", "tune") else []
-    p = subprocess.run([sys.executable, "-m", "exo_gym", *argv, *extra], capture_output=True, text=True, cwd=root)
+    p = run_cli([*argv, *extra], cwd=root)
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert p.returncode == 2 and len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, (argv, p.stderr)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import pickle
-import subprocess
-import sys
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,6 +16,8 @@ from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import evaluate
 from exo_gym.experiments.train import latest_checkpoint, train
 from exo_gym.rollout import rollout
+
+from conftest import run_cli
 
 
 
@@ -122,8 +122,7 @@ def test_bad_training_input_is_a_clear_cli_error(tmp_path):
     for argv, needle in ((["--algo", "a2c"], "algo='a2c'"), (["--recovery", "2"], "recovery=2.0"),
                          (["--n-envs", "0"], "n_envs=0"), (["--resume", str(tmp_path)], "not a run directory"),
                          (["--eval-freq", "-5"], "eval_freq=-5")):
-        p = subprocess.run([sys.executable, "-m", "exo_gym", "train", *argv, "--out", str(tmp_path / "x")],
-                           capture_output=True, text=True)
+        p = run_cli(["train", *argv, "--out", str(tmp_path / "x")])
         assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr, (argv, p.stderr)
 
 

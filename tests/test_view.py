@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from conftest import run_cli
+
 RERUN = str(Path(sys.executable).with_name("rerun"))
 
 
@@ -47,13 +49,11 @@ def test_view_saves_a_recording_with_the_expected_entities_and_rows(tmp_path):
 
 
 def test_view_needs_an_output_and_validates_input(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view"], capture_output=True, text=True)
+    p = run_cli(["view"])
     assert p.returncode == 2 and "needs an output" in p.stderr
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--recovery", "3", "--save", str(tmp_path / "x.rrd")],
-                       capture_output=True, text=True)
+    p = run_cli(["view", "--recovery", "3", "--save", str(tmp_path / "x.rrd")])
     assert p.returncode == 2 and "recovery=3.0" in p.stderr and "Traceback" not in p.stderr
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--env", "exo_gym/Nope-v0", "--save", str(tmp_path / "x.rrd")],
-                       capture_output=True, text=True)
+    p = run_cli(["view", "--env", "exo_gym/Nope-v0", "--save", str(tmp_path / "x.rrd")])
     assert p.returncode == 2 and "is unknown" in p.stderr and "Traceback" not in p.stderr
 
 
@@ -108,10 +108,9 @@ def test_view_writes_a_playable_side_by_side_video(tmp_path):
     left, right = frames[-1][:, :TILE_W].astype(float), frames[-1][:, TILE_W:].astype(float)
     assert left.std() > 5 and right.std() > 5  # both tiles rendered a scene
     assert np.abs(left - right).mean() > 0.1  # and they differ: PID moves the finger, the passive device does not
-    bad = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--video", str(tmp_path / "x.mp4"), "--fps", "30"],
-                         capture_output=True, text=True)
+    bad = run_cli(["view", "--video", str(tmp_path / "x.mp4"), "--fps", "30"])
     assert bad.returncode == 2 and "fps=30" in bad.stderr and not (tmp_path / "x.mp4").exists()
-    bad = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--video", str(tmp_path / "x.avi")], capture_output=True, text=True)
+    bad = run_cli(["view", "--video", str(tmp_path / "x.avi")])
     assert bad.returncode == 2 and ".mp4" in bad.stderr
 
 
