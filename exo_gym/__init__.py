@@ -8,8 +8,13 @@ import sys
 
 # Headless use: MuJoCo picks its OpenGL backend when it is first imported. On Linux without a display, EGL
 # (GPU or Mesa's llvmpipe) is the one that works; a user's own MUJOCO_GL (osmesa, glfw) is kept.
-if sys.platform.startswith("linux") and not os.environ.get("MUJOCO_GL") and not os.environ.get("DISPLAY") \
-        and not os.environ.get("WAYLAND_DISPLAY") and "mujoco" not in sys.modules:
+if (
+    sys.platform.startswith("linux")
+    and not os.environ.get("MUJOCO_GL")
+    and not os.environ.get("DISPLAY")
+    and not os.environ.get("WAYLAND_DISPLAY")
+    and "mujoco" not in sys.modules
+):
     os.environ["MUJOCO_GL"] = "egl"
 
 from exo_gym.registry import ENV_SPECS, register_all  # noqa: E402

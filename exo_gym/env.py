@@ -103,7 +103,7 @@ class ExoEnv(gym.Env):
         spasticity: float = 0.0,
         subject: str = "TH1",
         finger: str = "index",
-        muscle_paths: "str | Path | PathOffsets | None" = None,
+        muscle_paths: str | Path | PathOffsets | None = None,
         patient: str = "voluntary",
         control_dt: float = 0.01,
         timestep: float | None = None,
@@ -130,18 +130,35 @@ class ExoEnv(gym.Env):
         self.device = dev = make_device(device, **device_options)
         check_choice("control", control, CONTROL_MODES)
         if control not in dev.controls:
-            raise ParameterError(f"control={control!r} cannot run with device={dev.name!r}; valid: "
-                                 + ", ".join(f"control={c!r}" for c in dev.controls) + " (or another device for this control mode)")
+            raise ParameterError(
+                f"control={control!r} cannot run with device={dev.name!r}; valid: "
+                + ", ".join(f"control={c!r}" for c in dev.controls)
+                + " (or another device for this control mode)"
+            )
         if timestep is None:  # the device's largest stable step that divides the control period
             timestep = dev.default_timestep_s(control_dt)
-        cs = common_settings(recovery=recovery, recovery_range=recovery_range, weakness=weakness, hypertonia=hypertonia,
-                             spasticity=spasticity, patient=patient, control_dt=control_dt, timestep=timestep,
-                             preview_s=preview_s, task_kwargs=task_kwargs, render_mode=render_mode,
-                             render_modes=self.metadata["render_modes"], width=width, height=height)
+        cs = common_settings(
+            recovery=recovery,
+            recovery_range=recovery_range,
+            weakness=weakness,
+            hypertonia=hypertonia,
+            spasticity=spasticity,
+            patient=patient,
+            control_dt=control_dt,
+            timestep=timestep,
+            preview_s=preview_s,
+            task_kwargs=task_kwargs,
+            render_mode=render_mode,
+            render_modes=self.metadata["render_modes"],
+            width=width,
+            height=height,
+        )
         timestep, control_dt, n_sub = cs.timestep, cs.control_dt, cs.n_substeps
         if timestep > dev.max_timestep_s() + 1e-12:
-            raise ParameterError(f"timestep={timestep!r} is too large for device={dev.name!r} with these options; valid range "
-                                 f"is [0.0001, {dev.max_timestep_s():g}] s (Device.max_timestep_s)")
+            raise ParameterError(
+                f"timestep={timestep!r} is too large for device={dev.name!r} with these options; valid range "
+                f"is [0.0001, {dev.max_timestep_s():g}] s (Device.max_timestep_s)"
+            )
         self.impairment, self.recovery_range, self.preview_s = cs.impairment, cs.recovery_range, cs.preview_s
         if motion is not None or motion_columns is not None:  # the trajectory task's file, as an env keyword
             if task != "trajectory":
@@ -149,19 +166,32 @@ class ExoEnv(gym.Env):
             both = sorted({"motion", "motion_columns"} & set(task_kwargs or {}))
             if both:
                 raise ParameterError(f"{both[0]} is given twice (env keyword and task_kwargs); give it once")
-            task_kwargs = {**(task_kwargs or {}), **({"motion": str(motion)} if motion is not None else {}),
-                           **({"motion_columns": motion_columns} if motion_columns is not None else {})}
+            task_kwargs = {
+                **(task_kwargs or {}),
+                **({"motion": str(motion)} if motion is not None else {}),
+                **({"motion_columns": motion_columns} if motion_columns is not None else {}),
+            }
         self.task = make_task(task, **(task_kwargs or {}))
         self._task_name, self._task_kwargs = task, dict(task_kwargs or {})
         #: per-episode draws (exo_gym.variability); all off by default
         self.variability = make_variability(
-            weakness_range=weakness_range, hypertonia_range=hypertonia_range, spasticity_range=spasticity_range,
-            task_ranges=task_ranges, init_noise_deg=init_noise_deg, sensor_noise_deg=sensor_noise_deg,
-            sensor_noise_deg_s=sensor_noise_deg_s, task_name=task, task_kwargs=task_kwargs, make_task=make_task)
+            weakness_range=weakness_range,
+            hypertonia_range=hypertonia_range,
+            spasticity_range=spasticity_range,
+            task_ranges=task_ranges,
+            init_noise_deg=init_noise_deg,
+            sensor_noise_deg=sensor_noise_deg,
+            sensor_noise_deg_s=sensor_noise_deg_s,
+            task_name=task,
+            task_kwargs=task_kwargs,
+            make_task=make_task,
+        )
         self._sensor_noise = self.variability.sensor  # read every step
         if self.variability.init_noise_rad and not dev.free_initial_posture:
-            raise ParameterError(f"init_noise_deg={init_noise_deg!r} cannot be used with device={dev.name!r}: it is "
-                                 "assembled on the reference posture; valid: init_noise_deg=0")
+            raise ParameterError(
+                f"init_noise_deg={init_noise_deg!r} cannot be used with device={dev.name!r}: it is "
+                "assembled on the reference posture; valid: init_noise_deg=0"
+            )
         if self.task.duration_s < control_dt:
             raise ParameterError(f"task duration_s={self.task.duration_s!r} must be at least control_dt={control_dt!r}")
         dev.check_task(self.task)
@@ -183,11 +213,16 @@ class ExoEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self._act_shape = (n_act,)
         P = len(self.preview_s)
-        blocks = (ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"), ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
-                  *dev.state_blocks,
-                  ObsBlock("q_ref", 3, "rad", "reference angles now"), ObsBlock("qd_ref", 3, "rad/s", "reference velocities now"),
-                  ObsBlock("q_ref_preview", 3 * P, "rad", "reference angles at t + preview_s"),
-                  *dev.actuator_blocks, ObsBlock("recovery", 1, "1", "recovery level"))
+        blocks = (
+            ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"),
+            ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
+            *dev.state_blocks,
+            ObsBlock("q_ref", 3, "rad", "reference angles now"),
+            ObsBlock("qd_ref", 3, "rad/s", "reference velocities now"),
+            ObsBlock("q_ref_preview", 3 * P, "rad", "reference angles at t + preview_s"),
+            *dev.actuator_blocks,
+            ObsBlock("recovery", 1, "1", "recovery level"),
+        )
         self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
         #: each observation block's slice in the observation vector
         self.observation_slices = lay.obs_slices()
@@ -221,8 +256,10 @@ class ExoEnv(gym.Env):
         # MuJoCo's divergence counters (bad qpos, qvel, qacc: it then resets the state itself), live views read after
         # every step (0.5 us; data.warning builds all 7 anew, ~100 us)
         ws = self.sim.data.warning
-        self._divergence = tuple(ws[int(w)] for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
-                                                      mujoco.mjtWarning.mjWARN_BADQACC))
+        self._divergence = tuple(
+            ws[int(w)]
+            for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
+        )
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
@@ -327,8 +364,10 @@ class ExoEnv(gym.Env):
         """The action as a list of floats in [-1, 1] (clipped); clear errors for a wrong shape, a non-real
         value or NaN/inf, and for a step after the episode ended."""
         if self._steps >= self._n_steps:
-            raise ParameterError(f"step() after the episode ended (truncated at t={self._steps * self.control_dt:g} s); "
-                                 "call reset() to start the next one")
+            raise ParameterError(
+                f"step() after the episode ended (truncated at t={self._steps * self.control_dt:g} s); "
+                "call reset() to start the next one"
+            )
         if type(action) is np.ndarray and action.dtype.kind == "f" and action.shape == self._act_shape:
             a = action  # the common case, checked without copies
         else:
@@ -370,8 +409,13 @@ class ExoEnv(gym.Env):
         sim, dev = self.sim, self.device
         d = sim.data
         ctrl_at = self._compiled_apply
-        if (ctrl_at is not None and type(action) is np.ndarray and action.dtype in _COMPILED_DTYPES
-                and action.shape == self._act_shape and self._steps < self._n_steps):
+        if (
+            ctrl_at is not None
+            and type(action) is np.ndarray
+            and action.dtype in _COMPILED_DTYPES
+            and action.shape == self._act_shape
+            and self._steps < self._n_steps
+        ):
             if self._is_device:  # the effort, or -1 (nothing written)
                 used = kernels.apply_action(action, self._compiled[0], *ctrl_at)
             else:
@@ -414,7 +458,8 @@ class ExoEnv(gym.Env):
     def _excitation_into_ctrl(self, k: int) -> None:
         """The patient's excitations of plan step ``k`` from its ``excitation`` (the Python path) into ``ctrl``."""
         self.sim.data.ctrl[self._act_muscle] = self.patient.excitation(
-            Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k)
+            Reference(self._plan[0][k], self._plan[1][k], self._plan[2][k]), k
+        )
 
     def _clear_reserves(self) -> None:
         """After a step's physics: the reserve torques it applied are taken off; the step after clears their record."""
@@ -435,8 +480,13 @@ class ExoEnv(gym.Env):
         # Either terminates the episode (Gymnasium's MujocoEnv: divergence is ``terminated``), from a sane (rest)
         # state, so the observation holds no NaN.
         c = self._divergence
-        unstable = (c[0].number or c[1].number or c[2].number or self._vmax > MAX_SPEED_RAD_S
-                    or abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt)
+        unstable = (
+            c[0].number
+            or c[1].number
+            or c[2].number
+            or self._vmax > MAX_SPEED_RAD_S
+            or abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt
+        )
         done = self._steps >= self._n_steps
         if unstable or done:  # MuJoCo's warnings, read from its counters after the step (never raised inside MuJoCo)
             self._warnings_seen = report_mujoco_warnings(d, self._warnings_seen, f"t={self._steps * self.control_dt:g} s")
@@ -481,13 +531,20 @@ class ExoEnv(gym.Env):
             state = [int(i) for i in state]
             act = [(int(a), float(k)) for a, k in act]
         except (TypeError, ValueError):
-            raise ParameterError(f"{type(dev).__name__}.observe_spec returned {spec!r}; expected (state indices, "
-                                 "[(actuator index, scale), ...])") from None
-        if len(state) != n_state or len(act) != n_act or any(not 0 <= i < m.nq + m.nv for i in state) \
-                or any(not 0 <= a < m.nu or not math.isfinite(k) for a, k in act):
-            raise ParameterError(f"{type(dev).__name__}.observe_spec returned {spec!r}; expected {n_state} indices in "
-                                 f"[0, {m.nq + m.nv}) (qpos + qvel) and {n_act} (actuator in [0, {m.nu}), finite scale) pairs, "
-                                 "as its state_blocks and actuator_blocks declare")
+            raise ParameterError(
+                f"{type(dev).__name__}.observe_spec returned {spec!r}; expected (state indices, [(actuator index, scale), ...])"
+            ) from None
+        if (
+            len(state) != n_state
+            or len(act) != n_act
+            or any(not 0 <= i < m.nq + m.nv for i in state)
+            or any(not 0 <= a < m.nu or not math.isfinite(k) for a, k in act)
+        ):
+            raise ParameterError(
+                f"{type(dev).__name__}.observe_spec returned {spec!r}; expected {n_state} indices in "
+                f"[0, {m.nq + m.nv}) (qpos + qvel) and {n_act} (actuator in [0, {m.nu}), finite scale) pairs, "
+                "as its state_blocks and actuator_blocks declare"
+            )
         return state, act
 
     def _compiled_action(self) -> tuple | None:
@@ -506,8 +563,11 @@ class ExoEnv(gym.Env):
         n_act = self._act_shape[0]
         if not np.array_equal(i.act_muscle, np.arange(self._nm)) or self.sim.model.nu != n_act:
             return None
-        return (np.arange(n_act, dtype=np.int64) + off["ctrl"], np.arange(self._nm, dtype=np.int64) + off["actuator_velocity"],
-                np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64))
+        return (
+            np.arange(n_act, dtype=np.int64) + off["ctrl"],
+            np.arange(self._nm, dtype=np.int64) + off["actuator_velocity"],
+            np.ascontiguousarray(self.sim.optimal_lengths, dtype=np.float64),
+        )
 
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
         """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)
@@ -575,8 +635,14 @@ class ExoEnv(gym.Env):
         (a joint faster than ``ENVELOPE_SPEED_RAD_S`` or ``ENVELOPE_MARGIN_DEG`` past its range of motion)."""
         (l0, h0), (l1, h1), (l2, h2) = self._envelope  # plain float comparisons: this runs every step
         v = ENVELOPE_SPEED_RAD_S
-        return not (l0 <= state[0] <= h0 and l1 <= state[1] <= h1 and l2 <= state[2] <= h2
-                    and -v <= state[3] <= v and -v <= state[4] <= v and -v <= state[5] <= v)
+        return not (
+            l0 <= state[0] <= h0
+            and l1 <= state[1] <= h1
+            and l2 <= state[2] <= h2
+            and -v <= state[3] <= v
+            and -v <= state[4] <= v
+            and -v <= state[5] <= v
+        )
 
     # ---------------------------------------------------------------- helpers for controllers
     def stretch_reflex(self) -> np.ndarray:
@@ -638,7 +704,8 @@ class ExoEnv(gym.Env):
                 raise RuntimeError(
                     f"rendering needs an OpenGL context and none could be made ({type(e).__name__}: {e}); on a machine "
                     f"without a display set MUJOCO_GL=egl (or osmesa) before mujoco is first imported "
-                    f"(MUJOCO_GL is {os.environ.get('MUJOCO_GL')!r} now)") from None
+                    f"(MUJOCO_GL is {os.environ.get('MUJOCO_GL')!r} now)"
+                ) from None
         self._renderer.update_scene(self.sim.data, camera="side")
         return self._renderer.render()
 

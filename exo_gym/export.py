@@ -80,12 +80,24 @@ def export_onnx(run: str | Path, onnx_path: str | Path, opset: int = 17) -> Path
     # the TorchScript exporter (dynamo=False): the torch.export one needs onnxscript, one more dependency
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
-        torch.onnx.export(actor, (dummy,), str(tmp), input_names=["observation"], output_names=["action"],
-                          dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}}, opset_version=opset,
-                          dynamo=False)
+        torch.onnx.export(
+            actor,
+            (dummy,),
+            str(tmp),
+            input_names=["observation"],
+            output_names=["action"],
+            dynamic_axes={"observation": {0: "batch"}, "action": {0: "batch"}},
+            opset_version=opset,
+            dynamo=False,
+        )
     m = onnx.load(str(tmp))
-    meta = {"algo": ctrl.algo, "source": str(ctrl.zip), "obs_size": str(n_obs),
-            "action_size": str(int(ctrl.model.action_space.shape[0])), "normalisation": "folded in" if ctrl.vecnorm else "none"}
+    meta = {
+        "algo": ctrl.algo,
+        "source": str(ctrl.zip),
+        "obs_size": str(n_obs),
+        "action_size": str(int(ctrl.model.action_space.shape[0])),
+        "normalisation": "folded in" if ctrl.vecnorm else "none",
+    }
     if ctrl.residual is not None:
         meta |= {"residual_base": ctrl.residual.base_name, "residual_scale": repr(ctrl.residual.scale)}
     from exo_gym.controllers.policy import run_config

@@ -70,8 +70,9 @@ def output_lock(folder: str | Path, name: str = "out"):
     except BlockingIOError:
         holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
         os.close(fd)
-        raise ParameterError(f"{name}={str(folder)!r} is in use by another exo-gym run (pid {holder}); wait for it to "
-                             f"finish or use another {name}") from None
+        raise ParameterError(
+            f"{name}={str(folder)!r} is in use by another exo-gym run (pid {holder}); wait for it to finish or use another {name}"
+        ) from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     _HELD[key] = [fd, 1]

@@ -15,10 +15,10 @@ F0 = force, or scale / acc0 when force < 0); the tests check them against ``mju_
 
 from __future__ import annotations
 
-import numpy as np
-
 import os
 from contextlib import contextmanager
+
+import numpy as np
 
 try:  # pragma: no cover - which branch runs depends on the install
     import numba
@@ -30,6 +30,7 @@ except ImportError:  # pragma: no cover
 
     def _jit(f):
         return f
+
 
 #: MuJoCo's mjMINVAL: the guard of every division in its muscle model
 _MINVAL = 1e-15
@@ -45,8 +46,10 @@ def enabled() -> bool:
     if v not in _OFF + _ON:
         from exo_gym.errors import ParameterError
 
-        raise ParameterError(f"{SWITCH}={os.environ[SWITCH]!r} must be one of 1, true, yes, on (the numpy paths) or "
-                             "0, false, no, off, empty (the compiled kernels)")
+        raise ParameterError(
+            f"{SWITCH}={os.environ[SWITCH]!r} must be one of 1, true, yes, on (the numpy paths) or "
+            "0, false, no, off, empty (the compiled kernels)"
+        )
     return HAVE_NUMBA and v in _ON
 
 
@@ -285,8 +288,30 @@ def jacobian_map(ten_rownnz, ten_rowadr, ten_colind, ten_ids, dof) -> np.ndarray
 
 
 @_jit
-def patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity, lengthrange, acc0, gainprm, biasprm,
-                       plan_q, plan_qd, plan_qdd, ff, k, dof, qadr, act_ids, jmap, prm, out):
+def patient_excitation(
+    M,
+    qpos,
+    qvel,
+    qfrc_bias,
+    ten_J,
+    act_length,
+    act_velocity,
+    lengthrange,
+    acc0,
+    gainprm,
+    biasprm,
+    plan_q,
+    plan_qd,
+    plan_qdd,
+    ff,
+    k,
+    dof,
+    qadr,
+    act_ids,
+    jmap,
+    prm,
+    out,
+):
     """The voluntary patient's excitations (:meth:`exo_gym.patient.VoluntaryPatient.excitation`) at control
     step ``k`` of its plan (rows of ``plan_q``, ``plan_qd``, ``plan_qdd`` and of the feed-forward ``ff``) into
     ``out``; ``prm`` = (kp, kd, lam, u_max):
@@ -305,8 +330,7 @@ def patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity
         s = 0.0
         for j in range(nj):
             s += M[dof[i], dof[j]] * plan_qdd[k, j]
-        tau[i] = (s + ff[k, i] + qfrc_bias[dof[i]] + kp * (plan_q[k, i] - qpos[qadr[i]])
-                  + kd * (plan_qd[k, i] - qvel[dof[i]]))
+        tau[i] = s + ff[k, i] + qfrc_bias[dof[i]] + kp * (plan_q[k, i] - qpos[qadr[i]]) + kd * (plan_qd[k, i] - qvel[dof[i]])
     A = np.empty((nj, nm))
     rhs = tau.copy()
     ss = 0.0
@@ -331,8 +355,9 @@ def patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity
 
 
 @_jit
-def cmc_allocate(qacc0, B, a_now, target, W, D, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi,
-                 x, a_lo, a_hi, u, qacc_pred, state):
+def cmc_allocate(
+    qacc0, B, a_now, target, W, D, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi, x, a_lo, a_hi, u, qacc_pred, state
+):
     """The CMC controller's step 3-4 (:mod:`exo_gym.controllers.cmc_qp`) after its affine map: the activations
     reachable within the look-ahead ``T`` (capped at ``umax``), the QP
 
@@ -488,22 +513,44 @@ def patient_drive(M, D, Mo, P, k, I, prm, out):
     Returns the QP's iteration count (< 0: it did not terminate, and ``ctrl`` is left as it was)."""
     h = DRIVE_HEADER
     nq, nv, nJ, nu, npr, nj, nm = I[11], I[12], I[13], I[14], I[15], I[16], I[17]
-    qpos = D[I[0]:I[0] + nq]
-    qvel = D[I[1]:I[1] + nv]
-    qfrc_bias = D[I[2]:I[2] + nv]
-    ten_J = D[I[3]:I[3] + nJ]
-    act_length = D[I[4]:I[4] + nu]
-    act_velocity = D[I[5]:I[5] + nu]
-    lengthrange = Mo[I[7]:I[7] + 2 * nu].reshape((nu, 2))
-    acc0 = Mo[I[8]:I[8] + nu]
-    gainprm = Mo[I[9]:I[9] + npr * nu].reshape((nu, npr))
-    biasprm = Mo[I[10]:I[10] + npr * nu].reshape((nu, npr))
-    dof = I[h:h + nj]
-    qadr = I[h + nj:h + 2 * nj]
-    act_ids = I[h + 2 * nj:h + 2 * nj + nm]
-    jmap = I[h + 2 * nj + nm:h + 2 * nj + nm + nm * nj].reshape((nm, nj))
-    it = patient_excitation(M, qpos, qvel, qfrc_bias, ten_J, act_length, act_velocity, lengthrange, acc0, gainprm, biasprm,
-                            P[0], P[1], P[2], P[3], k, dof, qadr, act_ids, jmap, prm, out)
+    qpos = D[I[0] : I[0] + nq]
+    qvel = D[I[1] : I[1] + nv]
+    qfrc_bias = D[I[2] : I[2] + nv]
+    ten_J = D[I[3] : I[3] + nJ]
+    act_length = D[I[4] : I[4] + nu]
+    act_velocity = D[I[5] : I[5] + nu]
+    lengthrange = Mo[I[7] : I[7] + 2 * nu].reshape((nu, 2))
+    acc0 = Mo[I[8] : I[8] + nu]
+    gainprm = Mo[I[9] : I[9] + npr * nu].reshape((nu, npr))
+    biasprm = Mo[I[10] : I[10] + npr * nu].reshape((nu, npr))
+    dof = I[h : h + nj]
+    qadr = I[h + nj : h + 2 * nj]
+    act_ids = I[h + 2 * nj : h + 2 * nj + nm]
+    jmap = I[h + 2 * nj + nm : h + 2 * nj + nm + nm * nj].reshape((nm, nj))
+    it = patient_excitation(
+        M,
+        qpos,
+        qvel,
+        qfrc_bias,
+        ten_J,
+        act_length,
+        act_velocity,
+        lengthrange,
+        acc0,
+        gainprm,
+        biasprm,
+        P[0],
+        P[1],
+        P[2],
+        P[3],
+        k,
+        dof,
+        qadr,
+        act_ids,
+        jmap,
+        prm,
+        out,
+    )
     if it >= 0:
         for m in range(nm):
             D[I[6] + act_ids[m]] = out[m]
@@ -616,15 +663,15 @@ def cmc_rhs(D, Mo, I, mom, rhs):
     CMCController.affine_map`): row r of ``rhs`` = the moment row of controlled actuator r (``mom``, dense, from
     ``mju_sparse2dense``) x its force per unit activation: the tension limit ``gainprm[:, 0]`` of an exotendon, in
     joint control minus each muscle's F0 FL FV (:func:`muscle_tension` at the current state)."""
-    nu, npr, joint, na = I[10], I[11], I[12], I[13]
+    npr, joint, na = I[11], I[12], I[13]
     h = CMC_HEADER
     for r in range(na):
         a = I[h + r]
         g = Mo[I[8] + a * npr]
         if joint == 1 and I[h + na + r] == 1:
-            lr = Mo[I[6] + 2 * a:I[6] + 2 * a + 2]
-            gp = Mo[I[8] + a * npr:I[8] + (a + 1) * npr]
-            bp = Mo[I[9] + a * npr:I[9] + (a + 1) * npr]
+            lr = Mo[I[6] + 2 * a : I[6] + 2 * a + 2]
+            gp = Mo[I[8] + a * npr : I[8] + (a + 1) * npr]
+            bp = Mo[I[9] + a * npr : I[9] + (a + 1) * npr]
             g = -muscle_tension(D[I[4] + a], D[I[5] + a], lr, Mo[I[7] + a], gp, bp)[0]
         for c in range(mom.shape[1]):
             rhs[r, c] = mom[a, c] * g
@@ -646,25 +693,25 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
     joint, na, nr, nv = I[12], I[13], I[14], I[15]
     nx = na + nr
     nl = nr - 3
-    act_ids = I[h:h + na]
-    is_muscle = I[h + na:h + 2 * na]
-    actadr = I[h + 2 * na:h + 3 * na]
+    act_ids = I[h : h + na]
+    is_muscle = I[h + na : h + 2 * na]
+    actadr = I[h + 2 * na : h + 3 * na]
     p = h + 3 * na
-    qpos_fin, dof_fin = I[p:p + 3], I[p + 3:p + 6]
-    qpos_exo, dof_exo = I[p + 6:p + 6 + nl], I[p + 6 + nl:p + 6 + 2 * nl]
+    qpos_fin, dof_fin = I[p : p + 3], I[p + 3 : p + 6]
+    qpos_exo, dof_exo = I[p + 6 : p + 6 + nl], I[p + 6 + nl : p + 6 + 2 * nl]
     kp, kv, ki, i_max, dt, T, aware = P[0], P[1], P[2], P[3], P[4], P[5], imp[3]
     q = 6
-    W = P[q:q + nv]
-    Dw = P[q + nv:q + nv + nx]
-    umax = P[q + nv + nx:q + nv + nx + na]
-    tau_act = P[q + nv + nx + na:q + nv + nx + 2 * na]
-    tau_deact = P[q + nv + nx + 2 * na:q + nv + nx + 3 * na]
-    r_lo = P[q + nv + nx + 3 * na:q + nv + nx + 3 * na + nr]
-    r_hi = P[q + nv + nx + 3 * na + nr:q + nv + nx + 3 * na + 2 * nr]
-    L0 = P[q + nv + nx + 3 * na + 2 * nr:]
-    x, a_lo, a_hi, u = O[0:nx], O[nx:nx + na], O[nx + na:nx + 2 * na], O[nx + 2 * na:nx + 3 * na]
-    qacc_pred = O[nx + 3 * na:nx + 3 * na + nv]
-    target = O[nx + 3 * na + nv:nx + 3 * na + 2 * nv]
+    W = P[q : q + nv]
+    Dw = P[q + nv : q + nv + nx]
+    umax = P[q + nv + nx : q + nv + nx + na]
+    tau_act = P[q + nv + nx + na : q + nv + nx + 2 * na]
+    tau_deact = P[q + nv + nx + 2 * na : q + nv + nx + 3 * na]
+    r_lo = P[q + nv + nx + 3 * na : q + nv + nx + 3 * na + nr]
+    r_hi = P[q + nv + nx + 3 * na + nr : q + nv + nx + 3 * na + 2 * nr]
+    L0 = P[q + nv + nx + 3 * na + 2 * nr :]
+    x, a_lo, a_hi, u = O[0:nx], O[nx : nx + na], O[nx + na : nx + 2 * na], O[nx + 2 * na : nx + 3 * na]
+    qacc_pred = O[nx + 3 * na : nx + 3 * na + nv]
+    target = O[nx + 3 * na + nv : nx + 3 * na + 2 * nv]
     # desired accelerations (CMC's PD law, the integral term in device control)
     for i in range(nv):
         target[i] = 0.0
@@ -675,7 +722,7 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
         target[dof_fin[j]] = R[2, k, j] + kv * (R[1, k, j] - D[I[1] + dof_fin[j]]) + kp * e + ki * ierr[j]
     for j in range(nl):
         target[dof_exo[j]] = -kv * D[I[1] + dof_exo[j]] - kp * D[I[0] + qpos_exo[j]]
-    qacc0 = D[I[2]:I[2] + nv]
+    qacc0 = D[I[2] : I[2] + nv]
     a_now = np.empty(na)
     for r in range(na):
         a_now[r] = D[I[3] + actadr[r]]
@@ -683,8 +730,9 @@ def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
     for r in range(nx):
         for c in range(nv):
             B[c, r] = cols[r, c]
-    it = cmc_allocate(qacc0, B, a_now, target, W, Dw, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi,
-                      x, a_lo, a_hi, u, qacc_pred, state)
+    it = cmc_allocate(
+        qacc0, B, a_now, target, W, Dw, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi, x, a_lo, a_hi, u, qacc_pred, state
+    )
     if it <= 0:
         return it
     spas, thr = imp[1], imp[2]

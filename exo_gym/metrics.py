@@ -17,8 +17,6 @@ argument, the shape or value that was given, and what was expected.
 
 from __future__ import annotations
 
-from typing import Dict, Optional
-
 import numpy as np
 
 __all__ = [
@@ -39,23 +37,20 @@ __all__ = [
 # --------------------------------------------------------------------------
 # validation helpers
 # --------------------------------------------------------------------------
-def _as_array(x, name: str, ndim: Optional[int] = None) -> np.ndarray:
+def _as_array(x, name: str, ndim: int | None = None) -> np.ndarray:
     """Convert to a finite, non-empty float array, optionally checking ndim."""
     try:
         a = np.asarray(x, dtype=float)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: could not convert to a float array ({exc})") from None
     if ndim is not None and a.ndim != ndim:
-        raise ValueError(
-            f"{name}: expected a {ndim}-D array, got shape {a.shape} ({a.ndim}-D)"
-        )
+        raise ValueError(f"{name}: expected a {ndim}-D array, got shape {a.shape} ({a.ndim}-D)")
     if a.size == 0:
         raise ValueError(f"{name}: expected a non-empty array, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         n_bad = int(np.count_nonzero(~np.isfinite(a)))
         raise ValueError(
-            f"{name}: expected only finite values, found {n_bad} non-finite "
-            f"value(s) (NaN/inf) in array of shape {a.shape}"
+            f"{name}: expected only finite values, found {n_bad} non-finite value(s) (NaN/inf) in array of shape {a.shape}"
         )
     return a
 
@@ -74,21 +69,17 @@ def _as_scalar(x, name: str) -> float:
     return v
 
 
-def _check_time(t, name: str = "t", n: Optional[int] = None) -> np.ndarray:
+def _check_time(t, name: str = "t", n: int | None = None) -> np.ndarray:
     """Validate a 1-D, finite, strictly increasing time vector (length n if given)."""
     ta = _as_array(t, name, ndim=1)
     if n is not None and ta.shape[0] != n:
-        raise ValueError(
-            f"{name}: expected length {n} to match the signal's sample count, "
-            f"got shape {ta.shape}"
-        )
+        raise ValueError(f"{name}: expected length {n} to match the signal's sample count, got shape {ta.shape}")
     if ta.shape[0] > 1:
         d = np.diff(ta)
         if np.any(d <= 0):
             i = int(np.argmax(d <= 0))
             raise ValueError(
-                f"{name}: expected strictly increasing times, but "
-                f"{name}[{i + 1}]={ta[i + 1]!r} <= {name}[{i}]={ta[i]!r}"
+                f"{name}: expected strictly increasing times, but {name}[{i + 1}]={ta[i + 1]!r} <= {name}[{i}]={ta[i]!r}"
             )
     return ta
 
@@ -113,10 +104,7 @@ def _check_step_inputs(t, y, y0, y_final):
     y0v = _as_scalar(y0, "y0")
     yfv = _as_scalar(y_final, "y_final")
     if yfv == y0v:
-        raise ValueError(
-            f"y_final: step size is zero (y_final == y0 == {y0v!r}); step "
-            f"metrics are undefined for a zero step"
-        )
+        raise ValueError(f"y_final: step size is zero (y_final == y0 == {y0v!r}); step metrics are undefined for a zero step")
     return ta, ya, y0v, yfv
 
 
@@ -138,16 +126,11 @@ def _magnitudes(f, name: str = "f") -> np.ndarray:
     fa = _as_array(f, name)
     if fa.ndim == 3:
         if fa.shape[2] != 3:
-            raise ValueError(
-                f"{name}: a 3-D force array must have shape (T, K, 3), got shape {fa.shape}"
-            )
+            raise ValueError(f"{name}: a 3-D force array must have shape (T, K, 3), got shape {fa.shape}")
         return np.linalg.norm(fa, axis=2)
     if fa.ndim == 2:
         return np.abs(fa)
-    raise ValueError(
-        f"{name}: expected shape (T, K, 3) force vectors or (T, K) magnitudes, "
-        f"got shape {fa.shape}"
-    )
+    raise ValueError(f"{name}: expected shape (T, K, 3) force vectors or (T, K) magnitudes, got shape {fa.shape}")
 
 
 # --------------------------------------------------------------------------
@@ -178,9 +161,7 @@ def max_error_deg(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     return np.degrees(np.max(np.abs(qa - ra), axis=0))
 
 
-def steady_state_error_deg(
-    t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, window_s: float = 0.5
-) -> np.ndarray:
+def steady_state_error_deg(t: np.ndarray, q: np.ndarray, q_ref: np.ndarray, window_s: float = 0.5) -> np.ndarray:
     """Mean absolute tracking error over the final ``window_s`` seconds, in degrees.
 
     ``t`` has shape ``(T,)`` in seconds. ``q`` has shape ``(T, J)`` and
@@ -246,9 +227,7 @@ def rise_time_s(
     lov = _as_scalar(lo, "lo")
     hiv = _as_scalar(hi, "hi")
     if not (0.0 <= lov < hiv <= 1.0):
-        raise ValueError(
-            f"lo, hi: expected 0 <= lo < hi <= 1 (fractions of the step), got lo={lov!r}, hi={hiv!r}"
-        )
+        raise ValueError(f"lo, hi: expected 0 <= lo < hi <= 1 (fractions of the step), got lo={lov!r}, hi={hiv!r}")
     p = (ya - y0v) / (yfv - y0v)
     t_hi = _first_crossing_time(ta, p, hiv)
     if np.isnan(t_hi):
@@ -257,9 +236,7 @@ def rise_time_s(
     return float(t_hi - t_lo)
 
 
-def settling_time_s(
-    t: np.ndarray, y: np.ndarray, y0: float, y_final: float, band: float = 0.02
-) -> float:
+def settling_time_s(t: np.ndarray, y: np.ndarray, y0: float, y_final: float, band: float = 0.02) -> float:
     """Settling time in seconds for a ``band`` tolerance (0.02 means 2 %).
 
     The tolerance is ``tol = band * |y_final - y0|``, in the units of ``y``.
@@ -297,7 +274,7 @@ def step_metrics(
     hi: float = 0.9,
     band: float = 0.02,
     min_step_rad: float = 1e-9,
-) -> Dict[str, np.ndarray]:
+) -> dict[str, np.ndarray]:
     """Per-joint step-response metrics for a multi-joint step.
 
     ``t`` has shape ``(T,)`` in seconds and ``q`` has shape ``(T, J)`` in
@@ -364,7 +341,7 @@ def force_rms_n(f: np.ndarray) -> np.ndarray:
     return np.sqrt(np.mean(m**2, axis=0))
 
 
-def actuator_stats(force_n: np.ndarray, excitation: np.ndarray) -> Dict[str, np.ndarray]:
+def actuator_stats(force_n: np.ndarray, excitation: np.ndarray) -> dict[str, np.ndarray]:
     """Summary statistics of actuator (tendon or muscle) force and excitation.
 
     ``force_n`` has shape ``(T, A)`` and holds actuator tension in N, with
@@ -378,15 +355,10 @@ def actuator_stats(force_n: np.ndarray, excitation: np.ndarray) -> Dict[str, np.
     fa = _as_array(force_n, "force_n", ndim=2)
     ea = _as_array(excitation, "excitation", ndim=2)
     if ea.shape != fa.shape:
-        raise ValueError(
-            f"excitation: expected shape {fa.shape} (same as force_n), got {ea.shape}"
-        )
+        raise ValueError(f"excitation: expected shape {fa.shape} (same as force_n), got {ea.shape}")
     eps = 1e-9
     if np.any(ea < -eps) or np.any(ea > 1.0 + eps):
-        raise ValueError(
-            f"excitation: expected values in [0, 1], got range "
-            f"[{float(ea.min())!r}, {float(ea.max())!r}]"
-        )
+        raise ValueError(f"excitation: expected values in [0, 1], got range [{float(ea.min())!r}, {float(ea.max())!r}]")
     return {
         "force_mean_n": np.mean(fa, axis=0),
         "force_peak_n": np.max(fa, axis=0),

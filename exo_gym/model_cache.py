@@ -23,8 +23,9 @@ _CACHE: OrderedDict[tuple, BuiltModel] = OrderedDict()
 _CACHE_SIZE = 32
 
 
-def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None,
-           device: Device) -> BuiltModel:
+def _built(
+    hand: str, subject: str, finger: str, timestep: float, paths: PathOffsets | None, muscles: str | None, device: Device
+) -> BuiltModel:
     """The compiled model, built once per (hand, subject, finger, timestep, paths, muscles, device.build_key())."""
     key = (hand, subject, finger, timestep, paths, muscles, device.build_key())
     if key in _CACHE:
@@ -36,8 +37,16 @@ def _built(hand: str, subject: str, finger: str, timestep: float, paths: PathOff
     return b
 
 
-def built_model(subject: str = "TH1", finger: str = "index", device: str | Device = "serial", timestep: float = 0.001,
-                muscle_paths=None, hand: str = "mobl", muscles: str | None = None, **device_options) -> BuiltModel:
+def built_model(
+    subject: str = "TH1",
+    finger: str = "index",
+    device: str | Device = "serial",
+    timestep: float = 0.001,
+    muscle_paths=None,
+    hand: str = "mobl",
+    muscles: str | None = None,
+    **device_options,
+) -> BuiltModel:
     """A fresh copy of the (cached) compiled model of this hand wearing this device (``muscle_paths``: see
     the env)."""
     for name, v in (("subject", subject), ("finger", finger), ("hand", hand)):
@@ -51,5 +60,3 @@ def built_model(subject: str = "TH1", finger: str = "index", device: str | Devic
     # the cache builds with a copy, so it holds no env's device; the Sim binds this one
     b = _built(hand, subject, finger, float(timestep), resolve_path_offsets(muscle_paths), muscles, dev)
     return replace(b, model=copy.copy(b.model), rest_qpos=b.rest_qpos.copy(), device=dev)
-
-

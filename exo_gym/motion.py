@@ -48,7 +48,7 @@ def _read_table(p: Path) -> tuple[list[str], np.ndarray, bool | None]:
             k, _, v = ln.partition("=")
             if k.strip().lower() == "indegrees":
                 in_deg = v.strip().lower() == "yes"
-        body = [ln for ln in text[end + 1:] if ln.strip()]
+        body = [ln for ln in text[end + 1 :] if ln.strip()]
         if not body:
             raise ParameterError(f"motion={str(p)!r} has no column-name line after 'endheader'")
         names = body[0].split("\t") if "\t" in body[0] else body[0].split()
@@ -65,8 +65,9 @@ def _read_table(p: Path) -> tuple[list[str], np.ndarray, bool | None]:
         raise ParameterError(f"motion={str(p)!r} has a value that is not a number ({e})") from None
     if data.ndim != 2 or data.shape[0] == 0 or data.shape[1] != len(names):
         bad = next((i for i, r in enumerate(rows) if len(r) != len(names)), 0)
-        raise ParameterError(f"motion={str(p)!r}: data row {bad + 1} has {len(rows[bad]) if rows else 0} values for "
-                             f"{len(names)} columns")
+        raise ParameterError(
+            f"motion={str(p)!r}: data row {bad + 1} has {len(rows[bad]) if rows else 0} values for {len(names)} columns"
+        )
     return names, data, in_deg
 
 
@@ -89,8 +90,10 @@ def map_columns(names: list[str], where: str, columns: dict | None = None) -> di
             hits = [i for i in hits if low[i].endswith("/value")] or hits
         if len(hits) != 1:
             what = "no column" if not hits else f"{len(hits)} columns ({', '.join(names[i] for i in hits)})"
-            raise ParameterError(f"{where}: {what} for the {j.upper()} (a name containing {' or '.join(map(repr, subs))}); "
-                                 f"give motion_columns={{mcp: ..., pip: ..., dip: ...}} (columns: {names})")
+            raise ParameterError(
+                f"{where}: {what} for the {j.upper()} (a name containing {' or '.join(map(repr, subs))}); "
+                f"give motion_columns={{mcp: ..., pip: ..., dip: ...}} (columns: {names})"
+            )
         out[j] = hits[0]
     return out
 
@@ -144,8 +147,7 @@ def smooth_derivatives(q: np.ndarray, dt: float, window_s: float = 0.15) -> tupl
     return qd, qdd
 
 
-def write_sto(path, time: np.ndarray, columns: dict[str, np.ndarray], name: str | None = None,
-              in_degrees: bool = False) -> Path:
+def write_sto(path, time: np.ndarray, columns: dict[str, np.ndarray], name: str | None = None, in_degrees: bool = False) -> Path:
     """An OpenSim storage file (version 1) with ``time`` and the named columns (each (T,)), written atomically."""
     p = Path(path)
     t = np.asarray(time, dtype=float)
@@ -155,8 +157,15 @@ def write_sto(path, time: np.ndarray, columns: dict[str, np.ndarray], name: str 
             raise ValueError(f"column {k!r} has shape {v.shape}, time has {t.shape}")
         if "\t" in k or "\n" in k:
             raise ValueError(f"column name {k!r} may not hold tabs or newlines")
-    lines = [name or p.stem, "version=1", f"nRows={len(t)}", f"nColumns={len(cols) + 1}",
-             f"inDegrees={'yes' if in_degrees else 'no'}", "endheader", "\t".join(["time", *cols])]
+    lines = [
+        name or p.stem,
+        "version=1",
+        f"nRows={len(t)}",
+        f"nColumns={len(cols) + 1}",
+        f"inDegrees={'yes' if in_degrees else 'no'}",
+        "endheader",
+        "\t".join(["time", *cols]),
+    ]
     data = np.column_stack([t, *cols.values()]) if cols else t[:, None]
     lines += ["\t".join(f"{x:.10g}" if math.isfinite(x) else "nan" for x in row) for row in data]
     tmp = p.with_name(p.name + ".tmp")
@@ -175,14 +184,21 @@ def read_sto(path) -> tuple[dict[str, str], list[str], np.ndarray]:
         k, _, v = ln.partition("=")
         header[k.strip()] = v.strip()
     names = text[end + 1].split("\t")
-    data = np.array([[float(x) for x in ln.split("\t")] for ln in text[end + 2:] if ln.strip()])
+    data = np.array([[float(x) for x in ln.split("\t")] for ln in text[end + 2 :] if ln.strip()])
     return header, names, data
 
 
 #: Postures [deg] (MCP, PIP, DIP) and move times [s] of the shipped synthetic motion [OWN]: a relaxed open hand,
 #: a grasp (seed 001's closed fist, 60/80/50 deg), a release to the open hand (0/5/3 deg), a half flexion, back.
-DEMO_KEYFRAMES = (((10.0, 10.0, 7.0), 0.3), ((60.0, 80.0, 50.0), 1.0), ((60.0, 80.0, 50.0), 0.5),
-                  ((0.0, 5.0, 3.0), 1.2), ((0.0, 5.0, 3.0), 0.3), ((35.0, 45.0, 30.0), 0.8), ((10.0, 10.0, 7.0), 1.0))
+DEMO_KEYFRAMES = (
+    ((10.0, 10.0, 7.0), 0.3),
+    ((60.0, 80.0, 50.0), 1.0),
+    ((60.0, 80.0, 50.0), 0.5),
+    ((0.0, 5.0, 3.0), 1.2),
+    ((0.0, 5.0, 3.0), 0.3),
+    ((35.0, 45.0, 30.0), 0.8),
+    ((10.0, 10.0, 7.0), 1.0),
+)
 
 
 def write_demo_motion(path, rate_hz: float = 120.0, noise_deg: float = 0.2, seed: int = 0) -> Path:
@@ -204,8 +220,9 @@ def write_demo_motion(path, rate_hz: float = 120.0, noise_deg: float = 0.2, seed
     q = np.array(q_all) + rng.normal(0.0, noise_deg, (len(q_all), 3))
     q = np.clip(q, [-30.0, 0.0, -10.0], [90.0, 110.0, 80.0])
     cols = {"2mcp_flexion": q[:, 0], "2pm_flexion": q[:, 1], "2md_flexion": q[:, 2]}
-    return write_sto(path, np.array(t_all), cols, name="index_grasp_release (synthetic, exo_gym.motion.write_demo_motion)",
-                     in_degrees=True)
+    return write_sto(
+        path, np.array(t_all), cols, name="index_grasp_release (synthetic, exo_gym.motion.write_demo_motion)", in_degrees=True
+    )
 
 
 def export_rollout_sto(folder, stem: str, ro) -> list[Path]:
@@ -223,13 +240,37 @@ def export_rollout_sto(folder, stem: str, ro) -> list[Path]:
     for k in range(ro.q_exo.shape[1]):
         states[f"/jointset/device_link{k + 1}/device_link{k + 1}_angle/value"] = ro.q_exo[:, k]
     out = [write_sto(folder / f"{stem}_states.sto", t, states, name=f"{stem} states")]
-    out.append(write_sto(folder / f"{stem}_reference.mot", t, {f"{n}_flexion": np.degrees(ro.q_ref[:, j])
-                                                                for j, n in enumerate(ro.joints)},
-                         name=f"{stem} reference", in_degrees=True))
-    out.append(write_sto(folder / f"{stem}_controls.sto", t, {a: ro.excitation[:, i] for i, a in enumerate(ro.actuators)},
-                         name=f"{stem} controls"))
-    out.append(write_sto(folder / f"{stem}_forces.sto", t, {a: ro.tension[:, i] for i, a in enumerate(ro.actuators)},
-                         name=f"{stem} actuator forces"))
-    out.append(write_sto(folder / f"{stem}_jrf.sto", t, {f"{n}_f{ax}": ro.jrf[:, j, c] for j, n in enumerate(ro.joints)
-                                                          for c, ax in enumerate("xyz")}, name=f"{stem} joint reaction forces"))
+    out.append(
+        write_sto(
+            folder / f"{stem}_reference.mot",
+            t,
+            {f"{n}_flexion": np.degrees(ro.q_ref[:, j]) for j, n in enumerate(ro.joints)},
+            name=f"{stem} reference",
+            in_degrees=True,
+        )
+    )
+    out.append(
+        write_sto(
+            folder / f"{stem}_controls.sto",
+            t,
+            {a: ro.excitation[:, i] for i, a in enumerate(ro.actuators)},
+            name=f"{stem} controls",
+        )
+    )
+    out.append(
+        write_sto(
+            folder / f"{stem}_forces.sto",
+            t,
+            {a: ro.tension[:, i] for i, a in enumerate(ro.actuators)},
+            name=f"{stem} actuator forces",
+        )
+    )
+    out.append(
+        write_sto(
+            folder / f"{stem}_jrf.sto",
+            t,
+            {f"{n}_f{ax}": ro.jrf[:, j, c] for j, n in enumerate(ro.joints) for c, ax in enumerate("xyz")},
+            name=f"{stem} joint reaction forces",
+        )
+    )
     return out

@@ -33,7 +33,6 @@ from exo_gym.sim import Sim, fast_index
 from exo_gym.static_opt import WarmBoxLsq, box_qp_daqp
 from exo_gym.tasks import Reference
 
-
 #: Duration of a voluntary point-to-point finger movement [s] [OWN]: the patient plans
 #: it as a minimum-jerk movement (Flash & Hogan 1985, J Neurosci 5:1688), so it never tries to follow a jump.
 #: Measured on the MoBL hand alone (StepHold, recovery 1): MCP overshoot 17 % with 0.4 s, 10 % with 0.5 s, 3 % with 0.6 s.
@@ -80,7 +79,7 @@ def movement_plan(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, dt: float, mov
             continue
         T = (e - k) * dt
         t = (np.arange(k, e + 1) - k)[:, None] * dt
-        q[k:e + 1], qd[k:e + 1], qdd[k:e + 1] = _quintic(q[k], qd[k], qdd[k], q[e], qd[e], qdd[e], T, t)
+        q[k : e + 1], qd[k : e + 1], qdd[k : e + 1] = _quintic(q[k], qd[k], qdd[k], q[e], qd[e], qdd[e], T, t)
     return q, qd, qdd
 
 
@@ -117,7 +116,9 @@ class VoluntaryPatient:
         self._qpos = fast_index(i.qpos_fin)
         self._Mix = (self._dof, self._dof) if isinstance(self._dof, slice) else np.ix_(i.dof_fin, i.dof_fin)
         ten = fast_index(i.ten_muscle)
-        self._Jix = (ten, self._dof) if isinstance(ten, slice) and isinstance(self._dof, slice) else np.ix_(i.ten_muscle, i.dof_fin)
+        self._Jix = (
+            (ten, self._dof) if isinstance(ten, slice) and isinstance(self._dof, slice) else np.ix_(i.ten_muscle, i.dof_fin)
+        )
         self._hi = np.zeros(self._nm)
         self._eye = np.eye(self._nm)
         self._ff: np.ndarray | None = None
@@ -128,10 +129,24 @@ class VoluntaryPatient:
         d = sim.data
         # MuJoCo's arrays as views, fetched once (the Sim keeps its model and data for life): each attribute
         # access builds a new numpy view, which would cost more than the kernel's arithmetic
-        self._views = (d.qpos, d.qvel, d.qfrc_bias, d.ten_J, d.actuator_length, d.actuator_velocity, m.actuator_lengthrange,
-                       m.actuator_acc0, m.actuator_gainprm, m.actuator_biasprm)
-        self._k_idx = (as_i(i.dof_fin), as_i(i.qpos_fin), as_i(i.act_muscle),
-                       kernels.jacobian_map(m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, i.ten_muscle, i.dof_fin))
+        self._views = (
+            d.qpos,
+            d.qvel,
+            d.qfrc_bias,
+            d.ten_J,
+            d.actuator_length,
+            d.actuator_velocity,
+            m.actuator_lengthrange,
+            m.actuator_acc0,
+            m.actuator_gainprm,
+            m.actuator_biasprm,
+        )
+        self._k_idx = (
+            as_i(i.dof_fin),
+            as_i(i.qpos_fin),
+            as_i(i.act_muscle),
+            kernels.jacobian_map(m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind, i.ten_muscle, i.dof_fin),
+        )
         self._prm = np.array([kp, kd, lam, 0.0], dtype=np.float64)  # (kp, kd, lam, u_max at the call)
         self._out = np.zeros(self._nm)
         self._plan = None
@@ -143,9 +158,11 @@ class VoluntaryPatient:
         self._D, od = kernels.arena(d, ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl"))
         self._Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
         dof_i, qadr_i, act_i, jmap = self._k_idx
-        head = ([od[n] for n in ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl")]
-                + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
-                + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm])
+        head = (
+            [od[n] for n in ("qpos", "qvel", "qfrc_bias", "ten_J", "actuator_length", "actuator_velocity", "ctrl")]
+            + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
+            + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm]
+        )
         assert len(head) == kernels.DRIVE_HEADER
         self._drive_idx = np.concatenate([np.array(head, dtype=np.int64), dof_i, qadr_i, act_i, jmap.ravel()])
 
@@ -178,8 +195,15 @@ class VoluntaryPatient:
         P = self._packed_plan
         imp = self.imp
         umax = imp.u_max
-        if (not self.compiled or P is None or imp.spasticity or not umax > 0.0 or not 0 <= k < P.shape[1]
-                or not self._own_excitation or "excitation" in self.__dict__):
+        if (
+            not self.compiled
+            or P is None
+            or imp.spasticity
+            or not umax > 0.0
+            or not 0 <= k < P.shape[1]
+            or not self._own_excitation
+            or "excitation" in self.__dict__
+        ):
             return None
         self._prm[3] = umax
         return self._M, self._D, self._Mo, P, self._drive_idx, self._prm, self._out
@@ -249,8 +273,14 @@ class VoluntaryPatient:
             dof = sim.idx.dof_fin
             mujoco.mj_fullM(m, d, self._M)
             inertia = self._M[np.ix_(dof, dof)]
-            tau = (inertia @ ref.qdd + m.dof_damping[dof] * ref.qd - sim.passive_joint_torque(ref.q) + d.qfrc_bias[dof]
-                   + self.kp * (ref.q - q) + self.kd * (ref.qd - qd))
+            tau = (
+                inertia @ ref.qdd
+                + m.dof_damping[dof] * ref.qd
+                - sim.passive_joint_torque(ref.q)
+                + d.qfrc_bias[dof]
+                + self.kp * (ref.q - q)
+                + self.kd * (ref.qd - qd)
+            )
             R = sim.moment_arms()[self._muscles].T
             gain, bias = sim.muscle_force_map()
             A = R * gain

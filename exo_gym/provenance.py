@@ -33,8 +33,9 @@ def git_commit() -> str | None:
         head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
         if head.returncode != 0:
             return None
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True, text=True, timeout=5
+        )
         return head.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return None
@@ -51,5 +52,5 @@ def provenance_md(command: str | None = None, **facts) -> list[str]:
     lines += [f"- {k}: {v}" for k, v in facts.items()]
     lines.append("- versions: " + ", ".join(f"{k} {v}" for k, v in versions().items()))
     lines.append(f"- git commit: {git_commit() or 'none (not a git checkout)'}")
-    lines.append(f"- date: {_dt.datetime.now(_dt.timezone.utc).isoformat(timespec='seconds')}")
+    lines.append(f"- date: {_dt.datetime.now(_dt.UTC).isoformat(timespec='seconds')}")
     return lines + [""]

@@ -33,7 +33,7 @@ def read_specs(folder=None) -> dict[str, dict]:
         if not isinstance(doc, dict):
             raise RuntimeError(f"envs/{f.name}: must be a mapping with id, description and kwargs, not {type(doc).__name__}")
         env_id = doc.get("id")
-        if not isinstance(env_id, str) or not env_id.startswith(NAMESPACE) or f.name != env_id[len(NAMESPACE):] + ".yaml":
+        if not isinstance(env_id, str) or not env_id.startswith(NAMESPACE) or f.name != env_id[len(NAMESPACE) :] + ".yaml":
             raise RuntimeError(f"envs/{f.name}: id={env_id!r} must be 'exo_gym/<file name without .yaml>'")
         kw = doc.get("kwargs") or {}
         if not isinstance(kw, dict):
@@ -44,8 +44,12 @@ def read_specs(folder=None) -> dict[str, dict]:
         var = doc.get("variability") or {}
         if not isinstance(var, dict):
             raise RuntimeError(f"envs/{f.name}: variability must be a mapping of env keywords, not {type(var).__name__}")
-        specs[env_id] = {"kwargs": dict(kw), "description": str(doc.get("description", "")),
-                         "entry_point": doc.get("entry_point", DEFAULT_ENTRY_POINT), "variability": dict(var)}
+        specs[env_id] = {
+            "kwargs": dict(kw),
+            "description": str(doc.get("description", "")),
+            "entry_point": doc.get("entry_point", DEFAULT_ENTRY_POINT),
+            "variability": dict(var),
+        }
     return specs
 
 
@@ -62,8 +66,12 @@ EVAL_VARIABILITY: dict[str, dict] = {k: v["variability"] for k, v in SPECS.items
 def register_all() -> None:
     for env_id, spec in SPECS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=spec["entry_point"], kwargs=dict(spec["kwargs"]),
-                         vector_entry_point=VECTOR_ENTRY_POINT if spec["entry_point"] == DEFAULT_ENTRY_POINT else None)
+            gym.register(
+                id=env_id,
+                entry_point=spec["entry_point"],
+                kwargs=dict(spec["kwargs"]),
+                vector_entry_point=VECTOR_ENTRY_POINT if spec["entry_point"] == DEFAULT_ENTRY_POINT else None,
+            )
 
 
 def env_ids() -> list[str]:
@@ -82,8 +90,10 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
     and a drawn ``recovery_range`` together are refused (the range would silently win)."""
     check_env_id(env_id)
     if kwargs.get("recovery") is not None and kwargs.get("recovery_range") is not None:
-        raise ParameterError(f"recovery={kwargs['recovery']!r} and recovery_range={kwargs['recovery_range']!r} are both given; "
-                             "give one (a fixed level, or a range drawn per episode)")
+        raise ParameterError(
+            f"recovery={kwargs['recovery']!r} and recovery_range={kwargs['recovery_range']!r} are both given; "
+            "give one (a fixed level, or a range drawn per episode)"
+        )
     try:
         return gym.make(env_id, **kwargs)
     except TypeError as e:  # a keyword the entry point does not take
@@ -96,4 +106,3 @@ def env_kwargs() -> dict[str, object]:
 
     sig = inspect.signature(ExoEnv.__init__)
     return {k: p.default for k, p in sig.parameters.items() if k != "self" and p.kind != p.VAR_KEYWORD}
-

@@ -31,7 +31,9 @@ def check_residual(spec) -> dict | None:
     if spec is None:
         return None
     if not isinstance(spec, dict) or "base" not in spec:
-        raise ParameterError(f"residual={spec!r} must be a mapping with 'base' (one of {', '.join(BASES)}) and optionally 'scale'")
+        raise ParameterError(
+            f"residual={spec!r} must be a mapping with 'base' (one of {', '.join(BASES)}) and optionally 'scale'"
+        )
     unknown = sorted(set(spec) - {"base", "scale"})
     if unknown:
         raise ParameterError(f"residual has an unknown key {unknown[0]!r}; valid keys: 'base', 'scale'")
@@ -59,7 +61,9 @@ class Residual:
 
     def combine(self, a_base: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
         # np.minimum/np.maximum: the same as np.clip, without its Python wrapper (this runs every training step)
-        return np.minimum(np.maximum(a_base + self.scale * np.minimum(np.maximum(a_policy, -1.0), 1.0), -1.0), 1.0).astype(np.float32)
+        return np.minimum(np.maximum(a_base + self.scale * np.minimum(np.maximum(a_policy, -1.0), 1.0), -1.0), 1.0).astype(
+            np.float32
+        )
 
     @staticmethod
     def observe(obs: np.ndarray, a_base: np.ndarray) -> np.ndarray:

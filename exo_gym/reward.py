@@ -40,7 +40,9 @@ def check_weights(**weights: float) -> tuple[float, ...]:
     return tuple(check_range(t.weight_kwarg, weights[t.weight_kwarg], 0.0, 1e6) for t in TERMS.values())
 
 
-def reward_terms(weights: tuple[float, ...], tracking_ms_rad2: float, effort: float, jrf_mean_n: float) -> tuple[float, float, float]:
+def reward_terms(
+    weights: tuple[float, ...], tracking_ms_rad2: float, effort: float, jrf_mean_n: float
+) -> tuple[float, float, float]:
     """The terms of :data:`TERMS` for these signals (the weights as :func:`check_weights` returns them)."""
     (w_t, w_e, w_j), (t_t, t_e, t_j) = weights, TERMS.values()
     return -w_t * tracking_ms_rad2 / t_t.scale, -w_e * effort / t_e.scale, -w_j * jrf_mean_n / t_j.scale

@@ -60,8 +60,11 @@ def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
     d, i = sim.data, sim.idx
     D, off = kernels.arena(d, ("qpos", "qvel", "ctrl", "act", "sensordata", "site_xmat", "actuator_force"))
     acts = np.concatenate([i.act_muscle, dev_acts])
-    head = [len(i.qpos_fin), len(i.qpos_exo), len(acts)] + [off[n] for n in ("qpos", "qvel", "ctrl", "act", "sensordata",
-                                                                                    "site_xmat", "actuator_force")] + [sim.model.na]
+    head = (
+        [len(i.qpos_fin), len(i.qpos_exo), len(acts)]
+        + [off[n] for n in ("qpos", "qvel", "ctrl", "act", "sensordata", "site_xmat", "actuator_force")]
+        + [sim.model.na]
+    )
     assert len(head) == kernels.RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
     if len(i.qpos_exo) != len(base.layout.link_joints) or len(acts) != len(sim.actuator_names):  # pragma: no cover
         return None  # the record's widths are the layout's: a device that differs records through its accessors
@@ -129,9 +132,26 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         if terminated or truncated:
             break
     return Rollout(
-        t=T[:n], q=Q[:n], qd=QD[:n], q_ref=QR[:n], q_exo=QE[:n], jrf=F[:n], tension=TEN[:n], excitation=U[:n], reserve=RES[:n], activation=ACT[:n],
-        reward=R[:n], reward_terms={key: np.array(v) for key, v in terms.items()},
-        signals={key: np.array(v, dtype=float) for key, v in signals.items()}, unstable=unstable, outside_envelope=outside, q0=q0,
-        controller=getattr(controller, "name", type(controller).__name__), recovery=base.impairment.recovery,
-        task=base.task.name, is_step=base.task.is_step, dt=base.control_dt, actuators=tuple(sim.actuator_names),
+        t=T[:n],
+        q=Q[:n],
+        qd=QD[:n],
+        q_ref=QR[:n],
+        q_exo=QE[:n],
+        jrf=F[:n],
+        tension=TEN[:n],
+        excitation=U[:n],
+        reserve=RES[:n],
+        activation=ACT[:n],
+        reward=R[:n],
+        reward_terms={key: np.array(v) for key, v in terms.items()},
+        signals={key: np.array(v, dtype=float) for key, v in signals.items()},
+        unstable=unstable,
+        outside_envelope=outside,
+        q0=q0,
+        controller=getattr(controller, "name", type(controller).__name__),
+        recovery=base.impairment.recovery,
+        task=base.task.name,
+        is_step=base.task.is_step,
+        dt=base.control_dt,
+        actuators=tuple(sim.actuator_names),
     )

@@ -29,8 +29,23 @@ class CommonSettings:
     preview_s: tuple[float, ...]
 
 
-def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticity, patient, control_dt, timestep,
-                    preview_s, task_kwargs, render_mode, render_modes, width, height) -> CommonSettings:
+def common_settings(
+    *,
+    recovery,
+    recovery_range,
+    weakness,
+    hypertonia,
+    spasticity,
+    patient,
+    control_dt,
+    timestep,
+    preview_s,
+    task_kwargs,
+    render_mode,
+    render_modes,
+    width,
+    height,
+) -> CommonSettings:
     """Validate the keyword arguments every environment has (one error per bad value, naming it and its
     valid range)."""
     check_choice("patient", patient, PATIENTS)
@@ -45,8 +60,10 @@ def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticit
         check_range("recovery_range[1]", rr[1], rr[0], 1.0)
         rr = (rr[0], rr[1])
     impairment = Impairment(
-        recovery=check_range("recovery", recovery, 0.0, 1.0), weakness=check_range("weakness", weakness, 0.0, 0.99),
-        hypertonia=check_range("hypertonia", hypertonia, 1.0, 50.0), spasticity=check_range("spasticity", spasticity, 0.0, 20.0),
+        recovery=check_range("recovery", recovery, 0.0, 1.0),
+        weakness=check_range("weakness", weakness, 0.0, 0.99),
+        hypertonia=check_range("hypertonia", hypertonia, 1.0, 50.0),
+        spasticity=check_range("spasticity", spasticity, 0.0, 20.0),
     )
     if render_mode is not None:
         check_choice("render_mode", render_mode, render_modes)
@@ -63,5 +80,3 @@ def common_settings(*, recovery, recovery_range, weakness, hypertonia, spasticit
         if abs(round(p / control_dt) * control_dt - p) > 1e-9:
             raise ParameterError(f"preview_s[{i}]={p!r} must be a multiple of control_dt={control_dt!r}")
     return CommonSettings(timestep, control_dt, n_sub, impairment, rr, pv)
-
-

@@ -28,13 +28,13 @@ _WRAP_SITE = int(mujoco.mjtWrap.mjWRAP_SITE)
 _TRN_TENDON = int(mujoco.mjtTrn.mjTRN_TENDON)
 
 
-
-def fast_index(ids) -> "slice | np.ndarray":
+def fast_index(ids) -> slice | np.ndarray:
     """A slice where the indices are consecutive (numpy indexes with a slice ~10x faster than with an array)."""
     ids = np.asarray(ids, dtype=int)
     if len(ids) and np.array_equal(ids, np.arange(ids[0], ids[0] + len(ids))):
         return slice(int(ids[0]), int(ids[0]) + len(ids))
     return ids
+
 
 @dataclass(frozen=True)
 class Index:
@@ -120,7 +120,7 @@ class DeviceState:
     excitation = control, limit = -gain, e.g. seed 000's exotendons); with no actuators it is the bare
     hand's. Devices with their own actuation (seed 001's servo) subclass it."""
 
-    def __init__(self, sim: "Sim"):
+    def __init__(self, sim: Sim):
         self.sim = sim
         self._act = sim.idx.act_exo
 
@@ -174,7 +174,9 @@ class Sim:
             ten_exo=np.array([m.actuator_trnid[a, 0] for a in act_dev if m.actuator_trntype[a] == _TRN_TENDON], dtype=int),
             jrf_sensor_adr=np.array([m.sensor_adr[m.sensor(f"jrf_{j}").id] for j in joints]),
             jc_site=ids("site", [f"{j}_jc" for j in joints]),
-            ten_passive=ids("tendon", [n for n in passive_tendon_names(joints) if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, n) >= 0]),
+            ten_passive=ids(
+                "tendon", [n for n in passive_tendon_names(joints) if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, n) >= 0]
+            ),
         )
         self.actuator_names = self.layout.actuators
         self.dev = device.bind(self) if device is not None else DeviceState(self)
@@ -186,8 +188,15 @@ class Sim:
         #: whether muscle_gains runs the compiled kernel (``kernels.enabled()`` when the Sim is built)
         self.compiled = kernels.enabled()
         d = self.data  # MuJoCo's arrays as views, fetched once
-        self._gain_views = (d.actuator_length, d.actuator_velocity, m.actuator_lengthrange, m.actuator_acc0,
-                            m.actuator_gainprm, m.actuator_biasprm, np.ascontiguousarray(self.idx.act_muscle, dtype=np.int64))
+        self._gain_views = (
+            d.actuator_length,
+            d.actuator_velocity,
+            m.actuator_lengthrange,
+            m.actuator_acc0,
+            m.actuator_gainprm,
+            m.actuator_biasprm,
+            np.ascontiguousarray(self.idx.act_muscle, dtype=np.int64),
+        )
         self._actadr_fast = fast_index(m.actuator_actadr[self.idx.act_muscle])
         self.nominal = {
             "jnt_stiffness": m.jnt_stiffness.copy(),
@@ -288,11 +297,18 @@ class Sim:
             kernels.muscle_gains(*self._gain_views, out)
             return out
         m, d = self.model, self.data
-        return np.array([
-            -mujoco.mju_muscleGain(d.actuator_length[a], d.actuator_velocity[a], m.actuator_lengthrange[a],
-                                   m.actuator_acc0[a], m.actuator_gainprm[a, :9])
-            for a in self.idx.act_muscle
-        ])
+        return np.array(
+            [
+                -mujoco.mju_muscleGain(
+                    d.actuator_length[a],
+                    d.actuator_velocity[a],
+                    m.actuator_lengthrange[a],
+                    m.actuator_acc0[a],
+                    m.actuator_gainprm[a, :9],
+                )
+                for a in self.idx.act_muscle
+            ]
+        )
 
     def muscle_force_map(self) -> tuple[np.ndarray, np.ndarray]:
         """Muscle tension = gain * activation + bias at the current state: returns (gain, bias) [N].
@@ -300,10 +316,14 @@ class Sim:
         ``gain`` is F0 * FL(l) * FV(v) and ``bias`` the passive force, both as tensions (positive pull).
         """
         m, d = self.model, self.data
-        bias = np.array([
-            -mujoco.mju_muscleBias(d.actuator_length[a], m.actuator_lengthrange[a], m.actuator_acc0[a], m.actuator_biasprm[a, :9])
-            for a in self.idx.act_muscle
-        ])
+        bias = np.array(
+            [
+                -mujoco.mju_muscleBias(
+                    d.actuator_length[a], m.actuator_lengthrange[a], m.actuator_acc0[a], m.actuator_biasprm[a, :9]
+                )
+                for a in self.idx.act_muscle
+            ]
+        )
         return self.muscle_gains(), bias
 
     def muscle_gain_bias(self) -> tuple[np.ndarray, np.ndarray]:

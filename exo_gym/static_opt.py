@@ -40,7 +40,9 @@ def _zero_sense(n: int) -> np.ndarray:
     return a
 
 
-def solve_box_qp(H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, sense: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def solve_box_qp(
+    H: np.ndarray, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, sense: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """min 1/2 x'Hx + f'x s.t. lo <= x <= hi with DAQP; returns (x, sense) where ``sense`` marks the active
     bounds (pass it back for a warm start)."""
     n = f.shape[0]

@@ -33,7 +33,9 @@ def _check_posture(name: str, values) -> tuple[float, float, float]:
     vals = check_vector(name, values, 3, -90.0, 180.0)
     for j, (v, (lo, hi)) in enumerate(zip(vals, ROM_DEG)):
         if not lo <= v <= hi:
-            raise ParameterError(f"{name}[{j}]={v!r} deg is outside the {('MCP', 'PIP', 'DIP')[j]} range of motion; valid range is [{lo:g}, {hi:g}] deg")
+            raise ParameterError(
+                f"{name}[{j}]={v!r} deg is outside the {('MCP', 'PIP', 'DIP')[j]} range of motion; valid range is [{lo:g}, {hi:g}] deg"
+            )
     return vals
 
 
@@ -160,7 +162,7 @@ class OpenClose(Task):
         qdd = np.zeros_like(q)
         for t0, T, a, b in segs:
             s = (tt - t0) / T
-            active = (tt >= t0)
+            active = tt >= t0
             v, dv, ddv = _minjerk(s)
             inside = (s > 0) & (s < 1)
             q = np.where(active, a + (b - a) * v, q)
@@ -236,8 +238,14 @@ class Trajectory(Task):
 
     name = "trajectory"
 
-    def __init__(self, motion: str | None = None, motion_columns: dict | None = None, in_degrees: bool | None = None,
-                 sample_hz: float = 100.0, smoothing_s: float = 0.15):
+    def __init__(
+        self,
+        motion: str | None = None,
+        motion_columns: dict | None = None,
+        in_degrees: bool | None = None,
+        sample_hz: float = 100.0,
+        smoothing_s: float = 0.15,
+    ):
         from pathlib import Path
 
         from exo_gym.motion import read_motion, smooth_derivatives
@@ -251,8 +259,10 @@ class Trajectory(Task):
         bad = np.argwhere((q < lo - 1e-9) | (q > hi + 1e-9))
         if bad.size:
             i, j = bad[0]
-            raise ParameterError(f"motion={str(motion)!r}: row {i + 1} has {('MCP', 'PIP', 'DIP')[j]} = {math.degrees(q[i, j]):.1f} "
-                                 f"deg, outside the range of motion [{ROM_DEG[j][0]:g}, {ROM_DEG[j][1]:g}] deg")
+            raise ParameterError(
+                f"motion={str(motion)!r}: row {i + 1} has {('MCP', 'PIP', 'DIP')[j]} = {math.degrees(q[i, j]):.1f} "
+                f"deg, outside the range of motion [{ROM_DEG[j][0]:g}, {ROM_DEG[j][1]:g}] deg"
+            )
         dt = 1.0 / sample_hz
         grid = np.arange(0.0, t[-1] + 1e-9, dt)
         if len(grid) < 5:
@@ -272,7 +282,14 @@ class Trajectory(Task):
         return Reference(q=at(self._q), qd=at(self._qd), qdd=at(self._qdd))
 
 
-TASKS = {"sinusoid": Sinusoid, "trajectory": Trajectory, "open_close": OpenClose, "step_hold": StepHold, "open": _grasp("open"), "close": _grasp("close")}
+TASKS = {
+    "sinusoid": Sinusoid,
+    "trajectory": Trajectory,
+    "open_close": OpenClose,
+    "step_hold": StepHold,
+    "open": _grasp("open"),
+    "close": _grasp("close"),
+}
 
 
 def make_task(name: str, **kw) -> Task:

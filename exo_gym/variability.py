@@ -84,9 +84,19 @@ def _pair(name: str, value, lo: float, hi: float) -> tuple[float, float]:
     return p
 
 
-def make_variability(*, weakness_range=None, hypertonia_range=None, spasticity_range=None, task_ranges=None,
-                     init_noise_deg=0.0, sensor_noise_deg=0.0, sensor_noise_deg_s=0.0, task_name: str, task_kwargs=None,
-                     make_task=None) -> Variability:
+def make_variability(
+    *,
+    weakness_range=None,
+    hypertonia_range=None,
+    spasticity_range=None,
+    task_ranges=None,
+    init_noise_deg=0.0,
+    sensor_noise_deg=0.0,
+    sensor_noise_deg_s=0.0,
+    task_name: str,
+    task_kwargs=None,
+    make_task=None,
+) -> Variability:
     """Check every setting (one error naming it and its valid range) and every corner of ``task_ranges``."""
     imp = {}
     for name, v in (("weakness", weakness_range), ("hypertonia", hypertonia_range), ("spasticity", spasticity_range)):
@@ -111,7 +121,8 @@ def make_variability(*, weakness_range=None, hypertonia_range=None, spasticity_r
                 raise ParameterError(f"task_ranges[{k!r}]={r!r} must be (lo, hi) or a list of (lo, hi), one per element")
         _check_corners(tr, task_name, dict(task_kwargs or {}), make_task)
     return Variability(
-        impairment_ranges=imp, task_ranges=tr,
+        impairment_ranges=imp,
+        task_ranges=tr,
         init_noise_rad=math.radians(check_range("init_noise_deg", init_noise_deg, 0.0, 30.0)),
         sensor_noise_rad=math.radians(check_range("sensor_noise_deg", sensor_noise_deg, 0.0, 30.0)),
         sensor_noise_rad_s=math.radians(check_range("sensor_noise_deg_s", sensor_noise_deg_s, 0.0, 3000.0)),

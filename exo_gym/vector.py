@@ -74,6 +74,7 @@ class _Pool:
         """The physics of one control step of ``envs[i]`` for each i in ``which`` (their ``_begin_step`` done),
         one chunk of plants per thread: a thread runs only MuJoCo's C code (which releases the GIL) between its
         hand-overs, while the Python of every plant runs before and after, in the calling thread."""
+
         def run(chunk):
             for i in chunk:
                 envs[i]._advance()
@@ -99,8 +100,10 @@ class ExoVectorEnv(gym.vector.VectorEnv):
             raise ParameterError(f"num_envs={num_envs!r} must be an integer in [1, 1024]")
         pool = _Pool(int(num_envs), threads)
         if env_kwargs.pop("max_episode_steps", None) is not None:
-            raise ParameterError("max_episode_steps is not taken by exo_gym envs: the task sets the episode length "
-                                 "(e.g. task_kwargs={'duration_s': ...})")
+            raise ParameterError(
+                "max_episode_steps is not taken by exo_gym envs: the task sets the episode length "
+                "(e.g. task_kwargs={'duration_s': ...})"
+            )
         self.envs = [ExoEnv(**env_kwargs) for _ in range(int(num_envs))]
         self.num_envs = int(num_envs)
         e0 = self.envs[0]
@@ -160,7 +163,9 @@ class ExoVectorEnv(gym.vector.VectorEnv):
         time when every plant reports the same keys (Gymnasium's ``_add_info``, one plant and key at a time, cost
         more than a plant's physics); mixed key sets (a plant that autoreset) go through ``_add_info``."""
         keys = infos[0].keys()
-        if any(inf.keys() != keys for inf in infos[1:]) or any(isinstance(v, (dict, np.ndarray, np.bool_)) for v in infos[0].values()):
+        if any(inf.keys() != keys for inf in infos[1:]) or any(
+            isinstance(v, (dict, np.ndarray, np.bool_)) for v in infos[0].values()
+        ):
             out: dict = {}
             for i, inf in enumerate(infos):
                 out = self._add_info(out, inf, i)
@@ -227,6 +232,7 @@ def sb3_vec_env_cls():
 @functools.cache
 def threaded_vec_env_cls():
     """:func:`sb3_vec_env_cls` with one thread per CPU (at most one per env) when none is given."""
+
     class ThreadedVecEnv(sb3_vec_env_cls()):
         def __init__(self, env_fns, threads: int | None = None):
             super().__init__(env_fns, threads)

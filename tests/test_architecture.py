@@ -10,7 +10,7 @@ implicit import of a parent package (``import exo_gym.sim`` runs ``exo_gym/__ini
 from __future__ import annotations
 
 import ast
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import pytest
@@ -24,8 +24,17 @@ LAYERS = (
     ("inputs", ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio")),
     ("model", ("exo_gym.model", "exo_gym.linkage", "exo_gym.fidelity")),
     ("sim", ("exo_gym.sim", "exo_gym.kernels")),
-    ("plant", ("exo_gym.patient", "exo_gym.controllers", "exo_gym.residual", "exo_gym.rollout",
-               "exo_gym.linkage.metrics", "exo_gym.linkage.control")),
+    (
+        "plant",
+        (
+            "exo_gym.patient",
+            "exo_gym.controllers",
+            "exo_gym.residual",
+            "exo_gym.rollout",
+            "exo_gym.linkage.metrics",
+            "exo_gym.linkage.control",
+        ),
+    ),
     ("devices", ("exo_gym.devices",)),
     ("env", ("exo_gym", "exo_gym.model_cache", "exo_gym.settings", "exo_gym.env", "exo_gym.vector", "exo_gym.registry")),
     ("tools", ("exo_gym.viz", "exo_gym.experiments", "exo_gym.export")),
@@ -59,7 +68,7 @@ def _resolve(name: str, modules) -> str | None:
     return None
 
 
-@lru_cache(maxsize=None)
+@cache
 def _tree(src: str) -> ast.Module:
     return ast.parse(src)  # the bulk of the time: each source is parsed once per session
 
@@ -120,7 +129,7 @@ def find_cycle(edges) -> list[str] | None:
         path.append(v)
         for w in graph.get(v, ()):
             if state.get(w) == 1:
-                return path[path.index(w):] + [w]
+                return path[path.index(w) :] + [w]
             if w not in state:
                 found = visit(w)
                 if found:
@@ -174,8 +183,11 @@ def test_no_import_cycles(graph):
 def test_imports_go_down_the_layers(graph):
     edges, _ = graph
     up = upward_edges(edges)
-    bad = [f"{_where(edges, a, b)}: layer {LAYERS[layer_of(a)][0]!r} imports the higher layer {LAYERS[layer_of(b)][0]!r}"
-           for a, b in sorted(up) if (a, b) not in ALLOWED_UPWARD]
+    bad = [
+        f"{_where(edges, a, b)}: layer {LAYERS[layer_of(a)][0]!r} imports the higher layer {LAYERS[layer_of(b)][0]!r}"
+        for a, b in sorted(up)
+        if (a, b) not in ALLOWED_UPWARD
+    ]
     assert not bad, "imports of a higher layer (docs/architecture.md):\n" + "\n".join(bad)
     stale = sorted(set(ALLOWED_UPWARD) - set(up))
     assert not stale, f"ALLOWED_UPWARD lists edges that are gone or no longer upward (remove them): {stale}"
@@ -184,7 +196,8 @@ def test_imports_go_down_the_layers(graph):
 def test_no_private_names_across_modules(graph):
     _, private = graph
     assert not private, "private names imported from another module (make them public or move them): " + "; ".join(
-        f"{m} line {n}: {what}" for m, n, what in private)
+        f"{m} line {n}: {what}" for m, n, what in private
+    )
 
 
 def test_the_checks_catch_an_upward_import_and_its_cycle():
@@ -193,8 +206,7 @@ def test_the_checks_catch_an_upward_import_and_its_cycle():
     sources = read_sources()
     src, is_pkg = sources["exo_gym.sim"]
     sources["exo_gym.sim"] = (src + "\n\ndef _f():\n    from exo_gym.env import ExoEnv\n", is_pkg)
-    sources["exo_gym.rollout"] = (sources["exo_gym.rollout"][0] + "\nfrom exo_gym.experiments.sweep import _run_cells\n",
-                                  False)
+    sources["exo_gym.rollout"] = (sources["exo_gym.rollout"][0] + "\nfrom exo_gym.experiments.sweep import _run_cells\n", False)
     edges, private = import_graph(sources)
     assert ("exo_gym.sim", "exo_gym.env") in upward_edges(edges)
     cycle = find_cycle(edges)

@@ -17,8 +17,24 @@ ACT_COLS = {"controller", "recovery", "actuator", "force_mean_n", "force_peak_n"
 
 
 def test_evaluate_writes_contract_csvs(tmp_path, capsys):
-    rc = main(["evaluate", "--episodes", "1", "--controller", "pid", "--controller", "none", "--recovery", "0.15", "--recovery", "0.85",
-               "--out", str(tmp_path), "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--episodes",
+            "1",
+            "--controller",
+            "pid",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.15",
+            "--recovery",
+            "0.85",
+            "--out",
+            str(tmp_path),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
     assert METRIC_COLS <= set(rows[0])

@@ -119,7 +119,9 @@ def test_recovery_0_the_exotendons_carry_the_motion():
 def test_infeasible_demand_saturates_and_reserves_take_over():
     # a 25-40 deg step with no muscles and exotendons limited to 10 % of their tension: infeasible
     env = gym.make("exo_gym/StepHoldJoint-v0", recovery=0.0)
-    env.unwrapped.sim.nominal["actuator_gainprm"][env.unwrapped.sim.idx.act_exo, 0] *= 0.1  # (reset restores the model from nominal)
+    env.unwrapped.sim.nominal["actuator_gainprm"][env.unwrapped.sim.idx.act_exo, 0] *= (
+        0.1  # (reset restores the model from nominal)
+    )
     ctrl = make_controller("cmc")
     ro = rollout(env, ctrl, seed=0)
     assert not ro.unstable

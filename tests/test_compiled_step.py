@@ -35,10 +35,21 @@ def _episode(env: ExoEnv, steps: int, seed: int = 0):
     return np.array(out), np.array(rew), infos, np.array(ctrl)
 
 
-@pytest.mark.parametrize("kw", [{}, {"device": "none"}, {"control": "joint"}, {"control": "joint", "spasticity": 10.0, "recovery": 0.7},
-                                {"hand": "parametric", "recovery": 0.85},
-                                {"task": "step_hold", "recovery": 0.0}, {"spasticity": 20.0, "recovery": 1.0},
-                                {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0}, {"patient": "passive"}], ids=str)
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"device": "none"},
+        {"control": "joint"},
+        {"control": "joint", "spasticity": 10.0, "recovery": 0.7},
+        {"hand": "parametric", "recovery": 0.85},
+        {"task": "step_hold", "recovery": 0.0},
+        {"spasticity": 20.0, "recovery": 1.0},
+        {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0},
+        {"patient": "passive"},
+    ],
+    ids=str,
+)
 def test_the_compiled_step_gives_exactly_the_python_paths_transitions(kw):
     fast = ExoEnv(**kw)
     assert fast._compiled is not None
@@ -95,12 +106,14 @@ def test_an_arena_is_a_live_view_of_mujocos_arrays():
     mujoco.mj_step(env.sim.model, d, nstep=3)
     for n in names:
         a = getattr(d, n).ravel()
-        np.testing.assert_array_equal(D[off[n]:off[n] + a.size], a)
+        np.testing.assert_array_equal(D[off[n] : off[n] + a.size], a)
     D[off["ctrl"] + 1] = 0.25  # writes land in MuJoCo's array
     assert d.ctrl[1] == 0.25
     Mo, om = kernels.arena(env.sim.model, ("actuator_gainprm", "actuator_lengthrange"))
-    np.testing.assert_array_equal(Mo[om["actuator_lengthrange"]:om["actuator_lengthrange"] + 2 * env.sim.model.nu].reshape(-1, 2),
-                                  env.sim.model.actuator_lengthrange)
+    np.testing.assert_array_equal(
+        Mo[om["actuator_lengthrange"] : om["actuator_lengthrange"] + 2 * env.sim.model.nu].reshape(-1, 2),
+        env.sim.model.actuator_lengthrange,
+    )
 
 
 def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
@@ -112,8 +125,15 @@ def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
     assert S[5] == np.inf
 
 
-@pytest.mark.parametrize("env_id, kw, controller", [("exo_gym/Sinusoid-v0", {}, "cmc"), ("exo_gym/SinusoidJoint-v0", {"spasticity": 5.0}, "cmc"),
-                                                    ("exo_gym/StepHold-v0", {"device": "none"}, "none")], ids=str)
+@pytest.mark.parametrize(
+    "env_id, kw, controller",
+    [
+        ("exo_gym/Sinusoid-v0", {}, "cmc"),
+        ("exo_gym/SinusoidJoint-v0", {"spasticity": 5.0}, "cmc"),
+        ("exo_gym/StepHold-v0", {"device": "none"}, "none"),
+    ],
+    ids=str,
+)
 def test_a_rollout_recorded_in_one_compiled_call_per_step_equals_the_python_accessors(env_id, kw, controller, monkeypatch):
     import gymnasium as gym
 
@@ -221,11 +241,17 @@ def test_the_rerun_capture_in_one_compiled_call_equals_the_numpy_copies(env_id, 
     assert np.abs(fast.pos).max() > 0.01 and fast._part(4).sum() > 0
 
 
-@pytest.mark.parametrize("spec, why", [(([0, 1, 2, 3, 4, 10**6], [(7, -0.1), (8, -0.1), (9, -0.1)]), "indices in"),
-                                       (([0, 1, 2, 3, 4, 5], [(7, -0.1), (8, float("nan")), (9, -0.1)]), "finite scale"),
-                                       (([0, 1, 2], [(7, -0.1), (8, -0.1), (9, -0.1)]), "expected 6 indices"),
-                                       (([0, 1, 2, 3, 4, 5], [(7, -0.1), (99, -0.1), (9, -0.1)]), "actuator in"),
-                                       ("garbage", "expected \\(state indices")], ids=str)
+@pytest.mark.parametrize(
+    "spec, why",
+    [
+        (([0, 1, 2, 3, 4, 10**6], [(7, -0.1), (8, -0.1), (9, -0.1)]), "indices in"),
+        (([0, 1, 2, 3, 4, 5], [(7, -0.1), (8, float("nan")), (9, -0.1)]), "finite scale"),
+        (([0, 1, 2], [(7, -0.1), (8, -0.1), (9, -0.1)]), "expected 6 indices"),
+        (([0, 1, 2, 3, 4, 5], [(7, -0.1), (99, -0.1), (9, -0.1)]), "actuator in"),
+        ("garbage", "expected \\(state indices"),
+    ],
+    ids=str,
+)
 def test_a_devices_bad_observe_spec_is_one_clear_error(spec, why, monkeypatch):
     from exo_gym.devices.serial import SerialDevice
 

@@ -40,7 +40,7 @@ def test_tracking_improves_and_muscle_force_grows_with_recovery():
     for r in (0.0, 0.15, 0.5):
         m, ro = _rmse("exo_gym/Sinusoid-v0", "pid", r)
         rm.append(m["rmse_deg"].mean())
-        mf.append(ro.tension[:, :len(ro.actuators) - 3].sum(axis=1).mean())
+        mf.append(ro.tension[:, : len(ro.actuators) - 3].sum(axis=1).mean())
     assert rm[0] > rm[1] > rm[2]
     assert mf[0] < mf[1] < mf[2]
     assert rm[2] < 6.0  # patient + device at recovery 0.5 on the MoBL hand: 5.2 / 4.2 / 4.7 deg (measured)
@@ -58,7 +58,7 @@ def test_pid_step_response_metrics():
 def test_pid_in_joint_control_mode():
     m, ro = _rmse("exo_gym/SinusoidJoint-v0", "pid", 0.85)
     assert np.all(m["rmse_deg"] < 5.0)
-    assert np.all(ro.excitation[:, :len(ro.actuators) - 3] <= 0.85 + 1e-9)
+    assert np.all(ro.excitation[:, : len(ro.actuators) - 3] <= 0.85 + 1e-9)
 
 
 def test_controller_protocol_and_unknown_name():
@@ -93,8 +93,19 @@ def _synthetic_step_rollout(t_step=0.5, tau=0.05, dt=0.01, T=3.0):
     s = np.clip(t - t_step, 0, None)[:, None]
     q = a + (b - a) * (1 - np.exp(-s / tau))
     z3, z7 = np.zeros((len(t), 3)), np.zeros((len(t), 7))
-    return Rollout(t=t, q=q, qd=z3, q_ref=q_ref, q_exo=z3, jrf=np.zeros((len(t), 3, 3)), tension=z7, excitation=z7,
-                   reward=np.zeros(len(t)), is_step=True, dt=dt)
+    return Rollout(
+        t=t,
+        q=q,
+        qd=z3,
+        q_ref=q_ref,
+        q_exo=z3,
+        jrf=np.zeros((len(t), 3, 3)),
+        tension=z7,
+        excitation=z7,
+        reward=np.zeros(len(t)),
+        is_step=True,
+        dt=dt,
+    )
 
 
 def test_step_metrics_on_a_known_first_order_response():

@@ -44,8 +44,22 @@ def test_readme_example_runs_from_its_file_in_evaluate(my_ctl, tmp_path):
     """The example is a real controller: at recovery 0 (no voluntary help) it tracks better than the passive
     device, and its rows carry its name."""
     out = tmp_path / "eval"
-    rc = main(["evaluate", "--controller", f"{my_ctl}:FlexExtP", "--controller", "none", "--recovery", "0",
-               "--episodes", "1", "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--controller",
+            f"{my_ctl}:FlexExtP",
+            "--controller",
+            "none",
+            "--recovery",
+            "0",
+            "--episodes",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     rmse = _rmse(out / "metrics.csv")
     assert set(rmse) == {"flex_ext_p", "none"}
@@ -76,8 +90,17 @@ def test_controller_objects_in_the_sweep_api(my_ctl, tmp_path, monkeypatch):
     import my_ctl as mod
 
     cfg = tmp_path / "sweep.yaml"
-    cfg.write_text(yaml.safe_dump({"name": "obj", "env": "exo_gym/Sinusoid-v0", "controllers": ["none"], "recoveries": [0.15],
-                                   "env_kwargs": {"task_kwargs": {"duration_s": 1.0}}}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "name": "obj",
+                "env": "exo_gym/Sinusoid-v0",
+                "controllers": ["none"],
+                "recoveries": [0.15],
+                "env_kwargs": {"task_kwargs": {"duration_s": 1.0}},
+            }
+        )
+    )
     a = run_sweep(cfg, out=tmp_path / "obj", workers=1, progress=False, controllers=[mod.FlexExtP(), "pid"])
     b = run_sweep(cfg, out=tmp_path / "spec", workers=1, progress=False, controllers=[f"{my_ctl}:FlexExtP"])
     ra, rb = (list(csv.DictReader(open(p))) for p in (a, b))
@@ -89,8 +112,17 @@ def test_custom_controller_in_a_sweep(my_ctl, tmp_path):
     from exo_gym.experiments.sweep import run_sweep
 
     cfg = tmp_path / "sweep.yaml"
-    cfg.write_text(yaml.safe_dump({"name": "own", "env": "exo_gym/Sinusoid-v0", "controllers": [f"{my_ctl}:FlexExtP"],
-                                   "recoveries": [0.15], "env_kwargs": {"task_kwargs": {"duration_s": 1.0}}}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "name": "own",
+                "env": "exo_gym/Sinusoid-v0",
+                "controllers": [f"{my_ctl}:FlexExtP"],
+                "recoveries": [0.15],
+                "env_kwargs": {"task_kwargs": {"duration_s": 1.0}},
+            }
+        )
+    )
     res = run_sweep(cfg, out=tmp_path / "sw", workers=1, progress=False)
     with open(res, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -100,10 +132,16 @@ def test_custom_controller_in_a_sweep(my_ctl, tmp_path):
 BAD = {
     "import": ("import not_a_real_package_xyz\n", "cannot import"),
     "not_a_controller": ("class C:\n    name = 'c'\n    def act(self, obs, env):\n        return obs\n", "is not a controller"),
-    "shape": ("import numpy as np\nclass C:\n    name = 'c'\n    def reset(self, env):\n        pass\n"
-              "    def act(self, obs, env):\n        return np.zeros(7)\n", "returns actions of shape (7,)"),
-    "nan": ("import numpy as np\nclass C:\n    name = 'c'\n    def reset(self, env):\n        pass\n"
-            "    def act(self, obs, env):\n        return np.full(3, np.nan)\n", "non-finite action"),
+    "shape": (
+        "import numpy as np\nclass C:\n    name = 'c'\n    def reset(self, env):\n        pass\n"
+        "    def act(self, obs, env):\n        return np.zeros(7)\n",
+        "returns actions of shape (7,)",
+    ),
+    "nan": (
+        "import numpy as np\nclass C:\n    name = 'c'\n    def reset(self, env):\n        pass\n"
+        "    def act(self, obs, env):\n        return np.full(3, np.nan)\n",
+        "non-finite action",
+    ),
 }
 
 
@@ -113,8 +151,7 @@ def test_bad_controllers_are_one_line_and_write_nothing(tmp_path, capsys, case):
     f = tmp_path / "bad_ctl.py"
     f.write_text(src)
     out = tmp_path / "out"
-    rc = main(["evaluate", "--controller", f"{f}:C", "--recovery", "0.15", "--episodes", "1", "--out", str(out),
-               "--no-progress"])
+    rc = main(["evaluate", "--controller", f"{f}:C", "--recovery", "0.15", "--episodes", "1", "--out", str(out), "--no-progress"])
     err = capsys.readouterr().err
     assert rc == 2 and match in err and err.count("\n") == 1, err
     assert not out.exists()
@@ -130,13 +167,25 @@ def test_missing_file_and_class_are_named(tmp_path, capsys):
 
 def test_sweep_env_kwargs_on_the_command_line(tmp_path, capsys):
     cfg = tmp_path / "sweep.yaml"
-    cfg.write_text(yaml.safe_dump({"name": "kw", "env": "exo_gym/Sinusoid-v0", "controllers": ["none"], "recoveries": [0.5],
-                                   "grid": {"stiffness": ["low"]}, "env_kwargs": {"task_kwargs": {"duration_s": 0.5}}}))
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "name": "kw",
+                "env": "exo_gym/Sinusoid-v0",
+                "controllers": ["none"],
+                "recoveries": [0.5],
+                "grid": {"stiffness": ["low"]},
+                "env_kwargs": {"task_kwargs": {"duration_s": 0.5}},
+            }
+        )
+    )
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "a"), "--env-kwargs", "stiffness=high", "--no-progress"]) == 2
     assert "is swept by the config" in capsys.readouterr().err
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "b"), "--workers", "1", "--no-progress"]) == 0
-    assert main(["sweep", str(cfg), "--out", str(tmp_path / "c"), "--workers", "1", "--no-progress",
-                 "--env-kwargs", "hypertonia=8"]) == 0
+    assert (
+        main(["sweep", str(cfg), "--out", str(tmp_path / "c"), "--workers", "1", "--no-progress", "--env-kwargs", "hypertonia=8"])
+        == 0
+    )
     rows = {k: list(csv.DictReader(open(tmp_path / k / "results.csv"))) for k in "bc"}
     assert [r["rmse_deg"] for r in rows["b"]] != [r["rmse_deg"] for r in rows["c"]]  # the keyword reached the env
     # the same folder with other --env-kwargs is another sweep: refused, not mixed

@@ -16,15 +16,28 @@ from exo_gym.cli import main
 from exo_gym.devices.design import read_design, write_design
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.optimize_design import (
-    config_hash, constraints_of, load_design_config, optimize_design, pareto_front, weighted_levels,
+    config_hash,
+    constraints_of,
+    load_design_config,
+    optimize_design,
+    pareto_front,
+    weighted_levels,
 )
 from exo_gym.registry import make_env
 
 #: one short episode per level (1 s of the sinusoid), so a trial takes ~0.3 s
-SMALL = {"name": "t", "device": "serial", "tasks": ["exo_gym/Sinusoid-v0"],
-         "env_kwargs": {"task_kwargs": {"duration_s": 1.0}}, "controller": "cmc", "recoveries": [0.5], "seed": 0,
-         "variables": {"k1": {"low": 100, "high": 2000, "log": True}, "guide_offset_m": [0.002, 0.008]},
-         "objectives": {"tracking": 1.0, "force": 0.2, "jrf": 0.5}, "trials": 3}
+SMALL = {
+    "name": "t",
+    "device": "serial",
+    "tasks": ["exo_gym/Sinusoid-v0"],
+    "env_kwargs": {"task_kwargs": {"duration_s": 1.0}},
+    "controller": "cmc",
+    "recoveries": [0.5],
+    "seed": 0,
+    "variables": {"k1": {"low": 100, "high": 2000, "log": True}, "guide_offset_m": [0.002, 0.008]},
+    "objectives": {"tracking": 1.0, "force": 0.2, "jrf": 0.5},
+    "trials": 3,
+}
 
 
 def _cfg(tmp_path: Path, **over) -> Path:
@@ -61,6 +74,7 @@ def test_design_file_equals_the_same_options_given_directly(tmp_path):
     a = make_env("exo_gym/Sinusoid-v0", design=str(path)).unwrapped
     b = make_env("exo_gym/Sinusoid-v0", stiffness=tuple(vals["stiffness"]), guide_offset_m=0.005, link_length_frac=0.8).unwrapped
     c = make_env("exo_gym/Sinusoid-v0").unwrapped
+
     def k(env, name):
         return float(env.sim.model.tendon_stiffness[env.sim.model.tendon(name).id])
 
@@ -96,11 +110,14 @@ def test_a_synthesised_linkage_json_runs_as_a_design():
     assert read_design(path)[0] == "linkage"
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"design": "/nonexistent.yaml"}, "no such file"),
-    ({"design": "DESIGN", "stiffness": "low"}, "given twice"),
-    ({"design": "DESIGN", "device": "linkage", "task": "open", "patient": "passive"}, "design of device='serial'"),
-])
+@pytest.mark.parametrize(
+    "kw, match",
+    [
+        ({"design": "/nonexistent.yaml"}, "no such file"),
+        ({"design": "DESIGN", "stiffness": "low"}, "given twice"),
+        ({"design": "DESIGN", "device": "linkage", "task": "open", "patient": "passive"}, "design of device='serial'"),
+    ],
+)
 def test_bad_design_files_are_refused(tmp_path, kw, match):
     path = write_design(tmp_path / "d.yaml", "serial", {"stiffness": [300.0, 400.0, 700.0, 900.0]})
     kw = {k: (str(path) if v == "DESIGN" else v) for k, v in kw.items()}
@@ -112,18 +129,21 @@ def test_bad_design_files_are_refused(tmp_path, kw, match):
 
 
 # ------------------------------------------------------------------------------------------- the study
-@pytest.mark.parametrize("over, match", [
-    ({"variables": {"k1": [500, 500]}}, "low=500 >= high=500"),
-    ({"variables": {"k9": [1, 2]}}, "variable 'k9' is unknown for device='serial'"),
-    ({"variables": {"R.Ax2": [1, 2]}}, "unknown for device='serial'"),
-    ({"objectives": {"tracking": 0, "force": 0, "jrf": 0}}, "all zero"),
-    ({"mode": "pareto", "sampler": "cmaes"}, "does not apply to mode='pareto'"),
-    ({"tasks": ["exo_gym/SinusoidJoint-v0"]}, "joint-control"),
-    ({"env_kwargs": {"stiffness": "low"}}, "env_kwargs 'stiffness' is set by every candidate design"),
-    ({"recoveries": [0.15, 0.1500001]}, "distinct"),
-    ({"recoveries": ["a"]}, "'recoveries' must be"),
-    ({"seed": 2**40}, "'seed' must be an integer in [0, 2**31)"),
-])
+@pytest.mark.parametrize(
+    "over, match",
+    [
+        ({"variables": {"k1": [500, 500]}}, "low=500 >= high=500"),
+        ({"variables": {"k9": [1, 2]}}, "variable 'k9' is unknown for device='serial'"),
+        ({"variables": {"R.Ax2": [1, 2]}}, "unknown for device='serial'"),
+        ({"objectives": {"tracking": 0, "force": 0, "jrf": 0}}, "all zero"),
+        ({"mode": "pareto", "sampler": "cmaes"}, "does not apply to mode='pareto'"),
+        ({"tasks": ["exo_gym/SinusoidJoint-v0"]}, "joint-control"),
+        ({"env_kwargs": {"stiffness": "low"}}, "env_kwargs 'stiffness' is set by every candidate design"),
+        ({"recoveries": [0.15, 0.1500001]}, "distinct"),
+        ({"recoveries": ["a"]}, "'recoveries' must be"),
+        ({"seed": 2**40}, "'seed' must be an integer in [0, 2**31)"),
+    ],
+)
 def test_bad_configs_exit_2_before_anything_is_written(tmp_path, capsys, over, match):
     cfg = _cfg(tmp_path, **over)
     out = tmp_path / "out"
@@ -152,8 +172,12 @@ def test_study_resumes_and_never_reruns_a_finished_trial(tmp_path):
     assert _rows(out) == first
     # a run killed with a trial in flight leaves it RUNNING: the next run fails it and queues its parameters
     st = optuna.load_study(study_name="design", storage=f"sqlite:///{out / 'study.db'}")
-    cut = st.ask({"k1": optuna.distributions.FloatDistribution(100, 2000, log=True),
-                  "guide_offset_m": optuna.distributions.FloatDistribution(0.002, 0.008)})
+    cut = st.ask(
+        {
+            "k1": optuna.distributions.FloatDistribution(100, 2000, log=True),
+            "guide_offset_m": optuna.distributions.FloatDistribution(0.002, 0.008),
+        }
+    )
     optimize_design(cfg, out=out, workers=1, progress=False, trials=4)
     rows = _rows(out)
     assert [r["state"] for r in rows] == ["COMPLETE"] * 3 + ["FAIL", "COMPLETE"]
@@ -183,15 +207,24 @@ def test_a_study_folder_of_another_config_is_refused(tmp_path, capsys):
     optimize_design(renamed, out=out, workers=1, progress=False)
     assert [r["state"] for r in _rows(out)] == ["COMPLETE"]
     # the trial count and the name are not part of the hash: extending a study is allowed
-    assert config_hash(load_design_config(_cfg(tmp_path, trials=9, description="x"))) == \
-        config_hash(load_design_config(_cfg(tmp_path, trials=1)))
+    assert config_hash(load_design_config(_cfg(tmp_path, trials=9, description="x"))) == config_hash(
+        load_design_config(_cfg(tmp_path, trials=1))
+    )
 
 
 def test_infeasible_candidates_are_recorded_not_crashes(tmp_path):
     """A linkage whose R cannot assemble (A moved 20+ mm off the synthesised design) is infeasible."""
-    cfg = _cfg(tmp_path, device="linkage", tasks=["exo_gym/LinkageOpen-v0"], controller="pid", recoveries=[0.0],
-               env_kwargs={"task_kwargs": {"open_s": 0.5, "hold_s": 0.1}}, variables={"R.Ax2": [-70.0, -60.0]},
-               trials=2, constraints={"min_clearance_mm": -50.0})
+    cfg = _cfg(
+        tmp_path,
+        device="linkage",
+        tasks=["exo_gym/LinkageOpen-v0"],
+        controller="pid",
+        recoveries=[0.0],
+        env_kwargs={"task_kwargs": {"open_s": 0.5, "hold_s": 0.1}},
+        variables={"R.Ax2": [-70.0, -60.0]},
+        trials=2,
+        constraints={"min_clearance_mm": -50.0},
+    )
     out = tmp_path / "infeasible"
     optimize_design(cfg, out=out, workers=1, progress=False)
     rows = _rows(out)
@@ -253,12 +286,15 @@ def test_shipped_small_config_on_ray(tmp_path):
         assert float(rows[0][f"tracking@{r:g}"]) == pytest.approx(again["levels"][f"{r:g}"]["tracking"], rel=1e-4)
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["--trials", "0"], "trials=0"),
-    (["--workers", "0"], "workers=0"),
-    (["--backend", "slurm"], "backend='slurm'"),
-    (["--address", "ray://x:1"], "applies to backend='ray'"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["--trials", "0"], "trials=0"),
+        (["--workers", "0"], "workers=0"),
+        (["--backend", "slurm"], "backend='slurm'"),
+        (["--address", "ray://x:1"], "applies to backend='ray'"),
+    ],
+)
 def test_bad_flags_exit_2_before_anything_is_written(tmp_path, capsys, argv, match):
     out = tmp_path / "out"
     assert main(["optimize-design", str(_cfg(tmp_path)), "--out", str(out), "--no-progress", *argv]) == 2

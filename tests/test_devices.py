@@ -24,11 +24,16 @@ ROOT = Path(__file__).resolve().parents[1]
 GLOVE = str(ROOT / "tests" / "glove_device.py") + ":DorsalSpringGlove"
 
 
-@pytest.mark.parametrize("env_id, device, control", [
-    ("exo_gym/Sinusoid-v0", "none", "device"), ("exo_gym/SinusoidJoint-v0", "none", "joint"),
-    ("exo_gym/OpenClose-v0", "linkage", "device"), ("exo_gym/LinkageOpen-v0", "serial", "device"),
-    ("exo_gym/StepHold-v0", "linkage", "device"),
-])
+@pytest.mark.parametrize(
+    "env_id, device, control",
+    [
+        ("exo_gym/Sinusoid-v0", "none", "device"),
+        ("exo_gym/SinusoidJoint-v0", "none", "joint"),
+        ("exo_gym/OpenClose-v0", "linkage", "device"),
+        ("exo_gym/LinkageOpen-v0", "serial", "device"),
+        ("exo_gym/StepHold-v0", "linkage", "device"),
+    ],
+)
 def test_every_device_runs_every_task_it_can(env_id, device, control):
     """Each (task, device) pair runs a whole episode from a finite state under ``none`` and the passive patient."""
     env = gym.make(env_id, device=device, recovery=0.5)
@@ -63,21 +68,36 @@ def test_bare_hand_patient_alone_equals_the_worn_but_unused_nothing():
     assert np.all(err < 15.0), err
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    ({"env_id": "exo_gym/SinusoidJoint-v0", "device": "linkage"}, "control='joint' cannot run with device='linkage'"),
-    ({"env_id": "exo_gym/Sinusoid-v0", "device": "wings"}, "device='wings' is unknown"),
-    ({"env_id": "exo_gym/Sinusoid-v0", "device": "linkage", "stiffness": "low"}, "stiffness='low' does not apply to device='linkage'"),
-    ({"env_id": "exo_gym/LinkageOpen-v0", "device": "serial", "voltage": 5.0}, "voltage=5.0 does not apply to device='serial'"),
-    ({"env_id": "exo_gym/Sinusoid-v0", "hand": "robotic"}, "hand='robotic' is unknown"),
-])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"env_id": "exo_gym/SinusoidJoint-v0", "device": "linkage"}, "control='joint' cannot run with device='linkage'"),
+        ({"env_id": "exo_gym/Sinusoid-v0", "device": "wings"}, "device='wings' is unknown"),
+        (
+            {"env_id": "exo_gym/Sinusoid-v0", "device": "linkage", "stiffness": "low"},
+            "stiffness='low' does not apply to device='linkage'",
+        ),
+        (
+            {"env_id": "exo_gym/LinkageOpen-v0", "device": "serial", "voltage": 5.0},
+            "voltage=5.0 does not apply to device='serial'",
+        ),
+        ({"env_id": "exo_gym/Sinusoid-v0", "hand": "robotic"}, "hand='robotic' is unknown"),
+    ],
+)
 def test_impossible_combinations_are_one_clear_error(kwargs, needle):
     env_id = kwargs.pop("env_id")
     with pytest.raises(ParameterError, match=needle.replace("(", r"\(").replace(")", r"\)")):
         gym.make(env_id, **kwargs)
 
 
-@pytest.mark.parametrize("name, env_id, device", [("pid", "exo_gym/Sinusoid-v0", "none"), ("cmc", "exo_gym/LinkageOpen-v0", "linkage"),
-                                                  ("cmc", "exo_gym/Sinusoid-v0", "none")])
+@pytest.mark.parametrize(
+    "name, env_id, device",
+    [
+        ("pid", "exo_gym/Sinusoid-v0", "none"),
+        ("cmc", "exo_gym/LinkageOpen-v0", "linkage"),
+        ("cmc", "exo_gym/Sinusoid-v0", "none"),
+    ],
+)
 def test_controllers_refuse_by_capability(name, env_id, device):
     """PID's and CMC's allocations need tendon actuators: a device without them is refused, naming it."""
     env = gym.make(env_id, device=device).unwrapped
@@ -128,15 +148,31 @@ def test_glove_bands_assist_extension():
 def test_glove_runs_under_evaluate_controller_none(tmp_path):
     """The CLI loads the device from its file and evaluates the patient wearing it."""
     out = tmp_path / "glove"
-    r = run_cli(["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5",
-                        "--device", GLOVE, "--hand", "parametric", "--out", str(out), "--no-progress"], cwd=ROOT)
+    r = run_cli(
+        [
+            "evaluate",
+            "--episodes",
+            "1",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.5",
+            "--device",
+            GLOVE,
+            "--hand",
+            "parametric",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        cwd=ROOT,
+    )
     assert r.returncode == 0, r.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert [row["joint"] for row in rows] == ["mcp", "pip", "dip"] and all(float(row["rmse_deg"]) < 30 for row in rows)
     acts = [row["actuator"] for row in csv.DictReader(open(out / "actuators.csv"))]
     assert acts == ["FDP", "FDS", "EDC", "EIP"]
-    bad = run_cli(["evaluate", "--controller", "pid", "--device", GLOVE, "--out",
-                          str(out)], cwd=ROOT)
+    bad = run_cli(["evaluate", "--controller", "pid", "--device", GLOVE, "--out", str(out)], cwd=ROOT)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "device='glove'" in bad.stderr
 
 
@@ -163,15 +199,26 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_lower_floors_import_nothing_from_higher_ones():
-    files = [ROOT / f for f in LOWER] + sorted((ROOT / "exo_gym" / "controllers").glob("*.py")) + sorted((ROOT / "exo_gym" / "model").rglob("*.py"))
+    files = (
+        [ROOT / f for f in LOWER]
+        + sorted((ROOT / "exo_gym" / "controllers").glob("*.py"))
+        + sorted((ROOT / "exo_gym" / "model").rglob("*.py"))
+    )
     for f in files:
         bad = [m for m in _imports(f) if m.startswith(HIGHER)]
         assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
     # the model floor (with seed 001's model-level code) imports no sim, patient, controller or rollout either
     model_floor = sorted((ROOT / "exo_gym" / "model").rglob("*.py")) + [
-        ROOT / "exo_gym" / "linkage" / f"{n}.py" for n in ("mechanism", "synthesis", "kinematics", "build", "check")]
-    above_model = HIGHER + ("exo_gym.sim", "exo_gym.patient", "exo_gym.controllers", "exo_gym.rollout", "exo_gym.linkage.metrics",
-                            "exo_gym.linkage.control")
+        ROOT / "exo_gym" / "linkage" / f"{n}.py" for n in ("mechanism", "synthesis", "kinematics", "build", "check")
+    ]
+    above_model = HIGHER + (
+        "exo_gym.sim",
+        "exo_gym.patient",
+        "exo_gym.controllers",
+        "exo_gym.rollout",
+        "exo_gym.linkage.metrics",
+        "exo_gym.linkage.control",
+    )
     for f in model_floor:
         bad = [m for m in _imports(f) if m.startswith(above_model)]
         assert not bad, f"{f.relative_to(ROOT)} imports {bad}"
@@ -191,9 +238,20 @@ def test_no_code_above_sim_asks_for_a_device_by_name_or_slices_actuators_by_hand
         src = p.read_text()
         if p.name == "moment_arms.py":  # the fidelity report's top-4 path offsets, not actuators
             src = src.replace("x - r.x0))[:4]", "")
-        for needle in ('== "linkage"', "== 'linkage'", '== "serial"', '!= "serial"', '!= "linkage"', "device_kind",
-                       "startswith(\"exo_gym/Linkage", "has_device", "device.name ==",
-                       "[:4]", "[4:]", "hasattr(env"):
+        for needle in (
+            '== "linkage"',
+            "== 'linkage'",
+            '== "serial"',
+            '!= "serial"',
+            '!= "linkage"',
+            "device_kind",
+            'startswith("exo_gym/Linkage',
+            "has_device",
+            "device.name ==",
+            "[:4]",
+            "[4:]",
+            "hasattr(env",
+        ):
             assert needle not in src, f"{p.relative_to(ROOT)} contains {needle}"
 
 
@@ -238,19 +296,22 @@ def test_build_model_runs_every_step_of_the_device_protocol():
         np.testing.assert_array_equal(getattr(m, f), getattr(b, f))
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["evaluate", "--hand", "robotic"], "hand='robotic' is unknown"),
-    (["evaluate", "--hand", "mobl", "--muscles", "some"], "muscles='some'"),
-    (["evaluate", "--hand", "parametric", "--muscles", "all"], "muscles='all' is not available on hand='parametric'"),
-    (["evaluate", "--device", "nowhere/dev.py:Thing"], "does not exist"),
-    (["evaluate", "--device", "exo_gym.tasks:Sinusoid"], "is not an exo_gym.devices.Device subclass"),
-    (["view", "--device", "wings", "--save", "OUT/x.rrd"], "device='wings' is unknown"),
-    (["train", "--device", "wings", "--timesteps", "64"], "device='wings' is unknown"),
-    (["train", "--hand", "robotic", "--timesteps", "64"], "hand='robotic' is unknown"),
-    (["hand-check", "--hand", "robotic", "--out", "OUT"], "hand='robotic' is unknown"),
-    (["hand-check", "--muscles", "some", "--out", "OUT"], "muscles='some'"),
-    (["optimize-moment-arms", "--hand", "robotic", "--out", "OUT"], "hand='robotic' is unknown"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["evaluate", "--hand", "robotic"], "hand='robotic' is unknown"),
+        (["evaluate", "--hand", "mobl", "--muscles", "some"], "muscles='some'"),
+        (["evaluate", "--hand", "parametric", "--muscles", "all"], "muscles='all' is not available on hand='parametric'"),
+        (["evaluate", "--device", "nowhere/dev.py:Thing"], "does not exist"),
+        (["evaluate", "--device", "exo_gym.tasks:Sinusoid"], "is not an exo_gym.devices.Device subclass"),
+        (["view", "--device", "wings", "--save", "OUT/x.rrd"], "device='wings' is unknown"),
+        (["train", "--device", "wings", "--timesteps", "64"], "device='wings' is unknown"),
+        (["train", "--hand", "robotic", "--timesteps", "64"], "hand='robotic' is unknown"),
+        (["hand-check", "--hand", "robotic", "--out", "OUT"], "hand='robotic' is unknown"),
+        (["hand-check", "--muscles", "some", "--out", "OUT"], "muscles='some'"),
+        (["optimize-moment-arms", "--hand", "robotic", "--out", "OUT"], "hand='robotic' is unknown"),
+    ],
+)
 def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
     out = tmp_path / "o"
     argv = [a.replace("OUT", str(out)) for a in argv]
@@ -262,9 +323,14 @@ def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
     assert not out.exists()  # nothing written
 
 
-@pytest.mark.parametrize("text, needle", [("- a\n- b\n", "must be a mapping"),
-                                          ("id: exo_gym/Bad-v0\nkwargs: [1, 2]\n", "kwargs must be a mapping"),
-                                          ("id: exo_gym/Bad-v0\nkwargs: {task: sinusoid}\n", "must set control, device")])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("- a\n- b\n", "must be a mapping"),
+        ("id: exo_gym/Bad-v0\nkwargs: [1, 2]\n", "kwargs must be a mapping"),
+        ("id: exo_gym/Bad-v0\nkwargs: {task: sinusoid}\n", "must set control, device"),
+    ],
+)
 def test_a_malformed_env_file_is_refused_by_name(text, needle, tmp_path):
     from exo_gym.registry import read_specs
 

@@ -10,6 +10,7 @@ import pytest
 from exo_gym.model import diskcache
 from exo_gym.model.hands import mobl
 
+
 def _compiled(spec: mujoco.MjSpec) -> mujoco.MjModel:
     return spec.copy().compile()
 

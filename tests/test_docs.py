@@ -62,8 +62,14 @@ def test_mkdocs_build_strict_without_warnings(tmp_path: Path):
     pytest.importorskip("mkdocstrings", reason="mkdocstrings (the docs extra) is not installed")
     pytest.importorskip("mkdocstrings_handlers.python", reason="mkdocstrings-python (the docs extra) is not installed")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}  # mkdocs-material's banner about its successor
-    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
-                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path / "site")],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, f"mkdocs build --strict failed (exit {proc.returncode}):\n{out}"
     warnings = [line for line in out.splitlines() if "WARNING" in line]

@@ -146,7 +146,7 @@ def test_patient_drive_scales_with_recovery():
         us = []
         for _ in range(400):
             env.step(-np.ones(3, dtype=np.float32))
-            us.append(env.sim.excitations()[:env.layout.n_muscles])
+            us.append(env.sim.excitations()[: env.layout.n_muscles])
         us = np.array(us)
         assert us.max() <= r + 1e-9  # never above u_max
         drive[r] = us
@@ -269,7 +269,11 @@ def test_the_registry_is_the_envs_folder(tmp_path):
         assert spec["id"] == env_id and spec["kwargs"] == kw == gym.spec(env_id).kwargs
     assert exo_gym.ENV_SPECS is ENV_SPECS
     shutil.copytree(folder, tmp_path / "envs")
-    new = {"id": "exo_gym/GloveSinusoid-v0", "description": "d", "kwargs": {"task": "sinusoid", "control": "device", "device": "none"}}
+    new = {
+        "id": "exo_gym/GloveSinusoid-v0",
+        "description": "d",
+        "kwargs": {"task": "sinusoid", "control": "device", "device": "none"},
+    }
     (tmp_path / "envs" / "GloveSinusoid-v0.yaml").write_text(yaml.safe_dump(new))
     specs = read_specs(tmp_path / "envs")
     assert set(specs) == set(ENV_SPECS) | {"exo_gym/GloveSinusoid-v0"}
@@ -286,18 +290,21 @@ def test_pyproject_lists_every_package():
 
     root = pathlib.Path(__file__).resolve().parents[1]
     listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "exo_gym").rglob("__init__.py")} | {"exo_gym.envs", "exo_gym.agents", "exo_gym.configs"}
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "exo_gym").rglob("__init__.py")} | {
+        "exo_gym.envs",
+        "exo_gym.agents",
+        "exo_gym.configs",
+    }
     assert listed == found
 
 
 @pytest.mark.slow
 def test_a_built_wheel_ships_the_env_files(tmp_path):
     import pathlib
+    import shutil
     import subprocess
     import sys
     import zipfile
-
-    import shutil
 
     root = pathlib.Path(__file__).resolve().parents[1]
     src = tmp_path / "src"  # build from a copy: setuptools writes build/ and *.egg-info next to the sources
@@ -307,24 +314,41 @@ def test_a_built_wheel_ships_the_env_files(tmp_path):
         return set(skip(folder, names)) | ({"runs", "tests"} & set(names) if pathlib.Path(folder) == root else set())
 
     shutil.copytree(root, src, ignore=ignore)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
-                   check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
+        check=True,
+        capture_output=True,
+    )
     wheel = next(tmp_path.glob("*.whl"))
     names = zipfile.ZipFile(wheel).namelist()
     assert {f"exo_gym/envs/{p.name}" for p in (root / "envs").glob("*.yaml")} <= set(names)
     # the shipped agents and the configs (every file of them) are package data too
     for folder in ("agents", "configs"):
-        files = {f"exo_gym/{p.relative_to(root).as_posix()}" for p in (root / folder).rglob("*") if p.is_file()
-                 and "__pycache__" not in p.parts}
+        files = {
+            f"exo_gym/{p.relative_to(root).as_posix()}"
+            for p in (root / folder).rglob("*")
+            if p.is_file() and "__pycache__" not in p.parts
+        }
         assert files and files <= set(names), sorted(files - set(names))[:5]
     # installed (not editable) elsewhere, the package registers every id from its own copy of the files
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"), str(wheel)],
-                   check=True, capture_output=True)
-    code = ("import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')));"
-            "from exo_gym.cli import AGENTS_DIR; from exo_gym.experiments.train import CONFIG_DIR;"
-            "print(AGENTS_DIR); print(sorted(p.name for p in AGENTS_DIR.glob('*/best_model.zip'))); print(sorted(p.name for p in CONFIG_DIR.glob('*.yaml')))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path,
-                         env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"}).stdout.splitlines()
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(tmp_path / "site"), str(wheel)],
+        check=True,
+        capture_output=True,
+    )
+    code = (
+        "import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')));"
+        "from exo_gym.cli import AGENTS_DIR; from exo_gym.experiments.train import CONFIG_DIR;"
+        "print(AGENTS_DIR); print(sorted(p.name for p in AGENTS_DIR.glob('*/best_model.zip'))); print(sorted(p.name for p in CONFIG_DIR.glob('*.yaml')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,
+        env={"PYTHONPATH": str(tmp_path / "site"), "PATH": "/usr/bin:/bin"},
+    ).stdout.splitlines()
     assert out[0].startswith(str(tmp_path / "site")) and eval(out[1]) == sorted(ENV_SPECS)
     # a wheel install finds the shipped agents and the default training configs in its own copy
     assert out[2].startswith(str(tmp_path / "site")), out[2]

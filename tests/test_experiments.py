@@ -17,8 +17,11 @@ CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 def _sums(rows, variant, controller, recovery):
-    sel = {r["actuator"]: float(r["force_mean_n"]) for r in rows
-           if r["variant"] == variant and r["controller"] == controller and abs(float(r["recovery"]) - recovery) < 1e-9}
+    sel = {
+        r["actuator"]: float(r["force_mean_n"])
+        for r in rows
+        if r["variant"] == variant and r["controller"] == controller and abs(float(r["recovery"]) - recovery) < 1e-9
+    }
     return sum(sel[a] for a in ("FDP", "FDS", "EDC", "EIP")), sum(sel[a] for a in ("TFD", "TFP", "TE"))
 
 
@@ -38,21 +41,28 @@ def test_recovery_whatif_redistributes_force_to_the_muscles(tmp_path):
 
 def test_stiffness_study_runs_from_the_cli(tmp_path):
     out = tmp_path / "stiff"
-    p = run_cli(["experiment", str(CONFIGS / "stiffness_study.yaml"), "--out", str(out),
-                        "--no-progress"])
+    p = run_cli(["experiment", str(CONFIGS / "stiffness_study.yaml"), "--out", str(out), "--no-progress"])
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert {r["variant"] for r in rows} == {"low", "high"}
     assert {r["controller"] for r in rows} == {"cmc", "pid"}
-    exo = {v: sum(float(r["exo_rms_deg"]) for r in rows if r["variant"] == v and r["controller"] == "pid") for v in ("low", "high")}
+    exo = {
+        v: sum(float(r["exo_rms_deg"]) for r in rows if r["variant"] == v and r["controller"] == "pid") for v in ("low", "high")
+    }
     # seed 000 Fig. 8 (stiffer springs: smaller exo-link fluctuation) no longer holds under PID on the MoBL hand
     # (15.9 vs 15.1 deg summed RMS; README): the test checks that the spring set reaches the model
     assert exo["high"] != exo["low"]
     assert "low" in p.stdout and "high" in p.stdout
 
 
-@pytest.mark.parametrize("text, needle", [("env: x\nfoo: 1\ncontrollers: [pid]\nrecoveries: [0.1]\n", "unknown keys"),
-                                          ("controllers: [pid]\n", "misses the key 'env'"), (": : :", "not valid YAML")])
+@pytest.mark.parametrize(
+    "text, needle",
+    [
+        ("env: x\nfoo: 1\ncontrollers: [pid]\nrecoveries: [0.1]\n", "unknown keys"),
+        ("controllers: [pid]\n", "misses the key 'env'"),
+        (": : :", "not valid YAML"),
+    ],
+)
 def test_bad_configs(tmp_path, text, needle):
     p = tmp_path / "c.yaml"
     p.write_text(text)
@@ -86,8 +96,16 @@ def test_config_types_are_checked(tmp_path, extra, needle):
 
 def test_bad_variant_fails_before_anything_is_written(tmp_path):
     p = tmp_path / "c.yaml"
-    p.write_text(yaml.safe_dump({"env": "exo_gym/SinusoidJoint-v0", "controllers": ["pid"], "recoveries": [0.1],
-                                 "variants": {"ok": {}, "bad": {"not_a_kwarg": 1}}}))
+    p.write_text(
+        yaml.safe_dump(
+            {
+                "env": "exo_gym/SinusoidJoint-v0",
+                "controllers": ["pid"],
+                "recoveries": [0.1],
+                "variants": {"ok": {}, "bad": {"not_a_kwarg": 1}},
+            }
+        )
+    )
     out = tmp_path / "out"
     r = run_cli(["experiment", str(p), "--out", str(out), "--no-progress"])
     assert r.returncode == 2 and "variant 'bad'" in r.stderr and "Traceback" not in r.stderr

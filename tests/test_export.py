@@ -53,8 +53,20 @@ def test_onnx_actor_matches_sb3(tmp_path, algo, residual):
         hp |= {"learning_starts": 100, "buffer_size": 2000, "batch_size": 64}
     cfg.write_text(yaml.safe_dump({"default": hp}))
     run = tmp_path / algo
-    train(algo=algo, env_id="exo_gym/Sinusoid-v0", timesteps=300, seed=2, out=run, config=cfg, eval_freq=300,
-          checkpoint_freq=300, eval_episodes=1, progress=False, command="test", residual=residual)
+    train(
+        algo=algo,
+        env_id="exo_gym/Sinusoid-v0",
+        timesteps=300,
+        seed=2,
+        out=run,
+        config=cfg,
+        eval_freq=300,
+        checkpoint_freq=300,
+        eval_episodes=1,
+        progress=False,
+        command="test",
+        residual=residual,
+    )
     obs, expected = _recorded_observations(run, "exo_gym/Sinusoid-v0", recovery=0.4)
     out = export_onnx(run, tmp_path / "actor.onnx")
     got = onnx_actions(out, obs)
@@ -81,8 +93,15 @@ def test_tune_study_resumes_and_writes_a_usable_config(tmp_path):
     from exo_gym.experiments.train import algo_class, check_hyperparams, load_hyperparams
     from exo_gym.experiments.tune import tune
 
-    kw = dict(algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=128, n_evaluations=1, eval_episodes=1,
-              out=tmp_path, progress=False)
+    kw = dict(
+        algo="ppo",
+        env_id="exo_gym/SinusoidJoint-v0",
+        timesteps=128,
+        n_evaluations=1,
+        eval_episodes=1,
+        out=tmp_path,
+        progress=False,
+    )
     tune(trials=2, **kw)
     study = optuna.load_study(study_name="ppo_SinusoidJoint-v0", storage=f"sqlite:///{tmp_path / 'study.db'}")
     assert len(study.trials) == 2

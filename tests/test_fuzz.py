@@ -16,11 +16,27 @@ from exo_gym.cli import main
 from exo_gym.errors import ParameterError
 
 BAD = [None, True, "x", "0.5", -1, 0, 1e9, math.nan, math.inf, -math.inf, [], [1, 2], {"a": 1}, 1j, b"\xff"]
-GOOD = {"recovery": [0.0, 0.5, 1.0], "weakness": [0.0, 0.3], "hypertonia": [1.0, 4.0], "spasticity": [0.0, 2.0],
-        "stiffness": ["low", "high", (500.0, 500.0, 500.0, 500.0)], "subject": ["TH1", "TH2"], "finger": ["index"],
-        "hand": ["mobl", "parametric"], "patient": ["voluntary", "passive"], "control_dt": [0.01, 0.02],
-        "timestep": [0.001, 0.0005], "w_track": [1.0], "w_effort": [0.05], "w_jrf": [0.0], "width": [64], "height": [48],
-        "preview_s": [(0.05,), ()], "device": ["serial", "none"], "muscles": [None]}
+GOOD = {
+    "recovery": [0.0, 0.5, 1.0],
+    "weakness": [0.0, 0.3],
+    "hypertonia": [1.0, 4.0],
+    "spasticity": [0.0, 2.0],
+    "stiffness": ["low", "high", (500.0, 500.0, 500.0, 500.0)],
+    "subject": ["TH1", "TH2"],
+    "finger": ["index"],
+    "hand": ["mobl", "parametric"],
+    "patient": ["voluntary", "passive"],
+    "control_dt": [0.01, 0.02],
+    "timestep": [0.001, 0.0005],
+    "w_track": [1.0],
+    "w_effort": [0.05],
+    "w_jrf": [0.0],
+    "width": [64],
+    "height": [48],
+    "preview_s": [(0.05,), ()],
+    "device": ["serial", "none"],
+    "muscles": [None],
+}
 
 
 def _value(rng: random.Random, key: str):
@@ -51,9 +67,18 @@ def test_action_fuzz_gives_a_step_or_a_parameter_error():
     rng = np.random.default_rng(1)
     env = gym.make("exo_gym/Sinusoid-v0", task_kwargs={"duration_s": 0.3}).unwrapped
     env.reset(seed=0)
-    candidates = [lambda: rng.uniform(-3, 3, 3), lambda: rng.uniform(-1, 1, rng.integers(0, 6)), lambda: np.full(3, np.nan),
-                  lambda: np.array([1j, 0, 0]), lambda: ["a", 1, 2], lambda: [[1, 2], [3]], lambda: None,
-                  lambda: rng.integers(-2, 3, 3), lambda: np.full(3, np.inf), lambda: rng.uniform(-1, 1, (3, 1))]
+    candidates = [
+        lambda: rng.uniform(-3, 3, 3),
+        lambda: rng.uniform(-1, 1, rng.integers(0, 6)),
+        lambda: np.full(3, np.nan),
+        lambda: np.array([1j, 0, 0]),
+        lambda: ["a", 1, 2],
+        lambda: [[1, 2], [3]],
+        lambda: None,
+        lambda: rng.integers(-2, 3, 3),
+        lambda: np.full(3, np.inf),
+        lambda: rng.uniform(-1, 1, (3, 1)),
+    ]
     stepped = 0
     for _ in range(400):
         a = candidates[rng.integers(len(candidates))]()
@@ -69,9 +94,23 @@ def test_action_fuzz_gives_a_step_or_a_parameter_error():
     assert stepped > 10
 
 
-FLAGS = {"evaluate": ["--recovery", "--episodes", "--seed", "--hand", "--muscles", "--device", "--stiffness", "--subject",
-                      "--finger", "--env", "--controller"],
-         "sweep": ["--workers", "--backend", "--address"], "compare-devices": ["--seed", "--subject", "--finger"]}
+FLAGS = {
+    "evaluate": [
+        "--recovery",
+        "--episodes",
+        "--seed",
+        "--hand",
+        "--muscles",
+        "--device",
+        "--stiffness",
+        "--subject",
+        "--finger",
+        "--env",
+        "--controller",
+    ],
+    "sweep": ["--workers", "--backend", "--address"],
+    "compare-devices": ["--seed", "--subject", "--finger"],
+}
 VALUES = ["-1", "0", "abc", "nan", "1e9", "0.5", "mobl", "wings", "TH3", "thumb", "exo_gym/Nope-v0", "", "low,2,3"]
 
 

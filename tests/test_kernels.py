@@ -22,7 +22,11 @@ pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not ins
 def test_muscle_curves_equal_mujocos(hand):
     m = gym.make("exo_gym/Sinusoid-v0", hand=hand).unwrapped.sim.model
     rng = np.random.default_rng(0)
-    rows = [(a, m.actuator_gainprm[a], m.actuator_biasprm[a]) for a in range(m.nu) if m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_MUSCLE]
+    rows = [
+        (a, m.actuator_gainprm[a], m.actuator_biasprm[a])
+        for a in range(m.nu)
+        if m.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_MUSCLE
+    ]
     auto = rows[0][1].copy()
     auto[2] = -1.0  # force < 0: MuJoCo takes F0 = scale / acc0
     rows.append((rows[0][0], auto, auto))
@@ -50,8 +54,9 @@ def test_box_qp_is_exact():
         lo, hi = np.zeros(n), np.full(n, rng.uniform(0.05, 1.0))
         x = np.empty(n)
         assert kernels.box_qp(H, f, lo, hi, x) > 0
-        ref = lsq_linear(np.vstack([A, np.sqrt(lam) * np.eye(n)]), np.concatenate([b, np.zeros(n)]), bounds=(lo, hi),
-                         method="bvls", tol=1e-14).x
+        ref = lsq_linear(
+            np.vstack([A, np.sqrt(lam) * np.eye(n)]), np.concatenate([b, np.zeros(n)]), bounds=(lo, hi), method="bvls", tol=1e-14
+        ).x
         assert np.allclose(x, ref, atol=1e-8 * (1 + np.abs(ref).max())), trial
         g = H @ x + f
         tol = 1e-9 * (1 + np.abs(g).max())
@@ -86,8 +91,15 @@ def test_box_qp_from_any_active_set_reaches_the_same_optimum_and_hands_back_its_
         assert np.allclose(again, cold, rtol=0, atol=1e-9 * (1 + np.abs(cold).max()))
 
 
-@pytest.mark.parametrize("kw", [{"recovery": 0.5}, {"recovery": 1.0, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0},
-                                {"recovery": 0.5, "hand": "parametric"}], ids=str)
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"recovery": 0.5},
+        {"recovery": 1.0, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0},
+        {"recovery": 0.5, "hand": "parametric"},
+    ],
+    ids=str,
+)
 def test_compiled_patient_equals_the_numpy_path(kw):
     """Step by step on a recorded rollout (the same state for both): the kernel's excitations equal the numpy
     path's (MuJoCo's actuation stage, DAQP) to 1e-9."""
@@ -132,9 +144,15 @@ def test_compiled_patient_equals_the_numpy_path(kw):
     assert (driven[0] > 0) is (not kw.get("spasticity")), driven[0]  # spastic patients take excitation (the reflex)
 
 
-@pytest.mark.parametrize("env_id, kw", [("exo_gym/SinusoidJoint-v0", {"recovery": 0.5, "spasticity": 2.0}),
-                                        ("exo_gym/StepHold-v0", {"recovery": 0.0}),
-                                        ("exo_gym/SinusoidJoint-v0", {"recovery": 1.0, "hand": "parametric"})], ids=str)
+@pytest.mark.parametrize(
+    "env_id, kw",
+    [
+        ("exo_gym/SinusoidJoint-v0", {"recovery": 0.5, "spasticity": 2.0}),
+        ("exo_gym/StepHold-v0", {"recovery": 0.0}),
+        ("exo_gym/SinusoidJoint-v0", {"recovery": 1.0, "hand": "parametric"}),
+    ],
+    ids=str,
+)
 def test_compiled_cmc_equals_numpy_and_daqp(env_id, kw):
     """Step by step on a CMC rollout (the same state for both): the compiled step (affine map, desired
     accelerations with the integral term, bounds, QP, excitations with the reflex correction, predicted
@@ -158,8 +176,11 @@ def test_compiled_cmc_equals_numpy_and_daqp(env_id, kw):
         # the excitations (the action is their float32 image: one ulp apart at most)
         worst[0] = max(worst[0], float(np.abs(last["excitation"] - c.last["excitation"]).max()))
         assert np.abs(a - a_np).max() <= 1.2e-7
-        worst[1] = max(worst[1], max(float(np.abs(last[k] - c.last[k]).max()) for k in ("activation", "reserve", "a_lo", "a_hi")),
-                       float(np.abs(last["qacc_pred"] - c.last["qacc_pred"]).max() / (1.0 + np.abs(c.last["qacc_pred"]).max())))
+        worst[1] = max(
+            worst[1],
+            max(float(np.abs(last[k] - c.last[k]).max()) for k in ("activation", "reserve", "a_lo", "a_hi")),
+            float(np.abs(last["qacc_pred"] - c.last["qacc_pred"]).max() / (1.0 + np.abs(c.last["qacc_pred"]).max())),
+        )
         return a
 
     compiled_steps = [0]

@@ -219,7 +219,9 @@ def test_endpoint_weights_pull_the_end_samples_in():
     start = dataclasses.replace(lk, R=tuple(R))
     # the desired intermediate path bent dorsally by up to 3 mm (cubic in time), with alpha_2 fixed: no R
     # fits it exactly, and the weights decide where the residual goes
-    shifted = S.Desired(inter=des.inter + np.array([0.0, 0.003]) * np.linspace(0, 1, 15)[:, None] ** 3, dist=des.dist, alpha2=des.alpha2)
+    shifted = S.Desired(
+        inter=des.inter + np.array([0.0, 0.003]) * np.linspace(0, 1, 15)[:, None] ** 3, dist=des.dist, alpha2=des.alpha2
+    )
     plain = S.synthesize(shifted, start, max_error_m=0.02, maxiter=200)
     heavy = S.synthesize(shifted, start, max_error_m=0.02, maxiter=200, weights=S.endpoint_weights(15, 50.0))
     end = lambda r: np.linalg.norm(r.q_sim[-1, :2] - r.q_des[-1, :2])  # noqa: E731
@@ -275,7 +277,9 @@ def test_shipped_designs_are_what_synthesize_produces(subject):
 def test_synthesize_cli_writes_design_report_and_plot(tmp_path, capsys):
     from exo_gym.cli import main
 
-    rc = main(["synthesize", "--subject", "TH2", "--finger", "index", "--out", str(tmp_path), "--samples", "15", "--maxiter", "150"])
+    rc = main(
+        ["synthesize", "--subject", "TH2", "--finger", "index", "--out", str(tmp_path), "--samples", "15", "--maxiter", "150"]
+    )
     assert rc == 0
     out = capsys.readouterr().out
     assert "synthesised: mean" in out
@@ -287,12 +291,15 @@ def test_synthesize_cli_writes_design_report_and_plot(tmp_path, capsys):
     assert "| synthesised" in (tmp_path / "synthesis_TH2_index.md").read_text()
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["synthesize", "--subject", "TH9"], "subject='TH9'"),
-    (["synthesize", "--finger", "little", "--subject", "TH1"], "prints only 3"),
-    (["synthesize", "--max-error-mm", "0"], "max_error_mm=0"),
-    (["synthesize", "--samples", "2"], "n=2"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["synthesize", "--subject", "TH9"], "subject='TH9'"),
+        (["synthesize", "--finger", "little", "--subject", "TH1"], "prints only 3"),
+        (["synthesize", "--max-error-mm", "0"], "max_error_mm=0"),
+        (["synthesize", "--samples", "2"], "n=2"),
+    ],
+)
 def test_synthesize_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
 
     p = run_cli([*argv, "--out", str(tmp_path)])

@@ -72,7 +72,7 @@ from exo_gym.controllers import make_controller  # noqa: E402
 from exo_gym.linkage import metrics as LM  # noqa: E402
 from exo_gym.rollout import rollout  # noqa: E402
 
-from conftest import run_cli
+from conftest import run_cli  # noqa: E402
 
 
 def _check_servo_limits(env, rec):
@@ -161,10 +161,16 @@ def test_transparency_metric_on_an_analytic_shift():
     assert tr["inter_mean_mm"] == pytest.approx(math.hypot(45 + 13, 7.5) * 0.01, rel=1e-3)
 
 
-@pytest.mark.parametrize("kwargs, needle", [
-    ({"task": "wave"}, "task='wave'"), ({"device": "yes"}, "device='yes'"), ({"voltage": 7.2}, "voltage=7.2"),
-    ({"coupling_stiffness": 0.0}, "coupling_stiffness=0.0"), ({"subject": "TH3"}, "subject='TH3'"),
-])
+@pytest.mark.parametrize(
+    "kwargs, needle",
+    [
+        ({"task": "wave"}, "task='wave'"),
+        ({"device": "yes"}, "device='yes'"),
+        ({"voltage": 7.2}, "voltage=7.2"),
+        ({"coupling_stiffness": 0.0}, "coupling_stiffness=0.0"),
+        ({"subject": "TH3"}, "subject='TH3'"),
+    ],
+)
 def test_bad_linkage_env_kwargs(kwargs, needle):
     from exo_gym.errors import ParameterError
 
@@ -186,8 +192,27 @@ def test_evaluate_runs_pid_on_the_linkage_env(tmp_path):
 
     from exo_gym.cli import main
 
-    assert main(["evaluate", "--episodes", "1", "--env", "exo_gym/LinkageOpen-v0", "--controller", "pid", "--controller", "none",
-                 "--recovery", "0", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--episodes",
+                "1",
+                "--env",
+                "exo_gym/LinkageOpen-v0",
+                "--controller",
+                "pid",
+                "--controller",
+                "none",
+                "--recovery",
+                "0",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     rows = list(csv.DictReader(open(tmp_path / "actuators.csv")))
     assert {r["actuator"] for r in rows} == {"FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI", "servo"}
     m = {(r["controller"], r["joint"]): float(r["rmse_deg"]) for r in csv.DictReader(open(tmp_path / "metrics.csv"))}
@@ -242,12 +267,18 @@ def test_linkage_env_recovery_range_and_instability_flag():
     assert term and not trunc and info["unstable"]  # divergence terminates
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--stiffness", "high", "--out", "OUT"], "does not apply to device='linkage'"),
-    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--controller", "cmc", "--out", "OUT"], "tendon actuators"),
-    (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
-    (["linkage-check", "--subject", "TH2", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (
+            ["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--stiffness", "high", "--out", "OUT"],
+            "does not apply to device='linkage'",
+        ),
+        (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--controller", "cmc", "--out", "OUT"], "tendon actuators"),
+        (["evaluate", "--env", "exo_gym/LinkageOpen-v0", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
+        (["linkage-check", "--subject", "TH2", "--finger", "ring", "--out", "OUT"], "no synthesised design"),
+    ],
+)
 def test_linkage_cli_bad_input_is_one_line_exit_2(argv, needle, tmp_path):
 
     argv = [str(tmp_path / "o") if a == "OUT" else a for a in argv]
@@ -272,10 +303,15 @@ def test_view_logs_the_linkage_bodies(tmp_path):
     from pathlib import Path
 
     rrd = tmp_path / "l.rrd"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--env", "exo_gym/LinkageClose-v0", "--recovery", "1",
-                        "--save", str(rrd)], capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "exo_gym", "view", "--env", "exo_gym/LinkageClose-v0", "--recovery", "1", "--save", str(rrd)],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
-    out = subprocess.run([str(Path(sys.executable).with_name("rerun")), "rrd", "print", str(rrd)], capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [str(Path(sys.executable).with_name("rerun")), "rrd", "print", str(rrd)], capture_output=True, text=True, check=True
+    ).stdout
     for b in ("lk_body2", "lk_body3", "lk_body4"):
         assert f"/pid_r1/world/{b}/geom" in out and f"/pid_r1/world/{b} " in out
     assert "/pid_r1/world/tendons/cable" in out and "/pid_r1/tension/servo" in out

@@ -13,8 +13,8 @@ from exo_gym.metrics import (
     rise_time_s,
     rmse_deg,
     settling_time_s,
-    step_metrics,
     steady_state_error_deg,
+    step_metrics,
 )
 
 
@@ -132,9 +132,7 @@ def test_settling_time_first_order():
     y = first_order_step(T_FINE, TAU)
     assert settling_time_s(T_FINE, y, 0.0, 1.0) == pytest.approx(TAU * np.log(50.0), abs=1e-7)
     # 5 % band: tau * ln 20
-    assert settling_time_s(T_FINE, y, 0.0, 1.0, band=0.05) == pytest.approx(
-        TAU * np.log(20.0), abs=1e-7
-    )
+    assert settling_time_s(T_FINE, y, 0.0, 1.0, band=0.05) == pytest.approx(TAU * np.log(20.0), abs=1e-7)
 
 
 def test_settling_time_first_order_downward_same_value():
@@ -216,9 +214,7 @@ def test_step_metrics_per_joint():
     expected_os = 100.0 * np.exp(-zeta * np.pi / np.sqrt(1.0 - zeta**2))
     assert m["overshoot_pct"][1] == pytest.approx(expected_os, rel=1e-6)
     assert m["rise_time_s"][1] == pytest.approx(rise_time_s(t, q[:, 1], q0[1], qf[1]))
-    assert m["settling_time_s"][1] == pytest.approx(
-        settling_time_s(t, q[:, 1], q0[1], qf[1])
-    )
+    assert m["settling_time_s"][1] == pytest.approx(settling_time_s(t, q[:, 1], q0[1], qf[1]))
 
 
 def test_step_metrics_shape_errors():
@@ -268,9 +264,7 @@ def test_steady_state_error_final_window():
     q = np.empty((201, 2))
     q[:, 0] = np.where(t < 1.5 - 1e-6, 0.5, 0.02)
     q[:, 1] = np.where(t < 1.5 - 1e-6, 0.5, -0.04)  # sign ignored
-    np.testing.assert_allclose(
-        steady_state_error_deg(t, q, q_ref, window_s=0.5), np.degrees([0.02, 0.04]), rtol=1e-12
-    )
+    np.testing.assert_allclose(steady_state_error_deg(t, q, q_ref, window_s=0.5), np.degrees([0.02, 0.04]), rtol=1e-12)
     # window larger than the record: mean over everything
     full = steady_state_error_deg(t, q, q_ref, window_s=10.0)
     np.testing.assert_allclose(full, np.degrees(np.mean(np.abs(q), axis=0)), rtol=1e-12)

@@ -37,10 +37,15 @@ def native():
     return hand, build_model(hand, None).model
 
 
-@pytest.mark.parametrize("finger, muscles", [("index", ("FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI")),
-                                             ("middle", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
-                                             ("ring", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
-                                             ("little", ("FDS", "FDP", "EDC", "EDM", "RI", "LU", "UI"))])
+@pytest.mark.parametrize(
+    "finger, muscles",
+    [
+        ("index", ("FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI")),
+        ("middle", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
+        ("ring", ("FDS", "FDP", "EDC", "RI", "LU", "UI")),
+        ("little", ("FDS", "FDP", "EDC", "EDM", "RI", "LU", "UI")),
+    ],
+)
 def test_isolation_keeps_myohands_moment_arms(finger, muscles):
     """Isolated, welded, pruned, fused and re-framed: every kept muscle's moment arm at every finger joint
     equals MyoHand's own at the same joint angles (within MyoHand's 0-90 deg) to 1e-9 m, for every finger."""
@@ -94,10 +99,13 @@ def test_muscle_sets_and_bad_input():
     assert env.layout.muscles == ("FDS", "FDP", "EDC", "EIP", "RI", "LU", "UI") and env.action_space.shape == (7,)
     ext = gym.make("exo_gym/SinusoidJoint-v0", hand="mobl", muscles="extrinsic").unwrapped
     assert ext.layout.muscles == ("FDS", "FDP", "EDC", "EIP") and ext.action_space.shape == (7,)  # + TFD, TFP, TE
-    for kw, needle in (({"hand": "mobl", "muscles": "some"}, "muscles='some'"), ({"hand": "parametric", "muscles": "all"}, "muscles='all' is not available"),
-                       ({"hand": "mobl", "finger": "thumb"}, "finger='thumb'"),
-                       ({"hand": "mobl", "finger": "ring", "device": "linkage"}, "no synthesised design"),
-                       ({"hand": "mobl", "muscle_paths": "configs/muscle_paths/ketchum1978.yaml"}, "is a hand='parametric' file")):
+    for kw, needle in (
+        ({"hand": "mobl", "muscles": "some"}, "muscles='some'"),
+        ({"hand": "parametric", "muscles": "all"}, "muscles='all' is not available"),
+        ({"hand": "mobl", "finger": "thumb"}, "finger='thumb'"),
+        ({"hand": "mobl", "finger": "ring", "device": "linkage"}, "no synthesised design"),
+        ({"hand": "mobl", "muscle_paths": "configs/muscle_paths/ketchum1978.yaml"}, "is a hand='parametric' file"),
+    ):
         with pytest.raises(ParameterError, match=needle):
             gym.make("exo_gym/Sinusoid-v0", **kw)
 
@@ -114,10 +122,15 @@ def test_healthy_patient_alone_on_mobl():
     assert np.degrees(ro.q[:, 0].min()) > -1.0
 
 
-@pytest.mark.parametrize("env_id, device, ctrl, recovery", [
-    ("exo_gym/Sinusoid-v0", "serial", "pid", 0.0), ("exo_gym/SinusoidJoint-v0", "serial", "cmc", 1.0),
-    ("exo_gym/LinkageOpen-v0", "linkage", "pid", 0.0), ("exo_gym/LinkageClose-v0", "linkage", "pid", 1.0),
-])
+@pytest.mark.parametrize(
+    "env_id, device, ctrl, recovery",
+    [
+        ("exo_gym/Sinusoid-v0", "serial", "pid", 0.0),
+        ("exo_gym/SinusoidJoint-v0", "serial", "cmc", 1.0),
+        ("exo_gym/LinkageOpen-v0", "linkage", "pid", 0.0),
+        ("exo_gym/LinkageClose-v0", "linkage", "pid", 1.0),
+    ],
+)
 def test_both_devices_on_mobl(env_id, device, ctrl, recovery):
     env = gym.make(env_id, hand="mobl", device=device, recovery=recovery)
     ro = rollout(env, make_controller(ctrl, env.unwrapped), seed=0)
@@ -187,7 +200,9 @@ def test_mobl_path_files_refuse_the_wrong_hand_and_unknown_sites(tmp_path):
     with pytest.raises(ParameterError, match="hand='parametric' file; hand='mobl' needs"):
         gym.make("exo_gym/Sinusoid-v0", muscle_paths="configs/muscle_paths/ketchum1978.yaml")
     bad = PathOffsets((("FDP", "EDC2-P8_r", (0.5, 0.0)),), hand="mobl").save(tmp_path / "b.yaml")
-    with pytest.raises(ParameterError, match=r"element='EDC2-P8_r' is not a movable site of FDP's path; valid elements are 'FDP2-P5_r'"):
+    with pytest.raises(
+        ParameterError, match=r"element='EDC2-P8_r' is not a movable site of FDP's path; valid elements are 'FDP2-P5_r'"
+    ):
         gym.make("exo_gym/Sinusoid-v0", muscle_paths=str(bad))
     with pytest.raises(ParameterError, match="must have 2 values"):
         PathOffsets((("FDP", "FDP2-P8_r", (0.5, 0.0, 1.0)),), hand="mobl")

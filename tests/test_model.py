@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from exo_gym.errors import ParameterError
 from exo_gym.devices.serial import SerialDevice
+from exo_gym.errors import ParameterError
 from exo_gym.model.build import build_model
 from exo_gym.model.hands.parametric import moment_arm_table
 from exo_gym.model.params import (

@@ -75,22 +75,31 @@ def test_default_data_are_ketchum_constants_over_the_range_of_motion():
     data = read_moment_arm_csv(DEFAULT_DATA)
     fits = fit_moment_arms(data, 93.0, ROM)
     assert {k: round(f.coeffs[0], 2) for k, f in fits.items()} == {
-        "FDP_mcp": 10.1, "FDP_pip": 9.8, "FDP_dip": 6.5, "FDS_mcp": 12.1, "FDS_pip": 8.3}
+        "FDP_mcp": 10.1,
+        "FDP_pip": 9.8,
+        "FDP_dip": 6.5,
+        "FDS_mcp": 12.1,
+        "FDS_pip": 8.3,
+    }
     # no posture: constant over the flexion range (a cadaver value is not extrapolated into hyperextension)
-    assert all(not f.posture_reported and f.angle_range_deg == (max(0.0, ROM[f.joint][0]), ROM[f.joint][1])
-               for f in fits.values())
+    assert all(
+        not f.posture_reported and f.angle_range_deg == (max(0.0, ROM[f.joint][0]), ROM[f.joint][1]) for f in fits.values()
+    )
 
 
-@pytest.mark.parametrize("text,where,what", [
-    ("source,muscle,joint,angle_deg,moment_arm,finger_length_mm\nS,FDP,mcp,10,9,80\n", ":1:", "unit"),
-    (HEADER + "S,FDP,mcp,10,9,mm,80\nS,FDP,mcp,20,9,inch,80\n", ":3:", "unit='inch'"),
-    (HEADER + "S,FDP,mcp,ten,9,mm,80\n", ":2:", "angle_deg='ten'"),
-    (HEADER + "S,FDS,dip,10,9,mm,80\n", ":2:", "not crossed by FDS"),
-    (HEADER + "S,FDX,mcp,10,9,mm,80\n", ":2:", "muscle='FDX'"),
-    (HEADER + "S,FDP,mcp,10,9,mm\n", ":2:", "fields"),
-    (HEADER + "# comment\nS,FDP,mcp,10,-1,mm,80\n", ":3:", "moment_arm='-1'"),
-    (HEADER + "S,FDP,mcp,10,9,mm,80\nS,FDP,mcp,,9,mm,80\n", ":3:", "with and without angle_deg"),
-])
+@pytest.mark.parametrize(
+    "text,where,what",
+    [
+        ("source,muscle,joint,angle_deg,moment_arm,finger_length_mm\nS,FDP,mcp,10,9,80\n", ":1:", "unit"),
+        (HEADER + "S,FDP,mcp,10,9,mm,80\nS,FDP,mcp,20,9,inch,80\n", ":3:", "unit='inch'"),
+        (HEADER + "S,FDP,mcp,ten,9,mm,80\n", ":2:", "angle_deg='ten'"),
+        (HEADER + "S,FDS,dip,10,9,mm,80\n", ":2:", "not crossed by FDS"),
+        (HEADER + "S,FDX,mcp,10,9,mm,80\n", ":2:", "muscle='FDX'"),
+        (HEADER + "S,FDP,mcp,10,9,mm\n", ":2:", "fields"),
+        (HEADER + "# comment\nS,FDP,mcp,10,-1,mm,80\n", ":3:", "moment_arm='-1'"),
+        (HEADER + "S,FDP,mcp,10,9,mm,80\nS,FDP,mcp,,9,mm,80\n", ":3:", "with and without angle_deg"),
+    ],
+)
 def test_malformed_csv_names_file_line_and_problem(tmp_path, text, where, what):
     p = _write(tmp_path, text)
     with pytest.raises(ParameterError) as e:
@@ -218,14 +227,17 @@ def test_optimised_path_file_round_trips_into_every_environment(tmp_path):
     assert not np.allclose(default.sim.model.site_pos, m.site_pos)  # the file really changed the model
 
 
-@pytest.mark.parametrize("doc,what", [
-    ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {wrap_knee: [0, 0, 0]}}\n", "wrap_knee"),
-    ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {wrap_mcp: [0, 0]}}\n", "3 values"),
-    ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {origin: [50, 0]}}\n", "[origin].dx=50"),
-    ("format: exo_gym/muscle-paths-v1\nunits: cm\nmuscles: {}\n", "units='cm'"),
-    ("muscles: {}\n", "format"),
-    ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDS: {wrap_dip: [0, 0, 0]}}\n", "wrap_dip"),
-])
+@pytest.mark.parametrize(
+    "doc,what",
+    [
+        ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {wrap_knee: [0, 0, 0]}}\n", "wrap_knee"),
+        ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {wrap_mcp: [0, 0]}}\n", "3 values"),
+        ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDP: {origin: [50, 0]}}\n", "[origin].dx=50"),
+        ("format: exo_gym/muscle-paths-v1\nunits: cm\nmuscles: {}\n", "units='cm'"),
+        ("muscles: {}\n", "format"),
+        ("format: exo_gym/muscle-paths-v1\nunits: mm\nmuscles: {FDS: {wrap_dip: [0, 0, 0]}}\n", "wrap_dip"),
+    ],
+)
 def test_bad_path_files_give_clear_errors(tmp_path, doc, what):
     p = _write(tmp_path, doc, "paths.yaml")
     with pytest.raises(ParameterError, match="paths") as e:
@@ -233,11 +245,14 @@ def test_bad_path_files_give_clear_errors(tmp_path, doc, what):
     assert what in str(e.value)
 
 
-@pytest.mark.parametrize("muscle,element,vals,what", [
-    ("FDP", "wrap_mcp", (-5.0, -8.0, 0.0), "breaks the wrap at the MCP"),  # arm jumped 6 mm/deg before the check
-    ("FDP", "mcp_in", (15.0, -15.0), "FDP"),  # used to turn FDP into an MCP extensor at 90 deg
-    ("FDS", "wrap_pip", (0.0, 0.0, 3.0), "breaks the wrap at the PIP"),
-])
+@pytest.mark.parametrize(
+    "muscle,element,vals,what",
+    [
+        ("FDP", "wrap_mcp", (-5.0, -8.0, 0.0), "breaks the wrap at the MCP"),  # arm jumped 6 mm/deg before the check
+        ("FDP", "mcp_in", (15.0, -15.0), "FDP"),  # used to turn FDP into an MCP extensor at 90 deg
+        ("FDS", "wrap_pip", (0.0, 0.0, 3.0), "breaks the wrap at the PIP"),
+    ],
+)
 def test_builder_rejects_paths_that_slip_off_their_cylinder_or_change_the_muscle_role(muscle, element, vals, what):
     with pytest.raises(ParameterError) as e:
         build_model(ModelParams(paths=PathOffsets(((muscle, element, vals),))))
@@ -253,8 +268,25 @@ def test_builder_rejects_a_cylinder_too_thin_or_over_its_side_site():
 
 def test_cli_optimize_writes_a_path_file_every_env_accepts(tmp_path, capsys):
     out = tmp_path / "opt"
-    assert main(["optimize-moment-arms", "--muscle", "FDS", "--grid", "7", "--epsilon-mm", "1", "--out", str(out),
-                 "--no-progress", "--hand", "parametric"]) == 0
+    assert (
+        main(
+            [
+                "optimize-moment-arms",
+                "--muscle",
+                "FDS",
+                "--grid",
+                "7",
+                "--epsilon-mm",
+                "1",
+                "--out",
+                str(out),
+                "--no-progress",
+                "--hand",
+                "parametric",
+            ]
+        )
+        == 0
+    )
     for f in ("muscle_paths.yaml", "report.md", "before_after.png", "paths.png", "fits.json", "table_I.md"):
         assert (out / f).stat().st_size > 0
     offsets = load_path_offsets(out / "muscle_paths.yaml")
@@ -320,8 +352,14 @@ def test_wrap_clearances_match_a_world_frame_computation_from_mujoco_kinematics(
                 cc, r = loc(d.geom_xpos[g]), m.geom_size[g, 0]
                 dd = po - pin
                 t = np.clip((cc - pin) @ dd / (dd @ dd), 0, 1)
-                world = np.array([r - np.linalg.norm(pin + t * dd - cc), np.linalg.norm(pin - cc) - r,
-                                  np.linalg.norm(po - cc) - r, np.linalg.norm(sd - cc) - r]) / (1e-3 * params.finger.scale)
+                world = np.array(
+                    [
+                        r - np.linalg.norm(pin + t * dd - cc),
+                        np.linalg.norm(pin - cc) - r,
+                        np.linalg.norm(po - cc) - r,
+                        np.linalg.norm(sd - cc) - r,
+                    ]
+                ) / (1e-3 * params.finger.scale)
                 np.testing.assert_allclose(fast[ji, ai], world, atol=1e-6)
 
 
@@ -336,8 +374,9 @@ def test_fast_path_from_a_moved_start_equals_the_builder_on_other_fingers(subjec
     x = _random_offsets(prob, 7, 0.3)
     th = np.linspace(0, 90, 5)
     for j in ("mcp", "pip"):
-        np.testing.assert_allclose(prob.model_arms_at(j, th, x),
-                                   model_moment_arms(replace(params, paths=prob.offsets(x)), "FDS", j, th), atol=1e-5)
+        np.testing.assert_allclose(
+            prob.model_arms_at(j, th, x), model_moment_arms(replace(params, paths=prob.offsets(x)), "FDS", j, th), atol=1e-5
+        )
 
 
 def test_every_registered_environment_and_controller_runs_on_the_shipped_optimised_paths():
@@ -389,8 +428,15 @@ def test_init_paths_adds_muscles_to_an_earlier_run_and_bounds_are_around_the_sta
     from exo_gym.experiments.moment_arms import optimize
 
     first = optimize(tmp_path / "a", muscles=["FDS"], n_grid=5, progress=False, epsilon_mm=1.0, hand="parametric")
-    second = optimize(tmp_path / "b", muscles=["FDP"], n_grid=5, progress=False, epsilon_mm=1.0,
-                      init_paths=tmp_path / "a" / "muscle_paths.yaml", hand="parametric")
+    second = optimize(
+        tmp_path / "b",
+        muscles=["FDP"],
+        n_grid=5,
+        progress=False,
+        epsilon_mm=1.0,
+        init_paths=tmp_path / "a" / "muscle_paths.yaml",
+        hand="parametric",
+    )
     kept = load_path_offsets(tmp_path / "b" / "muscle_paths.yaml")
     assert {m for m, _, _ in kept.entries} == {"FDS", "FDP"}
     fds = lambda o: sorted(e for e in o.entries if e[0] == "FDS")  # noqa: E731

@@ -18,8 +18,9 @@ from exo_gym.tasks import make_task
 
 
 def _sine_deg(t):
-    return np.column_stack([30 + 20 * np.sin(2 * np.pi * 0.5 * t), 40 + 30 * np.sin(2 * np.pi * 0.5 * t),
-                            25 + 20 * np.sin(2 * np.pi * 0.5 * t)])
+    return np.column_stack(
+        [30 + 20 * np.sin(2 * np.pi * 0.5 * t), 40 + 30 * np.sin(2 * np.pi * 0.5 * t), 25 + 20 * np.sin(2 * np.pi * 0.5 * t)]
+    )
 
 
 def _mot(path: Path, t, q_deg, names=("2mcp_flexion", "2pm_flexion", "2md_flexion"), in_degrees=True) -> Path:
@@ -45,15 +46,18 @@ def test_reads_opensim_and_csv_with_the_column_rule(tmp_path):
     np.testing.assert_allclose(q3, np.radians(q), atol=1e-9)
 
 
-@pytest.mark.parametrize("case, match", [
-    ("missing", "no column for the DIP"),
-    ("two", "2 columns"),
-    ("backwards", "not strictly increasing at rows 3-4"),
-    ("nan", "row 3 has a NaN"),
-    ("short", "at least 4 are needed"),
-    ("rom", "outside the range of motion"),
-    ("text", "not a number"),
-])
+@pytest.mark.parametrize(
+    "case, match",
+    [
+        ("missing", "no column for the DIP"),
+        ("two", "2 columns"),
+        ("backwards", "not strictly increasing at rows 3-4"),
+        ("nan", "row 3 has a NaN"),
+        ("short", "at least 4 are needed"),
+        ("rom", "outside the range of motion"),
+        ("text", "not a number"),
+    ],
+)
 def test_bad_motion_files_are_refused_by_name(tmp_path, capsys, case, match):
     t = np.arange(0, 1.0, 0.01)
     q = _sine_deg(t)
@@ -61,8 +65,12 @@ def test_bad_motion_files_are_refused_by_name(tmp_path, capsys, case, match):
     if case == "missing":
         write_sto(p, t, {"2mcp_flexion": q[:, 0], "2pm_flexion": q[:, 1]}, in_degrees=True)
     elif case == "two":
-        write_sto(p, t, {"2mcp_flexion": q[:, 0], "3mcp_flexion": q[:, 0], "2pm_flexion": q[:, 1], "2md_flexion": q[:, 2]},
-                  in_degrees=True)
+        write_sto(
+            p,
+            t,
+            {"2mcp_flexion": q[:, 0], "3mcp_flexion": q[:, 0], "2pm_flexion": q[:, 1], "2md_flexion": q[:, 2]},
+            in_degrees=True,
+        )
     elif case == "backwards":
         t2 = t.copy()
         t2[3] = t2[2]
@@ -79,8 +87,24 @@ def test_bad_motion_files_are_refused_by_name(tmp_path, capsys, case, match):
         _mot(p, t, q)
         p.write_text(p.read_text().replace("\n0.02\t", "\n0.02x\t"))
     out = tmp_path / "out"
-    rc = main(["evaluate", "--env", "exo_gym/Trajectory-v0", "--env-kwargs", f"motion={p}", "--controller", "pid",
-               "--recovery", "0.15", "--episodes", "1", "--out", str(out), "--no-progress"])
+    rc = main(
+        [
+            "evaluate",
+            "--env",
+            "exo_gym/Trajectory-v0",
+            "--env-kwargs",
+            f"motion={p}",
+            "--controller",
+            "pid",
+            "--recovery",
+            "0.15",
+            "--episodes",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and match in err and str(p) in err and err.count("\n") == 1, err
     assert not out.exists()
@@ -130,8 +154,28 @@ def test_export_sto_round_trip(tmp_path):
     t = np.arange(0, 1.5, 1 / 120)
     mot = _mot(tmp_path / "in.mot", t, _sine_deg(t))
     out = tmp_path / "ev"
-    assert main(["evaluate", "--env", "exo_gym/Trajectory-v0", "--env-kwargs", f"motion={mot}", "--controller", "pid",
-                 "--recovery", "0.5", "--episodes", "1", "--export-sto", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--env",
+                "exo_gym/Trajectory-v0",
+                "--env-kwargs",
+                f"motion={mot}",
+                "--controller",
+                "pid",
+                "--recovery",
+                "0.5",
+                "--episodes",
+                "1",
+                "--export-sto",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     sto = out / "sto"
     names = sorted(p.name for p in sto.iterdir())
     assert names == [f"pid_r0.5_{k}" for k in ("controls.sto", "forces.sto", "jrf.sto", "reference.mot", "states.sto")]
@@ -146,7 +190,9 @@ def test_export_sto_round_trip(tmp_path):
     np.testing.assert_allclose(data[:, 0], ro.t, atol=1e-9)
     np.testing.assert_allclose(data[:, cols.index("/jointset/pip/pip_flexion/value")], ro.q[:, 1], rtol=1e-8, atol=1e-12)
     _, fcols, forces = read_sto(sto / "pid_r0.5_forces.sto")
-    np.testing.assert_allclose(forces[:, fcols.index("TFD")], ro.tension[:, list(ro.actuators).index("TFD")], rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(
+        forces[:, fcols.index("TFD")], ro.tension[:, list(ro.actuators).index("TFD")], rtol=1e-8, atol=1e-9
+    )
     _, jcols, jrf = read_sto(sto / "pid_r0.5_jrf.sto")
     np.testing.assert_allclose(jrf[:, jcols.index("mcp_fz")], ro.jrf[:, 0, 2], rtol=1e-8, atol=1e-9)
     # the states file and the reference .mot are motion files again (the /value columns; degrees)

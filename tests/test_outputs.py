@@ -24,8 +24,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _sweep_cfg(tmp_path: Path, env: str = "exo_gym/Sinusoid-v0", recoveries=(0.5,), name="s") -> Path:
     p = tmp_path / f"{name}_{env.split('/')[-1]}.yaml"
-    p.write_text(f"name: {name}\nenv: {env}\ncontrollers: [none]\nrecoveries: {list(recoveries)}\n"
-                 "env_kwargs: {task_kwargs: {duration_s: 0.6}}\n")
+    p.write_text(
+        f"name: {name}\nenv: {env}\ncontrollers: [none]\nrecoveries: {list(recoveries)}\n"
+        "env_kwargs: {task_kwargs: {duration_s: 0.6}}\n"
+    )
     return p
 
 
@@ -64,11 +66,12 @@ def test_a_resumed_sweep_drops_a_cut_last_line_and_reruns_its_cell(tmp_path):
 
 def test_bad_sweep_flags_write_nothing(tmp_path):
     out = tmp_path / "never"
-    for flags, needle in ((["--workers", "-1"], "workers=-1 is out of range"),
-                          (["--workers", "0"], "workers=0 is out of range"),
-                          (["--address", "ray://x:1"], "address='ray://x:1' applies to backend='ray'")):
-        r = run_cli(["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), *flags,
-                            "--no-progress"], cwd=ROOT)
+    for flags, needle in (
+        (["--workers", "-1"], "workers=-1 is out of range"),
+        (["--workers", "0"], "workers=0 is out of range"),
+        (["--address", "ray://x:1"], "address='ray://x:1' applies to backend='ray'"),
+    ):
+        r = run_cli(["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), *flags, "--no-progress"], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
         assert not out.exists()
@@ -76,13 +79,23 @@ def test_bad_sweep_flags_write_nothing(tmp_path):
 
 def test_a_second_run_into_a_locked_folder_is_refused_by_name(tmp_path):
     out = tmp_path / "busy"
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from exo_gym.fileio import output_lock\n"
-                               f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)"],
-                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    holder = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from exo_gym.fileio import output_lock\n"
+            f"with output_lock({str(out)!r}):\n    print('held', flush=True); time.sleep(60)",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
-        for argv in (["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5", "--out", str(out), "--no-progress"],
-                     ["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), "--no-progress"]):
+        for argv in (
+            ["evaluate", "--episodes", "1", "--controller", "none", "--recovery", "0.5", "--out", str(out), "--no-progress"],
+            ["sweep", str(_sweep_cfg(tmp_path)), "--out", str(out), "--no-progress"],
+        ):
             r = run_cli([*argv], cwd=ROOT)
             assert r.returncode == 2 and f"is in use by another exo-gym run (pid {holder.pid})" in r.stderr, r.stderr
             assert not (out / "metrics.csv").exists() and not (out / "results.csv").exists()
@@ -111,12 +124,18 @@ def test_ctrl_c_in_train_saves_the_model_and_exits_130(tmp_path, monkeypatch, ca
         assert time.perf_counter() - start < 1.0
 
 
-@pytest.mark.parametrize("kw, needle", [
-    ({"recovery": True}, "recovery=True is not a number"), ({"recovery": "0.5"}, "recovery='0.5' is not a number"),
-    ({"stiffness": 800}, "stiffness=800 must be 'high', 'low' or four values"),
-    ({"stiffness": None}, "stiffness=None must be"), ({"width": float("nan")}, "width=nan must be an integer"),
-    ({"height": float("inf")}, "height=inf must be an integer"), ({"width": "a"}, "width='a' must be an integer"),
-])
+@pytest.mark.parametrize(
+    "kw, needle",
+    [
+        ({"recovery": True}, "recovery=True is not a number"),
+        ({"recovery": "0.5"}, "recovery='0.5' is not a number"),
+        ({"stiffness": 800}, "stiffness=800 must be 'high', 'low' or four values"),
+        ({"stiffness": None}, "stiffness=None must be"),
+        ({"width": float("nan")}, "width=nan must be an integer"),
+        ({"height": float("inf")}, "height=inf must be an integer"),
+        ({"width": "a"}, "width='a' must be an integer"),
+    ],
+)
 def test_env_inputs_of_the_wrong_kind_are_refused_by_name(kw, needle):
     import gymnasium as gym
 
@@ -147,17 +166,22 @@ def test_compare_devices_refuses_a_negative_seed(tmp_path):
     assert r.returncode == 2 and "seed=-1 must be an integer >= 0" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("block, needle", [
-    ("learning_rate: abc", "learning_rate='abc' is not a number"), ("n_steps: 0", "n_steps=0 is out of range"),
-    ("policy: BogusPolicy", "policy='BogusPolicy' is unknown to PPO"), ("n_envs: abc", "n_envs='abc' must be a whole number"),
-    ("n_epochs: [1, 2]", "n_epochs=[1, 2] must be an integer"), ("bogus_param: 1", "hyper-parameter bogus_param=1 is not one PPO takes"),
-])
+@pytest.mark.parametrize(
+    "block, needle",
+    [
+        ("learning_rate: abc", "learning_rate='abc' is not a number"),
+        ("n_steps: 0", "n_steps=0 is out of range"),
+        ("policy: BogusPolicy", "policy='BogusPolicy' is unknown to PPO"),
+        ("n_envs: abc", "n_envs='abc' must be a whole number"),
+        ("n_epochs: [1, 2]", "n_epochs=[1, 2] must be an integer"),
+        ("bogus_param: 1", "hyper-parameter bogus_param=1 is not one PPO takes"),
+    ],
+)
 def test_bad_train_configs_are_refused_before_anything_is_written(tmp_path, block, needle):
     cfg = tmp_path / "ppo.yaml"
     cfg.write_text("default:\n  policy: MlpPolicy\n  n_steps: 64\n  batch_size: 32\nexo_gym/Sinusoid-v0:\n  " + block + "\n")
     out = tmp_path / "run"
-    r = run_cli(["train", "--config", str(cfg), "--timesteps", "64", "--out", str(out),
-                        "--no-progress"], cwd=ROOT)
+    r = run_cli(["train", "--config", str(cfg), "--timesteps", "64", "--out", str(out), "--no-progress"], cwd=ROOT)
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.returncode == 2 and len(lines) == 1 and needle in lines[0], r.stderr
     assert not out.exists()
@@ -190,8 +214,12 @@ def test_sweep_workers_die_with_a_killed_main_process(tmp_path):
 
     cfg = tmp_path / "long.yaml"
     cfg.write_text("name: long\nenv: exo_gym/Sinusoid-v0\ncontrollers: [none]\nrecoveries: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]\n")
-    p = subprocess.Popen([sys.executable, "-m", "exo_gym", "sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "2",
-                          "--no-progress"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "exo_gym", "sweep", str(cfg), "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + 60
         kids: list[int] = []
@@ -215,8 +243,20 @@ def test_resume_falls_back_to_the_newest_intact_checkpoint(tmp_path, capsys):
     from exo_gym.experiments.train import latest_checkpoint, train
 
     run = tmp_path / "run"
-    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=256, n_envs=1, seed=1, out=run, eval_freq=10**6,
-          checkpoint_freq=64, eval_episodes=1, progress=False, command="test", config=_tiny_ppo(tmp_path))
+    train(
+        algo="ppo",
+        env_id="exo_gym/Sinusoid-v0",
+        timesteps=256,
+        n_envs=1,
+        seed=1,
+        out=run,
+        eval_freq=10**6,
+        checkpoint_freq=64,
+        eval_episodes=1,
+        progress=False,
+        command="test",
+        config=_tiny_ppo(tmp_path),
+    )
     newest, _, steps = latest_checkpoint(run)
     assert steps == 256
     newest.write_bytes(newest.read_bytes()[:200])  # cut short by a kill
@@ -245,12 +285,15 @@ def test_binary_files_and_garbage_agents_are_one_line_errors(tmp_path):
     (agent / "best_vecnormalize.pkl").write_bytes(blob)
     y, c = str(tmp_path / "bin.yaml"), str(tmp_path / "bin.csv")
     out = str(tmp_path / "o")
-    cases = [(["experiment", y], "is not a UTF-8 text file"), (["sweep", y], "is not a UTF-8 text file"),
-             (["train", "--config", y, "--timesteps", "64", "--out", out], "is not a UTF-8 text file"),
-             (["fit-moment-arms", c, "--out", out], "is not a UTF-8 text file"),
-             (["evaluate", "--muscle-paths", y, "--out", out], "is not a UTF-8 text file"),
-             (["evaluate", "--controller", str(agent), "--recovery", "0.5", "--out", out], "is not a VecNormalize pickle"),
-             (["view", "--open", y], "is not a Rerun recording")]
+    cases = [
+        (["experiment", y], "is not a UTF-8 text file"),
+        (["sweep", y], "is not a UTF-8 text file"),
+        (["train", "--config", y, "--timesteps", "64", "--out", out], "is not a UTF-8 text file"),
+        (["fit-moment-arms", c, "--out", out], "is not a UTF-8 text file"),
+        (["evaluate", "--muscle-paths", y, "--out", out], "is not a UTF-8 text file"),
+        (["evaluate", "--controller", str(agent), "--recovery", "0.5", "--out", out], "is not a VecNormalize pickle"),
+        (["view", "--open", y], "is not a Rerun recording"),
+    ]
     for argv, needle in cases:
         r = run_cli([*argv], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -258,11 +301,16 @@ def test_binary_files_and_garbage_agents_are_one_line_errors(tmp_path):
 
 
 def test_unwritable_outputs_are_refused_before_any_work(tmp_path):
-    cases = [(["view", "--controller", "none", "--recovery", "0.5", "--save", str(tmp_path)], "is a directory; give a file name"),
-             (["view", "--controller", "none", "--recovery", "0.5", "--save", "/proc/x/a.rrd"], "save='/proc/x/a.rrd' cannot be written"),
-             (["train", "--timesteps", "64", "--out", "/proc/x"], "out='/proc/x' cannot be written"),
-             (["hand-check", "--out", "/proc/x"], "out='/proc/x' cannot be written"),
-             (["evaluate", "--controller", "none", "--recovery", "0.5", "--out", str(ROOT / "README.md" / "x")], "cannot be written")]
+    cases = [
+        (["view", "--controller", "none", "--recovery", "0.5", "--save", str(tmp_path)], "is a directory; give a file name"),
+        (
+            ["view", "--controller", "none", "--recovery", "0.5", "--save", "/proc/x/a.rrd"],
+            "save='/proc/x/a.rrd' cannot be written",
+        ),
+        (["train", "--timesteps", "64", "--out", "/proc/x"], "out='/proc/x' cannot be written"),
+        (["hand-check", "--out", "/proc/x"], "out='/proc/x' cannot be written"),
+        (["evaluate", "--controller", "none", "--recovery", "0.5", "--out", str(ROOT / "README.md" / "x")], "cannot be written"),
+    ]
     for argv, needle in cases:
         r = run_cli([*argv], cwd=ROOT)
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
@@ -272,9 +320,14 @@ def test_unwritable_outputs_are_refused_before_any_work(tmp_path):
 def test_linkage_bushings_the_step_cannot_hold_are_refused_by_their_user_names():
     import gymnasium as gym
 
-    for kw, needle in (({"coupling_stiffness": 2e4, "coupling_damping": 0.0}, r"coupling_stiffness=20000.0 is out of range; valid range is \[1, 8000\]"),
-                       ({"coupling_stiffness": -1.0}, "coupling_stiffness=-1.0 is out of range"),
-                       ({"coupling_damping": -1.0}, "coupling_damping=-1.0 is out of range")):
+    for kw, needle in (
+        (
+            {"coupling_stiffness": 2e4, "coupling_damping": 0.0},
+            r"coupling_stiffness=20000.0 is out of range; valid range is \[1, 8000\]",
+        ),
+        ({"coupling_stiffness": -1.0}, "coupling_stiffness=-1.0 is out of range"),
+        ({"coupling_damping": -1.0}, "coupling_damping=-1.0 is out of range"),
+    ):
         with pytest.raises(ParameterError, match=needle):
             gym.make("exo_gym/LinkageOpen-v0", **kw)
 
@@ -301,8 +354,9 @@ def test_mujoco_warnings_become_python_warnings_not_a_log_file_in_the_working_fo
         d.qvel[:] = 1e30  # a blow-up MuJoCo warns about
         obs, _, terminated, truncated, info = env.step(env.action_space.sample())
     assert terminated and not truncated and info["unstable"] and np.all(np.isfinite(obs))
-    assert any(issubclass(w.category, MuJoCoWarning) and "unstable" in str(w.message) and "BADQVEL" in str(w.message)
-               for w in caught), [str(w.message) for w in caught]
+    assert any(
+        issubclass(w.category, MuJoCoWarning) and "unstable" in str(w.message) and "BADQVEL" in str(w.message) for w in caught
+    ), [str(w.message) for w in caught]
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     assert "unstable" not in capfd.readouterr().out
     env.reset(seed=0)
@@ -328,8 +382,9 @@ def test_evaluate_csvs_are_replaced_whole_never_truncated(tmp_path, monkeypatch)
     from exo_gym.experiments import evaluate as ev
 
     out = tmp_path / "o"
-    ev.evaluate(controllers=("none",), recoveries=(0.5,), out=out, progress=False,
-                env_kwargs={"task_kwargs": {"duration_s": 0.05}})
+    ev.evaluate(
+        controllers=("none",), recoveries=(0.5,), out=out, progress=False, env_kwargs={"task_kwargs": {"duration_s": 0.05}}
+    )
     before = (out / "metrics.csv").read_text()
     assert before.count("\n") == 4  # header + 3 joints
     seen = []
@@ -340,8 +395,9 @@ def test_evaluate_csvs_are_replaced_whole_never_truncated(tmp_path, monkeypatch)
         return real(env, ctrl, seed=seed, **kw)
 
     monkeypatch.setattr(ev, "rollout", spy)
-    ev.evaluate(controllers=("none", "pid"), recoveries=(0.5,), out=out, progress=False,
-                env_kwargs={"task_kwargs": {"duration_s": 0.05}})
+    ev.evaluate(
+        controllers=("none", "pid"), recoveries=(0.5,), out=out, progress=False, env_kwargs={"task_kwargs": {"duration_s": 0.05}}
+    )
     assert seen[0] == before  # the first cell of the rerun runs with the old file intact
     assert all(s.count("\n") in (4, 7) for s in seen)  # always whole cells
     assert (out / "metrics.csv").read_text().count("\n") == 7 and not list(out.glob("*.tmp"))

@@ -58,15 +58,17 @@ def test_pruned_paths_are_the_full_ones_less_a_constant_with_the_same_moment_arm
     # the muscles' operating range moved with the path: the same normalised fibre lengths
     muscle = (mf.actuator_trntype == mujoco.mjtTrn.mjTRN_TENDON) & (mf.actuator_lengthrange[:, 0] < mf.actuator_lengthrange[:, 1])
     assert muscle.sum() >= 4
-    np.testing.assert_allclose(mp.actuator_lengthrange[muscle] + off[mp.actuator_trnid[muscle, 0], None],
-                               mf.actuator_lengthrange[muscle], atol=1e-12)
+    np.testing.assert_allclose(
+        mp.actuator_lengthrange[muscle] + off[mp.actuator_trnid[muscle, 0], None], mf.actuator_lengthrange[muscle], atol=1e-12
+    )
     assert constant_elements(mp) == {}  # nothing constant left
     # every other tendon property came through the rebuild unchanged
     for f in dir(mf):
         if f.startswith("tendon_") and f not in ("tendon_adr", "tendon_num", "tendon_lengthspring", "tendon_length0"):
             np.testing.assert_array_equal(getattr(mp, f), getattr(mf, f), err_msg=f)
-    np.testing.assert_allclose(mp.tendon_lengthspring + off[:, None] * (mf.tendon_lengthspring != -1), mf.tendon_lengthspring,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        mp.tendon_lengthspring + off[:, None] * (mf.tendon_lengthspring != -1), mf.tendon_lengthspring, atol=1e-12
+    )
 
 
 def test_tendons_whose_absolute_length_matters_are_left_whole():
@@ -83,12 +85,17 @@ def test_tendons_whose_absolute_length_matters_are_left_whole():
     names = ("free", "limited", "sensed", "affine", "one_body")
     for name in names:
         t = spec.add_tendon(name=name)
-        for site in (("w0", "w1") if name == "one_body" else ("w0", "w1", "w2", "b0")):
+        for site in ("w0", "w1") if name == "one_body" else ("w0", "w1", "w2", "b0"):
             t.wrap_site(site)
     spec.tendon("limited").limited, spec.tendon("limited").range = True, [0.0, 1.0]
     spec.add_sensor(type=mujoco.mjtSensor.mjSENS_TENDONPOS, objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="sensed")
-    spec.add_actuator(name="a", target="affine", trntype=mujoco.mjtTrn.mjTRN_TENDON, gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
-                      gainprm=[1.0, -5.0] + [0.0] * 8)
+    spec.add_actuator(
+        name="a",
+        target="affine",
+        trntype=mujoco.mjtTrn.mjTRN_TENDON,
+        gaintype=mujoco.mjtGain.mjGAIN_AFFINE,
+        gainprm=[1.0, -5.0] + [0.0] * 8,
+    )
     m = spec.compile()
     assert {m.tendon(t).name for t in constant_elements(m)} == {"free"}
 
@@ -104,8 +111,9 @@ def test_the_default_plant_loses_the_forearm_and_palm_parts_of_its_paths():
         assert k not in pruned.path_offsets_m
 
 
-@pytest.mark.parametrize("env_id,kw", [("exo_gym/Sinusoid-v0", {}), ("exo_gym/StepHoldJoint-v0", {"spasticity": 5.0}),
-                                       ("exo_gym/LinkageOpen-v0", {})])
+@pytest.mark.parametrize(
+    "env_id,kw", [("exo_gym/Sinusoid-v0", {}), ("exo_gym/StepHoldJoint-v0", {"spasticity": 5.0}), ("exo_gym/LinkageOpen-v0", {})]
+)
 def test_an_env_on_pruned_paths_makes_the_same_transitions_as_on_the_full_ones(env_id, kw, monkeypatch):
     def run(prune):
         MC._CACHE.clear()

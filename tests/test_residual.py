@@ -19,8 +19,9 @@ from exo_gym.rollout import rollout
 from conftest import run_cli
 
 
-@pytest.mark.parametrize("base, env_id", [("cmc", "exo_gym/Sinusoid-v0"), ("pid", "exo_gym/StepHold-v0"),
-                                          ("pid", "exo_gym/LinkageOpen-v0")])
+@pytest.mark.parametrize(
+    "base, env_id", [("cmc", "exo_gym/Sinusoid-v0"), ("pid", "exo_gym/StepHold-v0"), ("pid", "exo_gym/LinkageOpen-v0")]
+)
 def test_zero_correction_is_the_base_controller(base, env_id):
     """A residual policy that outputs 0 drives the plant exactly as its base controller does."""
     kw = {} if "Linkage" in env_id else {"recovery": 0.3}
@@ -43,9 +44,17 @@ def test_combination_is_bounded_and_scaled():
     np.testing.assert_allclose(a, [0.25, 1.0, -1.0])
 
 
-@pytest.mark.parametrize("spec, words", [({"base": "lqr"}, "base='lqr'"), ({"base": "cmc", "scale": 0}, "scale"),
-                                         ({"base": "cmc", "scale": 3}, "scale"), ({"scale": 1}, "base"),
-                                         ({"base": "cmc", "gain": 1}, "gain"), ("cmc", "mapping")])
+@pytest.mark.parametrize(
+    "spec, words",
+    [
+        ({"base": "lqr"}, "base='lqr'"),
+        ({"base": "cmc", "scale": 0}, "scale"),
+        ({"base": "cmc", "scale": 3}, "scale"),
+        ({"scale": 1}, "base"),
+        ({"base": "cmc", "gain": 1}, "gain"),
+        ("cmc", "mapping"),
+    ],
+)
 def test_bad_residual_specs(spec, words):
     with pytest.raises(ParameterError, match=words):
         check_residual(spec)
@@ -54,9 +63,21 @@ def test_bad_residual_specs(spec, words):
 @pytest.fixture(scope="module")
 def residual_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("res") / "ppo_res"
-    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=512, n_envs=2, seed=1, out=run, eval_freq=512,
-          checkpoint_freq=512, eval_episodes=1, progress=False, command="test", residual="cmc",
-          env_kwargs={"task_ranges": {"freq_hz": [0.4, 0.6]}})
+    train(
+        algo="ppo",
+        env_id="exo_gym/Sinusoid-v0",
+        timesteps=512,
+        n_envs=2,
+        seed=1,
+        out=run,
+        eval_freq=512,
+        checkpoint_freq=512,
+        eval_episodes=1,
+        progress=False,
+        command="test",
+        residual="cmc",
+        env_kwargs={"task_ranges": {"freq_hz": [0.4, 0.6]}},
+    )
     return run
 
 
@@ -121,8 +142,11 @@ def test_card_packages_the_best_run_and_checks_the_goal(residual_run, tmp_path):
     assert "PPO residual over CMC" in text and "recovery 0.50" in text and "±" in text
     ctrl = make_controller(str(agent))  # the packaged agent runs with its base
     assert ctrl.residual is not None
-    rows = [{"controller": c, "recovery": 0.5, "joint": j, "rmse_deg": v, "jrf_rms_n": f}
-            for c, v, f in (("agent", 1.0, 20.0), ("pid", 2.0, 19.0), ("cmc", 0.9, 10.0)) for j in ("mcp", "pip", "dip")]
+    rows = [
+        {"controller": c, "recovery": 0.5, "joint": j, "rmse_deg": v, "jrf_rms_n": f}
+        for c, v, f in (("agent", 1.0, 20.0), ("pid", 2.0, 19.0), ("cmc", 0.9, 10.0))
+        for j in ("mcp", "pip", "dip")
+    ]
     (line,) = goal_check(rows, "agent", True)
     assert "short: RMSE +0.10 deg" in line and "JRF" not in line.split("short:")[1]
     rows = [dict(r, rmse_deg=0.5) if r["controller"] == "agent" else r for r in rows]
@@ -131,16 +155,19 @@ def test_card_packages_the_best_run_and_checks_the_goal(residual_run, tmp_path):
     assert "JRF 1.32x PID's > 1.1x" in goal_check(rows, "agent", True)[0]
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["train", "--residual", "lqr", "--timesteps", "64"], "residual base='lqr'"),
-    (["train", "--n-seeds", "0", "--timesteps", "64"], "n_seeds=0"),
-    (["train", "--env-kwargs", "init_noise_deg=-3", "--timesteps", "64"], "init_noise_deg=-3"),
-    (["export", "agents/ppo_residual_sinusoid", "--onnx", "actor.txt"], "must end in .onnx"),
-    (["export", "nowhere.zip", "--onnx", "a.onnx"], "neither a known controller"),
-    (["tune", "--trials", "0"], "trials=0"),
-    (["tune", "--backend", "gpu"], "backend='gpu'"),
-    (["tune", "--algo", "a2c"], "algo='a2c'"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["train", "--residual", "lqr", "--timesteps", "64"], "residual base='lqr'"),
+        (["train", "--n-seeds", "0", "--timesteps", "64"], "n_seeds=0"),
+        (["train", "--env-kwargs", "init_noise_deg=-3", "--timesteps", "64"], "init_noise_deg=-3"),
+        (["export", "agents/ppo_residual_sinusoid", "--onnx", "actor.txt"], "must end in .onnx"),
+        (["export", "nowhere.zip", "--onnx", "a.onnx"], "neither a known controller"),
+        (["tune", "--trials", "0"], "trials=0"),
+        (["tune", "--backend", "gpu"], "backend='gpu'"),
+        (["tune", "--algo", "a2c"], "algo='a2c'"),
+    ],
+)
 def test_new_cli_inputs_refuse_garbage_in_one_line(argv, needle, tmp_path):
     from pathlib import Path
 

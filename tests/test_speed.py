@@ -14,8 +14,11 @@ from exo_gym.rollout import rollout
 from exo_gym.tasks import Reference
 
 
-@pytest.mark.parametrize("kw", [{}, {"recovery": 0.85, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0},
-                                {"recovery": 0.5, "hand": "parametric"}], ids=str)
+@pytest.mark.parametrize(
+    "kw",
+    [{}, {"recovery": 0.85, "spasticity": 2.0, "weakness": 0.3, "hypertonia": 4.0}, {"recovery": 0.5, "hand": "parametric"}],
+    ids=str,
+)
 @pytest.mark.parametrize("env_id", ["exo_gym/Sinusoid-v0", "exo_gym/StepHold-v0"])
 def test_fast_patient_gives_the_direct_formulations_excitations_on_a_recorded_rollout(env_id, kw):
     env = gym.make(env_id, **kw)
@@ -100,8 +103,8 @@ def test_myosuite_timing_of_a_python_without_myosuite_is_one_clear_error():
 
     if importlib.util.find_spec("myosuite") is not None:
         pytest.skip("MyoSuite is installed in this interpreter")
-    from exo_gym.experiments.bench import bench_vs_myosuite
     from exo_gym.errors import ParameterError
+    from exo_gym.experiments.bench import bench_vs_myosuite
 
     with pytest.raises(ParameterError, match="could not time MyoSuite"):
         bench_vs_myosuite(sys.executable, steps=10, rounds=1)  # this venv has no MyoSuite: its server fails first
@@ -115,12 +118,27 @@ def test_bench_goals_compare_each_figure_with_its_target():
     env = {"patient_ratio_vs_physics": 0.4, "env_overhead_ratio_vs_physics": 0.2}
     env2 = {"patient_ratio_vs_physics": 0.2, "env_overhead_ratio_vs_physics": 0.3}
     cmc = {"joint": {"cmc_realtime_factor": 50.0, "qp_solve_us_p95": 20.0}}
-    rep = {"env": env, "env_2ms": env2, "cmc": cmc, "cmc_2ms": {"joint": {"cmc_realtime_factor": 120.0, "qp_solve_us_p95": 40.0}},
-           "logging": {"overhead": 0.2}, "vector": {"native_over_subproc": 1.9}, "training": {"ppo_train_over_baseline": 1.0},
-           "myosuite": {"ours_over_myosuite_realtime_factor": 0.4, "ours_2ms_over_myosuite_realtime_factor": 0.9}}
+    rep = {
+        "env": env,
+        "env_2ms": env2,
+        "cmc": cmc,
+        "cmc_2ms": {"joint": {"cmc_realtime_factor": 120.0, "qp_solve_us_p95": 40.0}},
+        "logging": {"overhead": 0.2},
+        "vector": {"native_over_subproc": 1.9},
+        "training": {"ppo_train_over_baseline": 1.0},
+        "myosuite": {"ours_over_myosuite_realtime_factor": 0.4, "ours_2ms_over_myosuite_realtime_factor": 0.9},
+    }
     met = {g["goal"].split(" ")[0] + g["target"]: g["met"] for g in goals(rep)}
-    assert met == {"real-time>= 1.0": False, "patient<= 0.25": True, "everything<= 0.10": False, "CMC>= 100": True,
-                   "CMC<= 30": True, "Rerun<= 0.15": False, "native>= 1.8": True, "PPO>= 2.0": False}
+    assert met == {
+        "real-time>= 1.0": False,
+        "patient<= 0.25": True,
+        "everything<= 0.10": False,
+        "CMC>= 100": True,
+        "CMC<= 30": True,
+        "Rerun<= 0.15": False,
+        "native>= 1.8": True,
+        "PPO>= 2.0": False,
+    }
     at_default = {g["goal"].split(" ")[0] + g["target"]: g["met_at_default"] for g in goals(rep)}
     # the default step is 2 ms: CMC's p95 is met only at 1 ms here
     assert at_default == {**met, "CMC<= 30": False}

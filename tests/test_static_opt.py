@@ -13,7 +13,8 @@ def _kkt_ok(A, b, x, lo, hi, lam, tol=1e-6):
     free = (x > lo + 1e-8) & (x < hi - 1e-8)
     scale = 1 + np.abs(grad).max()
     return (
-        np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
+        np.all(x >= lo - 1e-12)
+        and np.all(x <= hi + 1e-12)
         and np.all(np.abs(grad[free]) <= tol * scale)
         and np.all(grad[(x <= lo + 1e-8) & ~free] >= -tol * scale)
         and np.all(grad[(x >= hi - 1e-8) & ~free] <= tol * scale)
@@ -30,7 +31,9 @@ def test_box_lsq_matches_scipy_and_satisfies_kkt():
         hi = lo + rng.random(n) * 2 + 0.01
         lam = 10 ** rng.uniform(-6, -1)
         x = box_lsq(A, b, lo, hi, lam)
-        ref = lsq_linear(np.vstack([A, np.sqrt(lam) * np.eye(n)]), np.concatenate([b, np.zeros(n)]), bounds=(lo, hi), method="bvls", tol=1e-12).x
+        ref = lsq_linear(
+            np.vstack([A, np.sqrt(lam) * np.eye(n)]), np.concatenate([b, np.zeros(n)]), bounds=(lo, hi), method="bvls", tol=1e-12
+        ).x
         f = lambda z: np.sum((A @ z - b) ** 2) + lam * np.sum(z * z)  # noqa: E731
         assert f(x) <= f(ref) + 1e-9
         assert _kkt_ok(A, b, x, lo, hi, lam)

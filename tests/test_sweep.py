@@ -12,8 +12,14 @@ import yaml
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.sweep import cells, load_sweep, run_sweep, sorted_rows
 
-TINY = {"name": "tiny", "env": "exo_gym/Sinusoid-v0", "controllers": ["pid", "none"], "recoveries": [0.15, 0.85],
-        "seeds": [0], "grid": {"stiffness": ["low", "high"]}}
+TINY = {
+    "name": "tiny",
+    "env": "exo_gym/Sinusoid-v0",
+    "controllers": ["pid", "none"],
+    "recoveries": [0.15, 0.85],
+    "seeds": [0],
+    "grid": {"stiffness": ["low", "high"]},
+}
 
 
 @pytest.fixture
@@ -52,27 +58,54 @@ def test_ray_backend_gives_the_pool_results(tiny, tmp_path):
 
 def test_sweep_cli_writes_plots(tiny, tmp_path):
     out = tmp_path / "cli"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "sweep", str(tiny), "--out", str(out), "--no-progress"],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [sys.executable, "-m", "exo_gym", "sweep", str(tiny), "--out", str(out), "--no-progress"], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr
     assert _png_ok(out / "sweep_stiffness.png") and (out / "summary.md").read_text().count("png") == 1
 
 
 def test_evaluate_writes_summary_and_plots(tmp_path):
     out = tmp_path / "ev"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "evaluate", "--episodes", "1", "--controller", "pid", "--recovery", "0.15",
-                        "--recovery", "0.85", "--out", str(out), "--no-progress"], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "exo_gym",
+            "evaluate",
+            "--episodes",
+            "1",
+            "--controller",
+            "pid",
+            "--recovery",
+            "0.15",
+            "--recovery",
+            "0.85",
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     for name in ("tracking.png", "jrf.png", "forces.png"):
         assert _png_ok(out / name), name
     assert "tracking.png" in (out / "summary.md").read_text()
 
 
-@pytest.mark.parametrize("patch, needle", [({"grid": {"stiffness": "low"}}, "'grid' must map"),
-                                           ({"seeds": [-1]}, "'seeds'"), ({"grid": {"recovery": [0.1]}}, "recoveries"),
-                                           ({"controllers": []}, "'controllers'"),
-                                           ({"recoveries": [0.5, 0.5]}, "duplicate"), ({"recoveries": [0.5, 2.0]}, "recovery=2.0"),
-                                           ({"grid": {"stiffness": ["low", "low"]}}, "duplicate")])
+@pytest.mark.parametrize(
+    "patch, needle",
+    [
+        ({"grid": {"stiffness": "low"}}, "'grid' must map"),
+        ({"seeds": [-1]}, "'seeds'"),
+        ({"grid": {"recovery": [0.1]}}, "recoveries"),
+        ({"controllers": []}, "'controllers'"),
+        ({"recoveries": [0.5, 0.5]}, "duplicate"),
+        ({"recoveries": [0.5, 2.0]}, "recovery=2.0"),
+        ({"grid": {"stiffness": ["low", "low"]}}, "duplicate"),
+    ],
+)
 def test_bad_sweep_configs(tmp_path, patch, needle):
     p = tmp_path / "bad.yaml"
     p.write_text(yaml.safe_dump({**TINY, **patch}))

@@ -9,6 +9,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
+from test_robustness import bang_bang
 
 import exo_gym  # noqa: F401
 from exo_gym.controllers import make_controller
@@ -17,7 +18,6 @@ from exo_gym.errors import ParameterError
 from exo_gym.metrics import rmse_deg
 from exo_gym.model.params import MAX_TIMESTEP_S, ExoParams
 from exo_gym.rollout import rollout
-from test_robustness import bang_bang
 
 
 def test_two_ms_is_accepted_and_steps_five_substeps():
@@ -28,9 +28,15 @@ def test_two_ms_is_accepted_and_steps_five_substeps():
     assert env.sim.data.time == pytest.approx(0.01)
 
 
-@pytest.mark.parametrize("kw, limit", [({"device": "linkage", "task": "open"}, 0.001),
-                                       ({"stiffness": [2 * MAX_SPRING_2MS_N_M] * 4}, 0.001),
-                                       ({"stiffness": [MAX_SPRING_2MS_N_M] * 4}, 0.002), ({"device": "none"}, 0.002)])
+@pytest.mark.parametrize(
+    "kw, limit",
+    [
+        ({"device": "linkage", "task": "open"}, 0.001),
+        ({"stiffness": [2 * MAX_SPRING_2MS_N_M] * 4}, 0.001),
+        ({"stiffness": [MAX_SPRING_2MS_N_M] * 4}, 0.002),
+        ({"device": "none"}, 0.002),
+    ],
+)
 def test_the_device_bounds_the_step(kw, limit):
     from exo_gym.env import ExoEnv
 
@@ -58,10 +64,22 @@ def test_bang_bang_holds_at_two_ms():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("env_id", ["exo_gym/Sinusoid-v0", "exo_gym/OpenClose-v0", "exo_gym/StepHold-v0",
-                                    "exo_gym/StepHoldJoint-v0", "exo_gym/Trajectory-v0"])
-@pytest.mark.parametrize("kw", [{"recovery": 1.0}, {"hypertonia": 50.0}, {"spasticity": 20.0}, {"stiffness": "low"},
-                                {"stiffness": [MAX_SPRING_2MS_N_M] * 4}, {"hand": "parametric"}], ids=str)
+@pytest.mark.parametrize(
+    "env_id",
+    ["exo_gym/Sinusoid-v0", "exo_gym/OpenClose-v0", "exo_gym/StepHold-v0", "exo_gym/StepHoldJoint-v0", "exo_gym/Trajectory-v0"],
+)
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"recovery": 1.0},
+        {"hypertonia": 50.0},
+        {"spasticity": 20.0},
+        {"stiffness": "low"},
+        {"stiffness": [MAX_SPRING_2MS_N_M] * 4},
+        {"hand": "parametric"},
+    ],
+    ids=str,
+)
 def test_bang_bang_campaign_at_two_ms(env_id, kw):
     if "Joint" in env_id and "stiffness" in kw and kw["stiffness"] != "low":
         pytest.skip("the springs are the same model under joint control")

@@ -20,22 +20,43 @@ from exo_gym.rollout import rollout
 from conftest import run_cli
 
 
-
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     base = tmp_path_factory.mktemp("run")
     run = base / "ppo_tiny"
     cfg = base / "ppo_small.yaml"  # PPO's default block alone (the Sinusoid recipe collects 2 x 1024 steps per update)
     cfg.write_text(yaml.safe_dump({"default": {"policy": "MlpPolicy", "n_steps": 512, "batch_size": 256, "n_epochs": 10}}))
-    train(algo="ppo", env_id="exo_gym/Sinusoid-v0", timesteps=1024, n_envs=2, seed=3, recovery_range=(0.1, 0.9), config=cfg,
-          out=run, eval_freq=512, checkpoint_freq=512, eval_episodes=1, progress=False, command="test",
-          muscle_paths="configs/muscle_paths/ketchum1978.yaml", hand="parametric", residual="none")
+    train(
+        algo="ppo",
+        env_id="exo_gym/Sinusoid-v0",
+        timesteps=1024,
+        n_envs=2,
+        seed=3,
+        recovery_range=(0.1, 0.9),
+        config=cfg,
+        out=run,
+        eval_freq=512,
+        checkpoint_freq=512,
+        eval_episodes=1,
+        progress=False,
+        command="test",
+        muscle_paths="configs/muscle_paths/ketchum1978.yaml",
+        hand="parametric",
+        residual="none",
+    )
     return run
 
 
 def test_train_writes_the_zoo_layout(tiny_run):
-    for name in ("model.zip", "best_model.zip", "vecnormalize.pkl", "best_vecnormalize.pkl", "evaluations.npz",
-                 "config.yaml", "command.txt"):
+    for name in (
+        "model.zip",
+        "best_model.zip",
+        "vecnormalize.pkl",
+        "best_vecnormalize.pkl",
+        "evaluations.npz",
+        "config.yaml",
+        "command.txt",
+    ):
         assert (tiny_run / name).is_file(), name
     assert (tiny_run / "tb").is_dir() and any((tiny_run / "monitor").iterdir())
     cfg = yaml.safe_load((tiny_run / "config.yaml").read_text())
@@ -119,9 +140,13 @@ def test_policy_refuses_a_mismatched_env(tiny_run):
 
 
 def test_bad_training_input_is_a_clear_cli_error(tmp_path):
-    for argv, needle in ((["--algo", "a2c"], "algo='a2c'"), (["--recovery", "2"], "recovery=2.0"),
-                         (["--n-envs", "0"], "n_envs=0"), (["--resume", str(tmp_path)], "not a run directory"),
-                         (["--eval-freq", "-5"], "eval_freq=-5")):
+    for argv, needle in (
+        (["--algo", "a2c"], "algo='a2c'"),
+        (["--recovery", "2"], "recovery=2.0"),
+        (["--n-envs", "0"], "n_envs=0"),
+        (["--resume", str(tmp_path)], "not a run directory"),
+        (["--eval-freq", "-5"], "eval_freq=-5"),
+    ):
         p = run_cli(["train", *argv, "--out", str(tmp_path / "x")])
         assert p.returncode == 2 and needle in p.stderr and "Traceback" not in p.stderr, (argv, p.stderr)
 
@@ -164,7 +189,7 @@ def test_resume_continues_the_random_streams_instead_of_replaying_patients(tiny_
     train(resume=run, timesteps=1024, progress=False, command="test resume rng")
     after = _monitor_recoveries(run)
     for env_first, env_all in zip(first, after):
-        new = env_all[len(env_first):]
+        new = env_all[len(env_first) :]
         assert new, "the resumed run finished no episode"
         assert new[: len(env_first)] != env_first[: len(new)]  # not the same patients again
 
@@ -192,10 +217,34 @@ def test_n_seeds_trains_each_seed_and_plots_the_band(tmp_path):
     from exo_gym.experiments.train import train_seeds
 
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(yaml.safe_dump({"default": {"policy": "MlpPolicy", "n_envs": 1, "n_steps": 128, "batch_size": 64,
-                                               "n_epochs": 1, "policy_kwargs": {"net_arch": [16]}}}))
-    folder, png = train_seeds(n_seeds=2, seed=4, algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=256, out=tmp_path / "k",
-                              config=cfg, eval_freq=128, checkpoint_freq=128, eval_episodes=1, progress=False, command="t")
+    cfg.write_text(
+        yaml.safe_dump(
+            {
+                "default": {
+                    "policy": "MlpPolicy",
+                    "n_envs": 1,
+                    "n_steps": 128,
+                    "batch_size": 64,
+                    "n_epochs": 1,
+                    "policy_kwargs": {"net_arch": [16]},
+                }
+            }
+        )
+    )
+    folder, png = train_seeds(
+        n_seeds=2,
+        seed=4,
+        algo="ppo",
+        env_id="exo_gym/SinusoidJoint-v0",
+        timesteps=256,
+        out=tmp_path / "k",
+        config=cfg,
+        eval_freq=128,
+        checkpoint_freq=128,
+        eval_episodes=1,
+        progress=False,
+        command="t",
+    )
     assert png.is_file() and png.stat().st_size > 5000
     seeds = [yaml.safe_load((folder / f"seed_{s}" / "config.yaml").read_text())["seed"] for s in (4, 5)]
     assert seeds == [4, 5]
@@ -205,8 +254,20 @@ def test_n_seeds_trains_each_seed_and_plots_the_band(tmp_path):
     # the band is Student's t (1 d.o.f., 12.706) times the standard error of the two runs
     np.testing.assert_allclose(c["ci95"], 12.7062047 * np.abs(Y[0] - Y[1]) / 2, rtol=1e-6)
     mtime = (folder / "seed_4" / "model.zip").stat().st_mtime
-    train_seeds(n_seeds=2, seed=4, algo="ppo", env_id="exo_gym/SinusoidJoint-v0", timesteps=256, out=tmp_path / "k",
-                config=cfg, eval_freq=128, checkpoint_freq=128, eval_episodes=1, progress=False, command="t")
+    train_seeds(
+        n_seeds=2,
+        seed=4,
+        algo="ppo",
+        env_id="exo_gym/SinusoidJoint-v0",
+        timesteps=256,
+        out=tmp_path / "k",
+        config=cfg,
+        eval_freq=128,
+        checkpoint_freq=128,
+        eval_episodes=1,
+        progress=False,
+        command="t",
+    )
     assert (folder / "seed_4" / "model.zip").stat().st_mtime == mtime  # a finished seed is not trained again
 
 

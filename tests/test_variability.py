@@ -11,9 +11,15 @@ from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import ci95, evaluate
 from exo_gym.tasks import ROM_DEG
 
-VARIED = dict(task_ranges={"freq_hz": (0.3, 0.7), "amplitude_deg": [(20, 30), (30, 35)]}, init_noise_deg=2.0,
-              sensor_noise_deg=0.3, sensor_noise_deg_s=5.0, weakness_range=(0.0, 0.3), hypertonia_range=(1.0, 2.0),
-              spasticity_range=(0.0, 1.0))
+VARIED = dict(
+    task_ranges={"freq_hz": (0.3, 0.7), "amplitude_deg": [(20, 30), (30, 35)]},
+    init_noise_deg=2.0,
+    sensor_noise_deg=0.3,
+    sensor_noise_deg_s=5.0,
+    weakness_range=(0.0, 0.3),
+    hypertonia_range=(1.0, 2.0),
+    spasticity_range=(0.0, 1.0),
+)
 
 
 def _episode(seed, n=30, **kw):
@@ -85,7 +91,7 @@ def test_sensor_noise_is_on_the_observation_only():
     obs, _ = env.reset(seed=0)
     errs = []
     for _ in range(200):
-        obs, r, *_ , info = env.step(np.zeros(3))
+        obs, r, *_, info = env.step(np.zeros(3))
         true = np.concatenate([u.sim.joint_angles(), u.sim.joint_velocities()])
         errs.append(obs[:6] - true)
         # the reward uses the true state
@@ -95,17 +101,20 @@ def test_sensor_noise_is_on_the_observation_only():
     assert np.all(np.abs(sd[:3] - 1.0) < 0.25) and np.all(np.abs(sd[3:] - 10.0) < 2.5), sd
 
 
-@pytest.mark.parametrize("kw, words", [
-    (dict(task_ranges={"amplitude_deg": [(20, 65), (30, 35)]}), "range of motion"),  # MCP 30 - 65 < -30 at one corner
-    (dict(task_ranges={"offset_deg": [(30, 30), (10, 40)]}), "range of motion"),
-    (dict(weakness_range=(0.5, 0.2)), "weakness_range[1]"),
-    (dict(hypertonia_range=(0.5, 2)), "hypertonia_range[0]"),
-    (dict(task_ranges={"foo": (1, 2)}), "foo"),
-    (dict(task_ranges={"freq_hz": 3}), "freq_hz"),
-    (dict(task_ranges=[1, 2]), "task_ranges"),
-    (dict(init_noise_deg=-1), "init_noise_deg"),
-    (dict(sensor_noise_deg="a"), "sensor_noise_deg"),
-])
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        (dict(task_ranges={"amplitude_deg": [(20, 65), (30, 35)]}), "range of motion"),  # MCP 30 - 65 < -30 at one corner
+        (dict(task_ranges={"offset_deg": [(30, 30), (10, 40)]}), "range of motion"),
+        (dict(weakness_range=(0.5, 0.2)), "weakness_range[1]"),
+        (dict(hypertonia_range=(0.5, 2)), "hypertonia_range[0]"),
+        (dict(task_ranges={"foo": (1, 2)}), "foo"),
+        (dict(task_ranges={"freq_hz": 3}), "freq_hz"),
+        (dict(task_ranges=[1, 2]), "task_ranges"),
+        (dict(init_noise_deg=-1), "init_noise_deg"),
+        (dict(sensor_noise_deg="a"), "sensor_noise_deg"),
+    ],
+)
 def test_bad_variability_is_refused_by_name(kw, words):
     with pytest.raises(ParameterError, match=words.replace("[", r"\[").replace("]", r"\]")):
         gym.make("exo_gym/Sinusoid-v0", **kw)
@@ -126,8 +135,16 @@ def test_ci95_matches_student_t():
 def test_evaluate_reports_spread_over_seeds(tmp_path):
     import csv
 
-    res = evaluate("exo_gym/Sinusoid-v0", controllers=("pid",), recoveries=(0.5,), episodes=3, seed=7,
-                   env_kwargs={"task_ranges": {"freq_hz": (0.3, 0.7)}, "init_noise_deg": 2.0}, out=tmp_path, progress=False)
+    res = evaluate(
+        "exo_gym/Sinusoid-v0",
+        controllers=("pid",),
+        recoveries=(0.5,),
+        episodes=3,
+        seed=7,
+        env_kwargs={"task_ranges": {"freq_hz": (0.3, 0.7)}, "init_noise_deg": 2.0},
+        out=tmp_path,
+        progress=False,
+    )
     rows = list(csv.DictReader(open(tmp_path / "metrics.csv")))
     assert {r["joint"] for r in rows} == {"mcp", "pip", "dip"}
     for r in rows:
@@ -140,8 +157,23 @@ def test_evaluate_reports_spread_over_seeds(tmp_path):
 def test_cli_env_kwargs(tmp_path, capsys):
     from exo_gym.cli import main
 
-    rc = main(["evaluate", "--controller", "none", "--recovery", "0.5", "--episodes", "2", "--no-progress", "--out", str(tmp_path),
-               "--env-kwargs", "task_ranges={freq_hz: [0.3, 0.7]}", "init_noise_deg=1.5"])
+    rc = main(
+        [
+            "evaluate",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.5",
+            "--episodes",
+            "2",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+            "--env-kwargs",
+            "task_ranges={freq_hz: [0.3, 0.7]}",
+            "init_noise_deg=1.5",
+        ]
+    )
     assert rc == 0 and "±" in capsys.readouterr().out
     assert main(["evaluate", "--controller", "none", "--out", str(tmp_path), "--env-kwargs", "noequals"]) == 2
     assert "KEY=VALUE" in capsys.readouterr().err

@@ -12,8 +12,13 @@ from exo_gym.errors import ParameterError
 from exo_gym.vector import ExoVectorEnv
 
 
-@pytest.mark.parametrize("env_id,kw", [("exo_gym/Sinusoid-v0", {"recovery_range": (0.1, 0.9)}),
-                                       ("exo_gym/SinusoidJoint-v0", {"recovery": 0.5, "hand": "parametric"})])
+@pytest.mark.parametrize(
+    "env_id,kw",
+    [
+        ("exo_gym/Sinusoid-v0", {"recovery_range": (0.1, 0.9)}),
+        ("exo_gym/SinusoidJoint-v0", {"recovery": 0.5, "hand": "parametric"}),
+    ],
+)
 def test_each_plant_steps_as_a_single_env_with_its_seed_across_autoresets(env_id, kw):
     n, steps = 3, 14  # 5-step episodes: two autoresets per plant
     kw = dict(kw, task_kwargs={"duration_s": 0.05})

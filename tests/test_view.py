@@ -27,8 +27,24 @@ def _rows_per_entity(rrd: Path) -> dict[str, int]:
 
 def test_view_saves_a_recording_with_the_expected_entities_and_rows(tmp_path):
     rrd = tmp_path / "r.rrd"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--controller", "pid", "--controller", "none",
-                        "--recovery", "0.15", "--save", str(rrd)], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "exo_gym",
+            "view",
+            "--controller",
+            "pid",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.15",
+            "--save",
+            str(rrd),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     v = subprocess.run([RERUN, "rrd", "verify", str(rrd)], capture_output=True, text=True)
     assert v.returncode == 0, v.stderr
@@ -62,9 +78,26 @@ def test_rollouts_sit_side_by_side_in_3d(tmp_path):
     from exo_gym.viz.rerun_log import OFFSET_M
 
     rrd = tmp_path / "o.rrd"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--controller", "pid", "--controller", "none",
-                        "--recovery", "0.15", "--env-kwargs", "task_kwargs={duration_s: 0.3}", "--save", str(rrd)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "exo_gym",
+            "view",
+            "--controller",
+            "pid",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.15",
+            "--env-kwargs",
+            "task_kwargs={duration_s: 0.3}",
+            "--save",
+            str(rrd),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     out = subprocess.run([RERUN, "rrd", "print", "-vvv", str(rrd)], capture_output=True, text=True, check=True).stdout
     found = {}
@@ -78,10 +111,13 @@ def test_rollouts_sit_side_by_side_in_3d(tmp_path):
 
 def _can_render() -> str | None:
     """None if MuJoCo can render headless here (MUJOCO_GL=egl, in a fresh process), else the reason."""
-    code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"0.1\"/></worldbody></mujoco>');"
-            "r = mujoco.Renderer(m, 16, 16); r.update_scene(mujoco.MjData(m)); r.render()")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    code = (
+        "import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"0.1\"/></worldbody></mujoco>');"
+        "r = mujoco.Renderer(m, 16, 16); r.update_scene(mujoco.MjData(m)); r.render()"
+    )
+    p = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env={**__import__("os").environ, "MUJOCO_GL": "egl"}
+    )
     return None if p.returncode == 0 else (p.stderr.strip().splitlines() or ["?"])[-1]
 
 
@@ -96,9 +132,29 @@ def test_view_writes_a_playable_side_by_side_video(tmp_path):
     from exo_gym.viz.video import TILE_H, TILE_W
 
     mp4 = tmp_path / "v.mp4"
-    p = subprocess.run([sys.executable, "-m", "exo_gym", "view", "--controller", "pid", "--controller", "none",
-                        "--recovery", "0.15", "--env-kwargs", "task_kwargs={duration_s: 0.6}", "--video", str(mp4),
-                        "--fps", "25"], capture_output=True, text=True, env={**__import__("os").environ, "MUJOCO_GL": "egl"})
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "exo_gym",
+            "view",
+            "--controller",
+            "pid",
+            "--controller",
+            "none",
+            "--recovery",
+            "0.15",
+            "--env-kwargs",
+            "task_kwargs={duration_s: 0.6}",
+            "--video",
+            str(mp4),
+            "--fps",
+            "25",
+        ],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "MUJOCO_GL": "egl"},
+    )
     assert p.returncode == 0, p.stderr
     r = imageio.get_reader(str(mp4))
     meta = r.get_meta_data()
@@ -134,7 +190,7 @@ def test_tendon_strips_gathered_at_once_equal_step_by_step():
     for name, tid, strips in zip(cap.tendon_names, tids, together):
         got = strips.to_pylist()
         assert got == _all_strips(cap, [tid])[0].to_pylist()  # the same as gathered alone
-        want = [p[int(a[tid]):int(a[tid]) + int(n[tid])] for p, a, n in cap.paths]
+        want = [p[int(a[tid]) : int(a[tid]) + int(n[tid])] for p, a, n in cap.paths]
         assert len(got) == len(want) == len(cap.paths)
         assert all(np.array_equal(np.asarray(g, dtype=np.float32).reshape(-1, 3), w) for g, w in zip(got, want)), name
         if name == "EDC":
@@ -177,7 +233,9 @@ def test_one_record_batch_makes_the_chunks_rerun_s_archetype_api_makes(tmp_path)
         tc = rr.TimeColumn("time", duration=t)
         rr.send_columns("/r/body", indexes=[tc], columns=rr.Transform3D.columns(translation=pos, quaternion=quat), recording=rec)
         rr.send_columns("/r/angle", indexes=[tc], columns=rr.Scalars.columns(scalars=y), recording=rec)
-        rr.send_columns("/r/tendon", indexes=[tc], columns=rr.LineStrips3D.columns(strips=strips).partition([1] * 50), recording=rec)
+        rr.send_columns(
+            "/r/tendon", indexes=[tc], columns=rr.LineStrips3D.columns(strips=strips).partition([1] * 50), recording=rec
+        )
         rec.log("/r/tendon", rr.LineStrips3D.from_fields(colors=[(200, 40, 40)], radii=[0.0005]), static=True)
 
     def batch(rec):
@@ -189,8 +247,12 @@ def test_one_record_batch_makes_the_chunks_rerun_s_archetype_api_makes(tmp_path)
         cols.add("/r/angle", "Scalars", "scalars", pa.array(y))
         offsets = np.concatenate([[0], np.cumsum([len(p) for p in strips])]).astype(np.int32)
         points = _fixed(np.concatenate(strips), 3)
-        cols.add("/r/tendon", "LineStrips3D", "strips",
-                 pa.ListArray.from_arrays(pa.array(offsets), points, type=pa.list_(pa.field("item", points.type, nullable=False))))
+        cols.add(
+            "/r/tendon",
+            "LineStrips3D",
+            "strips",
+            pa.ListArray.from_arrays(pa.array(offsets), points, type=pa.list_(pa.field("item", points.type, nullable=False))),
+        )
         style.add("/r/tendon", "LineStrips3D", "colors", pa.array([_rgba((200, 40, 40))], type=pa.uint32()))
         style.add("/r/tendon", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
         style.send(rec)

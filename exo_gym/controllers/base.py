@@ -65,8 +65,10 @@ def _is_controller(obj) -> bool:
 def as_controller(obj, label: str | None = None) -> Controller:
     """``obj`` checked to be a controller (``reset(env)``, ``act(obs, env)``); it gets a ``name`` if it has none."""
     if isinstance(obj, type) or not _is_controller(obj):
-        raise ParameterError(f"controller={label or obj!r} is not a controller: it needs the methods reset(env) and "
-                             "act(obs, env) (README: 'Your own controller')")
+        raise ParameterError(
+            f"controller={label or obj!r} is not a controller: it needs the methods reset(env) and "
+            "act(obs, env) (README: 'Your own controller')"
+        )
     if not isinstance(getattr(obj, "name", None), str):
         try:
             obj.name = type(obj).__name__
@@ -84,8 +86,10 @@ def check_actions(ctrl: Controller, env) -> None:
     a = np.asarray(ctrl.act(obs, u), dtype=float)
     shape = u.action_space.shape
     if a.shape != shape:
-        raise ParameterError(f"controller={ctrl.name!r} returns actions of shape {a.shape}, but this env's action "
-                             f"space is {shape} (in [-1, 1]); see `exo-gym envs` for the layout")
+        raise ParameterError(
+            f"controller={ctrl.name!r} returns actions of shape {a.shape}, but this env's action "
+            f"space is {shape} (in [-1, 1]); see `exo-gym envs` for the layout"
+        )
     if not np.all(np.isfinite(a)):
         raise ParameterError(f"controller={ctrl.name!r} returned a non-finite action {a.tolist()}")
 
@@ -99,4 +103,5 @@ def require_tendon_actuation(name: str, env) -> None:
         raise ParameterError(
             f"controller={name!r} allocates joint torques to tendon actuators; device={dev.name!r} in control='device' has "
             f"{'none' if not dev.actuator_names else 'actuators of another kind (' + ', '.join(dev.actuator_names) + ')'}; "
-            f"valid here: {', '.join(sorted(set(ok) - {name}))}" + (" (or control='joint')" if "joint" in dev.controls else ""))
+            f"valid here: {', '.join(sorted(set(ok) - {name}))}" + (" (or control='joint')" if "joint" in dev.controls else "")
+        )

@@ -157,8 +157,11 @@ class CMCController:
         #: the compiled allocation (:func:`exo_gym.kernels.cmc_allocate`) or, where Numba is missing or
         #: EXO_GYM_NO_NUMBA is set, numpy and DAQP: the same solution to 1e-9 (``tests/test_kernels.py``)
         self.compiled = kernels.enabled()
-        self._k_arrays = (np.ascontiguousarray(self.tau_act, dtype=np.float64), np.ascontiguousarray(self.tau_deact, dtype=np.float64),
-                          self.is_muscle.astype(np.int64))
+        self._k_arrays = (
+            np.ascontiguousarray(self.tau_act, dtype=np.float64),
+            np.ascontiguousarray(self.tau_deact, dtype=np.float64),
+            self.is_muscle.astype(np.int64),
+        )
         nx = na + nr
         self._k_out = (np.zeros(nx), np.zeros(na), np.zeros(na), np.zeros(na), np.zeros(nv))
         self._k_state = np.zeros(nx, dtype=np.int64)  # the QP's active set, carried from step to step
@@ -173,19 +176,49 @@ class CMCController:
         m, d, sim = self.m, self.d, env.sim
         D, od = kernels.arena(d, ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity"))
         Mo, om = kernels.arena(m, ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm"))
-        head = ([od[n] for n in ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity")]
-                + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
-                + [m.nu, m.actuator_gainprm.shape[1], 0 if self.device else 1, self.na, self.nr, m.nv])
-        assert len(head) == kernels.CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
-        I = np.concatenate([head, self.act_ids, self.is_muscle.astype(int), self.actadr, self.qpos_fin, self.dof_fin,
-                            self.qpos_exo, self.dof_exo]).astype(np.int64)
-        P = np.concatenate([[self.kp, self.kv, self._ki, self.i_max, float(env.control_dt), self.T], self.W, self.D, self.umax,
-                            self.tau_act, self.tau_deact, self.r_lo, self.r_hi, sim.optimal_lengths]).astype(np.float64)
+        head = (
+            [od[n] for n in ("qpos", "qvel", "qacc", "act", "actuator_length", "actuator_velocity")]
+            + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
+            + [m.nu, m.actuator_gainprm.shape[1], 0 if self.device else 1, self.na, self.nr, m.nv]
+        )
+        assert (
+            len(head) == kernels.CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
+        )
+        I = np.concatenate(
+            [
+                head,
+                self.act_ids,
+                self.is_muscle.astype(int),
+                self.actadr,
+                self.qpos_fin,
+                self.dof_fin,
+                self.qpos_exo,
+                self.dof_exo,
+            ]
+        ).astype(np.int64)
+        P = np.concatenate(
+            [
+                [self.kp, self.kv, self._ki, self.i_max, float(env.control_dt), self.T],
+                self.W,
+                self.D,
+                self.umax,
+                self.tau_act,
+                self.tau_deact,
+                self.r_lo,
+                self.r_hi,
+                sim.optimal_lengths,
+            ]
+        ).astype(np.float64)
         na, nx, nv = self.na, self.na + self.nr, m.nv
         self._O = np.zeros(nx + 3 * na + 2 * nv + 1)  # cmc_control's output row, and its parts by name:
-        self._O_parts = {"x": slice(0, nx), "a_lo": slice(nx, nx + na), "a_hi": slice(nx + na, nx + 2 * na),
-                         "excitation": slice(nx + 2 * na, nx + 3 * na), "qacc_pred": slice(nx + 3 * na, nx + 3 * na + nv),
-                         "qacc_target": slice(nx + 3 * na + nv, nx + 3 * na + 2 * nv)}
+        self._O_parts = {
+            "x": slice(0, nx),
+            "a_lo": slice(nx, nx + na),
+            "a_hi": slice(nx + na, nx + 2 * na),
+            "excitation": slice(nx + 2 * na, nx + 3 * na),
+            "qacc_pred": slice(nx + 3 * na, nx + 3 * na + nv),
+            "qacc_target": slice(nx + 3 * na + nv, nx + 3 * na + 2 * nv),
+        }
         self._action = np.zeros(self.na, dtype=np.float32)
         self._imp = np.zeros(4)
         self._ierr = np.zeros(3)
@@ -210,7 +243,12 @@ class CMCController:
             self._ref_src = env.ref_q
             self._R = np.ascontiguousarray(np.stack([env.ref_q, env.ref_qd, env.ref_qdd]), dtype=np.float64)
         imp, ierr = self._imp, self._ierr
-        imp[0], imp[1], imp[2], imp[3] = env.u_max, env.impairment.spasticity, env.impairment.reflex_threshold, float(self.reflex_aware)
+        imp[0], imp[1], imp[2], imp[3] = (
+            env.u_max,
+            env.impairment.spasticity,
+            env.impairment.reflex_threshold,
+            float(self.reflex_aware),
+        )
         self._ierr_saved[:] = ierr
         O = self._O
         t0 = perf_counter()
@@ -223,7 +261,7 @@ class CMCController:
             return None
         parts = {k: O[s].copy() for k, s in self._O_parts.items()}
         x = parts.pop("x")
-        self.last = {"activation": x[: self.na], "reserve": x[self.na:], **parts, "saturated": bool(O[-1])}
+        self.last = {"activation": x[: self.na], "reserve": x[self.na :], **parts, "saturated": bool(O[-1])}
         self.saturated_steps += int(self.last["saturated"])
         env.set_reserves(self.last["reserve"])
         return self._action.copy()
@@ -280,8 +318,25 @@ class CMCController:
         if self.compiled:
             x, a_lo, a_hi, u, qacc_pred = self._k_out
             t0 = perf_counter()
-            it = kernels.cmc_allocate(qacc0, np.ascontiguousarray(B), a_now, target, self.W, self.D, self.umax, *self._k_arrays,
-                                      self.T, self.r_lo, self.r_hi, x, a_lo, a_hi, u, qacc_pred, self._k_state)
+            it = kernels.cmc_allocate(
+                qacc0,
+                np.ascontiguousarray(B),
+                a_now,
+                target,
+                self.W,
+                self.D,
+                self.umax,
+                *self._k_arrays,
+                self.T,
+                self.r_lo,
+                self.r_hi,
+                x,
+                a_lo,
+                a_hi,
+                u,
+                qacc_pred,
+                self._k_state,
+            )
             self.solve_times_s.append(perf_counter() - t0)  # bounds, QP set-up and solve: more than the solve alone
             if it > 0:
                 return self._finish(env, x.copy(), a_lo.copy(), a_hi.copy(), u.copy(), qacc_pred.copy(), target)
@@ -318,8 +373,16 @@ class CMCController:
             # what remains (it cannot be negative: a reflex larger than the need stays a disturbance)
             u[self.is_muscle] -= env.stretch_reflex()
         u = np.minimum(np.maximum(u, 0.0), self.umax)
-        self.last = {"activation": a_star, "excitation": u, "reserve": r, "qacc_target": target, "qacc_pred": qacc_pred,
-                     "a_lo": a_lo, "a_hi": a_hi, "saturated": bool(np.any((a_star >= a_hi - 1e-9) & (a_hi > a_lo + 1e-9)))}
+        self.last = {
+            "activation": a_star,
+            "excitation": u,
+            "reserve": r,
+            "qacc_target": target,
+            "qacc_pred": qacc_pred,
+            "a_lo": a_lo,
+            "a_hi": a_hi,
+            "saturated": bool(np.any((a_star >= a_hi - 1e-9) & (a_hi > a_lo + 1e-9))),
+        }
         self.saturated_steps += int(self.last["saturated"])
         env.set_reserves(r)
         return env.action_from_excitations(u)

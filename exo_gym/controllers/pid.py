@@ -55,7 +55,9 @@ class PIDController:
         sim = env.sim
         ref = env.current_reference()
         e = ref.q - sim.joint_angles()
-        self._integral = np.clip(self._integral + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12))
+        self._integral = np.clip(
+            self._integral + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12)
+        )
         return self.kp * e + self.ki * self._integral + self.kd * (ref.qd - sim.joint_velocities())
 
     def act(self, obs, env) -> np.ndarray:

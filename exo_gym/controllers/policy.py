@@ -109,8 +109,10 @@ class PolicyController:
                 with open(stats, "rb") as f:
                     self.vecnorm = pickle.load(f)
             except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError, ValueError, TypeError) as e:
-                raise ParameterError(f"controller={str(path)!r}: its statistics file {str(stats)!r} is not a VecNormalize "
-                                     f"pickle ({type(e).__name__}: {str(e)[:80]})") from None
+                raise ParameterError(
+                    f"controller={str(path)!r}: its statistics file {str(stats)!r} is not a VecNormalize "
+                    f"pickle ({type(e).__name__}: {str(e)[:80]})"
+                ) from None
         p = Path(path)
         self.name = p.name if p.is_dir() else p.parent.name or p.stem
         self.algo = algo
@@ -136,9 +138,11 @@ class PolicyController:
         dt = float(env.unwrapped.sim.model.opt.timestep)
         if self.trained_timestep_s is not None and abs(self.trained_timestep_s - dt) > 1e-12 and dt not in self._warned:
             self._warned.add(dt)  # once per controller and step
-            warnings.warn(f"controller={self.name!r} was trained at a {self.trained_timestep_s * 1e3:g} ms physics step; "
-                          f"this env steps at {dt * 1e3:g} ms (same control period: it runs, on slightly other dynamics)",
-                          stacklevel=2)
+            warnings.warn(
+                f"controller={self.name!r} was trained at a {self.trained_timestep_s * 1e3:g} ms physics step; "
+                f"this env steps at {dt * 1e3:g} ms (same control period: it runs, on slightly other dynamics)",
+                stacklevel=2,
+            )
         obs_shape = self.model.observation_space.shape
         act_shape = self.model.action_space.shape
         env_obs = tuple(env.observation_space.shape)

@@ -85,13 +85,17 @@ class Device:
             key, valid = unknown[0], ", ".join(self.options) or "none"
             owners = [n for n, c in DEVICES.items() if key in c.options]
             if owners:
-                raise ParameterError(f"{key}={options[key]!r} does not apply to device={self.name!r} (it is an option of "
-                                     f"{', '.join(f'device={n!r}' for n in owners)}); the options of {self.name!r}: {valid}")
-            raise ParameterError(f"{key}={options[key]!r} is neither an env keyword nor an option of device={self.name!r} "
-                                 f"(its options: {valid}); see `exo-gym envs`")
+                raise ParameterError(
+                    f"{key}={options[key]!r} does not apply to device={self.name!r} (it is an option of "
+                    f"{', '.join(f'device={n!r}' for n in owners)}); the options of {self.name!r}: {valid}"
+                )
+            raise ParameterError(
+                f"{key}={options[key]!r} is neither an env keyword nor an option of device={self.name!r} "
+                f"(its options: {valid}); see `exo-gym envs`"
+            )
         self.values = {**self.options, **options}
 
-    def copy(self) -> "Device":
+    def copy(self) -> Device:
         """A fresh device with the same options (a device holds per-env state once attached)."""
         dup = type(self)(**{k: v for k, v in self.values.items() if k in self.options})
         dup.design_path = self.design_path
@@ -156,8 +160,12 @@ class Device:
         the linkage). A ``control_dt`` that is not a positive number gets ``max_timestep_s``, and the env's check of
         ``control_dt`` then names it."""
         top = self.max_timestep_s()
-        if isinstance(control_dt, bool) or not isinstance(control_dt, (int, float, np.integer, np.floating)) \
-                or not math.isfinite(control_dt) or control_dt <= 0.0:
+        if (
+            isinstance(control_dt, bool)
+            or not isinstance(control_dt, (int, float, np.integer, np.floating))
+            or not math.isfinite(control_dt)
+            or control_dt <= 0.0
+        ):
             return top
         return float(control_dt) / math.ceil(float(control_dt) / top - 1e-9)
 
@@ -224,7 +232,9 @@ class Device:
 
     def format_metrics(self, rows: list[dict]) -> str:
         """A text summary of ``episode_metrics`` rows (one line per row)."""
-        return "\n".join("  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()) for r in rows)
+        return "\n".join(
+            "  " + ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()) for r in rows
+        )
 
 
 def mean_square(used: list[float]) -> float:
@@ -243,8 +253,9 @@ def register_device(cls: type[Device]) -> type[Device]:
     name already registered."""
     old = DEVICES.get(cls.name)
     if old is not None and (old.__module__, old.__qualname__) != (cls.__module__, cls.__qualname__):
-        raise ParameterError(f"device name {cls.name!r} is taken by {old.__module__}.{old.__qualname__}; give "
-                             f"{cls.__qualname__} another `name`")
+        raise ParameterError(
+            f"device name {cls.name!r} is taken by {old.__module__}.{old.__qualname__}; give {cls.__qualname__} another `name`"
+        )
     DEVICES[cls.name] = cls
     return cls
 
@@ -268,7 +279,9 @@ def make_device(name, **options) -> Device:
     with ``options`` (validated: unknown options name the device's valid ones)."""
     if isinstance(name, Device):
         if options:
-            raise ParameterError(f"device={name!r} is already built; pass its options to it, not to the env ({', '.join(options)})")
+            raise ParameterError(
+                f"device={name!r} is already built; pass its options to it, not to the env ({', '.join(options)})"
+            )
         return name.copy()  # each env gets its own: a device keeps per-env state once attached
     if isinstance(name, type) and issubclass(name, Device):
         return name(**options)

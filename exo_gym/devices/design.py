@@ -46,8 +46,10 @@ def read_design(path) -> tuple[str, dict]:
     if isinstance(data, dict) and "R" in data and "device" not in data:  # a linkage description (exo-gym synthesize)
         return "linkage", {"linkage": data}
     if not isinstance(data, dict) or set(data) - set(DESIGN_KEYS) or "device" not in data:
-        raise ParameterError(f"design={str(path)!r} must be a mapping with the keys 'device' and 'values' "
-                             f"(got {sorted(data) if isinstance(data, dict) else type(data).__name__})")
+        raise ParameterError(
+            f"design={str(path)!r} must be a mapping with the keys 'device' and 'values' "
+            f"(got {sorted(data) if isinstance(data, dict) else type(data).__name__})"
+        )
     values = data.get("values") or {}
     if not isinstance(data["device"], str) or not isinstance(values, dict):
         raise ParameterError(f"design={str(path)!r}: 'device' must be a device name and 'values' a mapping of its options")
@@ -75,10 +77,13 @@ def merge_design(device_name: str, options: dict) -> tuple[dict, str | None]:
         return options, None
     dev, values = read_design(path)
     if dev != device_name:
-        raise ParameterError(f"design={str(path)!r} is a design of device={dev!r}, but this env's device is "
-                             f"{device_name!r}; pass device={dev!r} (or an env id of that device)")
+        raise ParameterError(
+            f"design={str(path)!r} is a design of device={dev!r}, but this env's device is "
+            f"{device_name!r}; pass device={dev!r} (or an env id of that device)"
+        )
     both = sorted(set(values) & set(options))
     if both:
-        raise ParameterError(f"{both[0]}={options[both[0]]!r} is given twice: design={str(path)!r} sets it too "
-                             f"({values[both[0]]!r}); give it once")
+        raise ParameterError(
+            f"{both[0]}={options[both[0]]!r} is given twice: design={str(path)!r} sets it too ({values[both[0]]!r}); give it once"
+        )
     return {**values, **options}, str(path)

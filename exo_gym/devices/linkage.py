@@ -27,8 +27,6 @@ that line.
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
@@ -36,7 +34,12 @@ from exo_gym.devices.base import Device, register_device
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.linkage import metrics as LM
 from exo_gym.linkage.build import (
-    MAX_COUPLING_STIFFNESS_N_M, CouplingParams, LinkageDevice, LinkageParams, ServoParams, set_mechanism_state,
+    MAX_COUPLING_STIFFNESS_N_M,
+    CouplingParams,
+    LinkageDevice,
+    LinkageParams,
+    ServoParams,
+    set_mechanism_state,
 )
 from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG, designed_linkage, linkage_from_dict
 from exo_gym.sim import DeviceState, ObsBlock
@@ -118,8 +121,15 @@ class LinkageState(DeviceState):
 class Linkage(Device):
     name = "linkage"
     description = "seed 001: a synthesised 1-DOF linkage pulled by a servo's cable"
-    options = {"voltage": 6.0, "coupling_stiffness": 1500.0, "coupling_damping": 4.0, "thimble": True, "w_int": 0.01,
-               "pulley_radius_m": ServoParams().pulley_radius_m, "linkage": None}
+    options = {
+        "voltage": 6.0,
+        "coupling_stiffness": 1500.0,
+        "coupling_damping": 4.0,
+        "thimble": True,
+        "w_int": 0.01,
+        "pulley_radius_m": ServoParams().pulley_radius_m,
+        "linkage": None,
+    }
     controls = ("device",)
     free_initial_posture = False  # its chain is assembled on the reference posture (reset)
     actuator_names = ("servo",)
@@ -134,8 +144,15 @@ class Linkage(Device):
         ObsBlock("servo_torque", 1, "1", "servo torque / stall torque"),
     )
     reward_terms = ("reward_interaction",)
-    signals = ("interaction_mid_n", "interaction_dist_n", "cable_tension_n", "servo_torque_nm", "servo_speed_rad_s", "alpha2_rad",
-               "servo_speed_at_torque_rad_s")
+    signals = (
+        "interaction_mid_n",
+        "interaction_dist_n",
+        "cable_tension_n",
+        "servo_torque_nm",
+        "servo_speed_rad_s",
+        "alpha2_rad",
+        "servo_speed_at_torque_rad_s",
+    )
     metrics_file = "linkage.csv"
     metric_columns = LM.DEVICE_COLUMNS
     baseline_designs = {"shipped": {}}
@@ -185,13 +202,19 @@ class Linkage(Device):
         #: subject's shipped design
         lk = v["linkage"]
         if lk is not None and not isinstance(lk, dict):
-            raise ParameterError(f"linkage={lk!r} must be a linkage description (the JSON `exo-gym synthesize` writes, "
-                                 "as a mapping; or design=PATH of that file) or None")
+            raise ParameterError(
+                f"linkage={lk!r} must be a linkage description (the JSON `exo-gym synthesize` writes, "
+                "as a mapping; or design=PATH of that file) or None"
+            )
         self.custom_linkage = linkage_from_dict(lk) if lk is not None else None
-        self.coupling = CouplingParams(check_range("coupling_stiffness", v["coupling_stiffness"], 1.0, MAX_COUPLING_STIFFNESS_N_M),
-                                       check_range("coupling_damping", v["coupling_damping"], 0.0, 50.0))
+        self.coupling = CouplingParams(
+            check_range("coupling_stiffness", v["coupling_stiffness"], 1.0, MAX_COUPLING_STIFFNESS_N_M),
+            check_range("coupling_damping", v["coupling_damping"], 0.0, 50.0),
+        )
         if not isinstance(v["thimble"], (bool, np.bool_)):
-            raise ParameterError(f"thimble={v['thimble']!r} must be True (sliding thimble, seed 001 sec. 4.3) or False (fixed at F)")
+            raise ParameterError(
+                f"thimble={v['thimble']!r} must be True (sliding thimble, seed 001 sec. 4.3) or False (fixed at F)"
+            )
         self.thimble = bool(v["thimble"])
         self.w_int = check_range("w_int", v["w_int"], 0.0, 1e6)
         self.geo: LinkageDevice | None = None
@@ -203,15 +226,21 @@ class Linkage(Device):
         return 0.001
 
     def build_key(self) -> tuple:
-        return ("linkage", float(self.voltage), self.coupling.stiffness_n_m, self.coupling.damping_n_s_m, self.thimble,
-                self.servo.pulley_radius_m, None if self.custom_linkage is None else repr(self.custom_linkage))
+        return (
+            "linkage",
+            float(self.voltage),
+            self.coupling.stiffness_n_m,
+            self.coupling.damping_n_s_m,
+            self.thimble,
+            self.servo.pulley_radius_m,
+            None if self.custom_linkage is None else repr(self.custom_linkage),
+        )
 
     def _geometry(self, finger) -> LinkageDevice:
         """The build helper for this finger's synthesised design (a ParameterError names the shipped ones)."""
         if self.geo is None or self.geo.finger != finger:
             lk = self.custom_linkage or designed_linkage(finger.subject, finger.finger)
-            lp = LinkageParams(linkage=lk, servo=self.servo,
-                               coupling=self.coupling, thimble=self.thimble)
+            lp = LinkageParams(linkage=lk, servo=self.servo, coupling=self.coupling, thimble=self.thimble)
             self.geo = LinkageDevice(lp, finger)
         return self.geo
 
@@ -276,8 +305,11 @@ class Linkage(Device):
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         st, sv = self.state, self.servo
-        return [s[i] for i in self._obs_idx], [st.cable_tension() / sv.max_tension_n, st.servo_speed() / sv.no_load_speed_rad_s,
-                   st.servo_torque() / sv.stall_torque_nm]
+        return [s[i] for i in self._obs_idx], [
+            st.cable_tension() / sv.max_tension_n,
+            st.servo_speed() / sv.no_load_speed_rad_s,
+            st.servo_torque() / sv.stall_torque_nm,
+        ]
 
     def effort(self, env, used: list[float]) -> float:
         return (self.state.servo_torque() / self.servo.stall_torque_nm) ** 2
@@ -286,9 +318,15 @@ class Linkage(Device):
         st = self.state
         F = np.linalg.norm(st.interaction_forces(), axis=1)
         fm, fd = float(F[0]), float(F[1])
-        sig = {"interaction_mid_n": fm, "interaction_dist_n": fd, "cable_tension_n": st.cable_tension(),
-               "servo_torque_nm": st.servo_torque(), "servo_speed_rad_s": st.servo_speed(),
-               "alpha2_rad": float(env.sim.data.qpos[self._obs_idx[0]]), "servo_speed_at_torque_rad_s": self._omega_at_torque}
+        sig = {
+            "interaction_mid_n": fm,
+            "interaction_dist_n": fd,
+            "cable_tension_n": st.cable_tension(),
+            "servo_torque_nm": st.servo_torque(),
+            "servo_speed_rad_s": st.servo_speed(),
+            "alpha2_rad": float(env.sim.data.qpos[self._obs_idx[0]]),
+            "servo_speed_at_torque_rad_s": self._omega_at_torque,
+        }
         return {"reward_interaction": -self.w_int * (fm + fd) / FORCE_SCALE_N}, sig
 
     def reset(self, env) -> None:

@@ -21,7 +21,6 @@ from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, MAX_SPRING_N_M, SPRING_
 from exo_gym.model.serial import SerialBuild
 from exo_gym.sim import ObsBlock
 
-
 #: The stiffest strap spring [N/m] with which the serial device runs at a 2 ms physics step (``max_timestep_s``).
 MAX_SPRING_2MS_N_M = 10000.0
 
@@ -42,14 +41,21 @@ class SerialDevice(Device):
     actuator_blocks = (ObsBlock("tension", 3, "1", "exotendon tensions TFD, TFP, TE / tension limit (0..1)"),)
     tendon_actuation = True
     #: seed 000's two spring sets k1..k4 [N/m] (its Figs. 8-9); "high" is the device default
-    baseline_designs = {"high": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["high"])),
-                        "low": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["low"]))}
+    baseline_designs = {
+        "high": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["high"])),
+        "low": dict(zip(("k1", "k2", "k3", "k4"), SPRING_SETS["low"])),
+    }
 
     @classmethod
     def design_variables(cls) -> dict[str, tuple[float, float]]:
         """k1..k4 [N/m] and the geometry options, each with the range ExoParams accepts."""
-        return {**{k: (0.0, MAX_SPRING_N_M) for k in ("k1", "k2", "k3", "k4")}, "pulley_radius_m": (0.001, 0.1),
-                "standoff_m": (0.001, 0.05), "guide_offset_m": (0.0005, 0.02), "link_length_frac": (0.4, 0.95)}
+        return {
+            **{k: (0.0, MAX_SPRING_N_M) for k in ("k1", "k2", "k3", "k4")},
+            "pulley_radius_m": (0.001, 0.1),
+            "standoff_m": (0.001, 0.05),
+            "guide_offset_m": (0.0005, 0.02),
+            "link_length_frac": (0.4, 0.95),
+        }
 
     @classmethod
     def design_values(cls, params: dict, env_kwargs: dict) -> dict:

@@ -24,15 +24,18 @@ import numpy as np
 from exo_gym.errors import ParameterError
 
 
-def bench_env(steps: int = 2000, repeats: int = 3, patient: str = "voluntary", hand: str = "mobl", timestep: float = 0.001) -> dict:
+def bench_env(
+    steps: int = 2000, repeats: int = 3, patient: str = "voluntary", hand: str = "mobl", timestep: float = 0.001
+) -> dict:
     import gymnasium as gym
 
     import exo_gym  # noqa: F401
 
     # a long sinusoid so the timed loop never hits the end of an episode
     dur = steps * 0.01 + 1.0
-    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, patient=patient, hand=hand, timestep=timestep,
-                   task_kwargs={"duration_s": dur}).unwrapped
+    env = gym.make(
+        "exo_gym/Sinusoid-v0", recovery=0.5, patient=patient, hand=hand, timestep=timestep, task_kwargs={"duration_s": dur}
+    ).unwrapped
     env.reset(seed=0)
     nsub = env.n_substeps
     action = np.zeros(3, dtype=np.float32)
@@ -87,9 +90,9 @@ def bench_pruning(steps: int = 1000, rounds: int = 7, timestep: float = 0.001) -
     on the environments' pruned ones (:mod:`exo_gym.model.prune`), timed in alternation ``rounds`` times: the
     median of the per-round ratios."""
     from exo_gym.devices import make_device
-    from exo_gym.model_cache import built_model
     from exo_gym.model.build import build_model
     from exo_gym.model.hands import hand_from_options
+    from exo_gym.model_cache import built_model
 
     pruned = built_model(timestep=timestep)
     full = build_model(hand_from_options("mobl", "TH1", "index", timestep, None, None), make_device("serial"))
@@ -108,9 +111,15 @@ def bench_pruning(steps: int = 1000, rounds: int = 7, timestep: float = 0.001) -
                 mujoco.mj_step(m, d, nstep=nsub)
             us[key].append((time.perf_counter() - t0) / steps * 1e6)
     ratios = np.array(us["full"]) / np.array(us["pruned"])
-    return {"timestep_s": timestep, "wrap_elements_full": int(full.model.nwrap), "wrap_elements_pruned": int(pruned.model.nwrap),
-            "full_us_per_control_step": float(np.median(us["full"])), "pruned_us_per_control_step": float(np.median(us["pruned"])),
-            "full_over_pruned": float(np.median(ratios)), "rounds": rounds}
+    return {
+        "timestep_s": timestep,
+        "wrap_elements_full": int(full.model.nwrap),
+        "wrap_elements_pruned": int(pruned.model.nwrap),
+        "full_us_per_control_step": float(np.median(us["full"])),
+        "pruned_us_per_control_step": float(np.median(us["pruned"])),
+        "full_over_pruned": float(np.median(ratios)),
+        "rounds": rounds,
+    }
 
 
 def bench_cmc(repeats: int = 3, timestep: float = 0.001) -> dict:
@@ -164,17 +173,19 @@ def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
 
     import torch
     from stable_baselines3 import PPO
-
-    from exo_gym import kernels
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    from exo_gym import kernels
     from exo_gym.experiments.train import load_hyperparams, make_vec
     from exo_gym.vector import sb3_vec_env_cls, threaded_vec_env_cls
 
     torch.set_num_threads(1)
     out = {"n_envs": n_envs, "steps": steps}
-    for key, cls, numpy_paths in (("baseline", DummyVecEnv, True), ("train", sb3_vec_env_cls(), False),
-                                  ("threaded", threaded_vec_env_cls(), False)):
+    for key, cls, numpy_paths in (
+        ("baseline", DummyVecEnv, True),
+        ("train", sb3_vec_env_cls(), False),
+        ("threaded", threaded_vec_env_cls(), False),
+    ):
         # the numpy paths held throughout: patients read the switch when built, CMC at every reset
         with kernels.numpy_paths() if numpy_paths else contextlib.nullcontext():
             hp = load_hyperparams("ppo", "exo_gym/Sinusoid-v0")
@@ -220,13 +231,21 @@ def bench_vector(n_envs: int = 8, steps: int = 200, repeats: int = 5) -> dict:
     makers = {
         "dummy": lambda: make_vec_env("exo_gym/Sinusoid-v0", n_envs=n_envs, seed=0, env_kwargs=kw, vec_env_cls=DummyVecEnv),
         # "module:id" so that the worker processes import exo_gym (and register its ids) first
-        "subproc": lambda: make_vec_env("exo_gym:exo_gym/Sinusoid-v0", n_envs=n_envs, seed=0, env_kwargs=kw, vec_env_cls=SubprocVecEnv,
-                                        vec_env_kwargs={"start_method": "forkserver"}),
-        "threaded_sb3": lambda: make_vec_env("exo_gym/Sinusoid-v0", n_envs=n_envs, seed=0, env_kwargs=kw,
-                                             vec_env_cls=threaded_vec_env_cls()),
+        "subproc": lambda: make_vec_env(
+            "exo_gym:exo_gym/Sinusoid-v0",
+            n_envs=n_envs,
+            seed=0,
+            env_kwargs=kw,
+            vec_env_cls=SubprocVecEnv,
+            vec_env_kwargs={"start_method": "forkserver"},
+        ),
+        "threaded_sb3": lambda: make_vec_env(
+            "exo_gym/Sinusoid-v0", n_envs=n_envs, seed=0, env_kwargs=kw, vec_env_cls=threaded_vec_env_cls()
+        ),
         "native": lambda: gym.make_vec("exo_gym/Sinusoid-v0", num_envs=n_envs, vectorization_mode="vector_entry_point", **kw),
-        "native_1thread": lambda: gym.make_vec("exo_gym/Sinusoid-v0", num_envs=n_envs, vectorization_mode="vector_entry_point",
-                                               threads=1, **kw),
+        "native_1thread": lambda: gym.make_vec(
+            "exo_gym/Sinusoid-v0", num_envs=n_envs, vectorization_mode="vector_entry_point", threads=1, **kw
+        ),
     }
     out = {}
     venvs = {name: make() for name, make in makers.items()}
@@ -283,8 +302,13 @@ def bench_logging(repeats: int = 7) -> dict:
             lg = time.perf_counter() - t0
             plain, logged = min(plain, p), min(logged, lg)
             ratios.append(lg / p - 1.0)
-    return {"plain_rollout_s": plain, "logged_rollout_s": logged, "overhead": float(np.median(ratios)),
-            "overhead_repeats": repeats, "first_logged_rollout_s": first}
+    return {
+        "plain_rollout_s": plain,
+        "logged_rollout_s": logged,
+        "overhead": float(np.median(ratios)),
+        "overhead_repeats": repeats,
+        "first_logged_rollout_s": first,
+    }
 
 
 #: MyoSuite's finger pose task timed in another interpreter (MyoSuite is not a project dependency), as a
@@ -321,8 +345,9 @@ class _MyoSuite:
         # its warnings go to a file: a pipe nobody reads would fill and block the server
         self.err = tempfile.TemporaryFile(mode="w+")
         try:
-            self.p = subprocess.Popen([python, "-c", _MYOSUITE_SERVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                      stderr=self.err, text=True)
+            self.p = subprocess.Popen(
+                [python, "-c", _MYOSUITE_SERVER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.err, text=True
+            )
             self.info = self._read()
             float(self.info["dt_s"])
         except ParameterError:
@@ -388,18 +413,32 @@ def bench_vs_myosuite(python: str, steps: int = 1000, rounds: int = 7) -> dict:
     finally:
         srv.close()
     med = lambda x: float(np.median(x))  # noqa: E731
-    return {**srv.info, "python": python, "rounds": rounds, "steps": steps, "realtime_factor": med(mys),
-            "steps_per_s": med(mys) / dt, "ours_realtime_factor": med(o1), "ours_2ms_realtime_factor": med(o2),
-            "ours_over_myosuite_realtime_factor": med(r1), "ours_2ms_over_myosuite_realtime_factor": med(r2),
-            "ratio_1ms_per_round": r1, "ratio_2ms_per_round": r2}
+    return {
+        **srv.info,
+        "python": python,
+        "rounds": rounds,
+        "steps": steps,
+        "realtime_factor": med(mys),
+        "steps_per_s": med(mys) / dt,
+        "ours_realtime_factor": med(o1),
+        "ours_2ms_realtime_factor": med(o2),
+        "ours_over_myosuite_realtime_factor": med(r1),
+        "ours_2ms_over_myosuite_realtime_factor": med(r2),
+        "ratio_1ms_per_round": r1,
+        "ratio_2ms_per_round": r2,
+    }
 
 
 def run_bench(steps: int = 2000, myosuite_python: str | None = None) -> dict:
     env = bench_env(steps=steps)
     env2 = bench_env(steps=steps, timestep=0.002)
     report = {
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
-                    "mujoco": mujoco.__version__, "cpus": os.cpu_count()},
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "mujoco": mujoco.__version__,
+            "cpus": os.cpu_count(),
+        },
         "env": env,
         "env_2ms": env2,
         "pruning": bench_pruning(),
@@ -425,18 +464,48 @@ def goals(rep: dict) -> list[dict]:
     e, e2 = rep["env"], rep["env_2ms"]
     my = rep.get("myosuite")
     rows = [
-        ("real-time factor / MyoSuite myoFingerPoseRandom-v0", ">= 1.0",
-         None if my is None else my["ours_over_myosuite_realtime_factor"],
-         None if my is None else my["ours_2ms_over_myosuite_realtime_factor"], "ge", 1.0),
+        (
+            "real-time factor / MyoSuite myoFingerPoseRandom-v0",
+            ">= 1.0",
+            None if my is None else my["ours_over_myosuite_realtime_factor"],
+            None if my is None else my["ours_2ms_over_myosuite_realtime_factor"],
+            "ge",
+            1.0,
+        ),
         ("patient model / physics", "<= 0.25", e["patient_ratio_vs_physics"], e2["patient_ratio_vs_physics"], "le", 0.25),
-        ("everything else in step / physics", "<= 0.10", e["env_overhead_ratio_vs_physics"], e2["env_overhead_ratio_vs_physics"], "le", 0.10),
-        ("CMC rollout real-time factor (joint control)", ">= 100", rep["cmc"]["joint"]["cmc_realtime_factor"],
-         rep["cmc_2ms"]["joint"]["cmc_realtime_factor"], "ge", 100.0),
-        ("CMC QP solve p95 [us] (joint control)", "<= 30", rep["cmc"]["joint"]["qp_solve_us_p95"],
-         rep["cmc_2ms"]["joint"]["qp_solve_us_p95"], "le", 30.0),
+        (
+            "everything else in step / physics",
+            "<= 0.10",
+            e["env_overhead_ratio_vs_physics"],
+            e2["env_overhead_ratio_vs_physics"],
+            "le",
+            0.10,
+        ),
+        (
+            "CMC rollout real-time factor (joint control)",
+            ">= 100",
+            rep["cmc"]["joint"]["cmc_realtime_factor"],
+            rep["cmc_2ms"]["joint"]["cmc_realtime_factor"],
+            "ge",
+            100.0,
+        ),
+        (
+            "CMC QP solve p95 [us] (joint control)",
+            "<= 30",
+            rep["cmc"]["joint"]["qp_solve_us_p95"],
+            rep["cmc_2ms"]["joint"]["qp_solve_us_p95"],
+            "le",
+            30.0,
+        ),
         ("Rerun logging overhead (median of 7)", "<= 0.15", rep["logging"]["overhead"], None, "le", 0.15),
-        ("native vector env / SubprocVecEnv, 8 plants", ">= 1.8",
-         max(rep["vector"]["native_over_subproc"], rep["vector"].get("native_1thread_over_subproc", 0.0)), None, "ge", 1.8),
+        (
+            "native vector env / SubprocVecEnv, 8 plants",
+            ">= 1.8",
+            max(rep["vector"]["native_over_subproc"], rep["vector"].get("native_1thread_over_subproc", 0.0)),
+            None,
+            "ge",
+            1.8,
+        ),
         ("PPO training, now / numpy-path baseline", ">= 2.0", rep["training"]["ppo_train_over_baseline"], None, "ge", 2.0),
     ]
     out = []
@@ -466,13 +535,15 @@ def format_report(rep: dict) -> str:
         lines.append(
             f"  physics on the full tendon paths ({pr['wrap_elements_full']} wrap elements) vs the envs' pruned ones"
             f" ({pr['wrap_elements_pruned']}): {pr['full_us_per_control_step']:.1f} vs {pr['pruned_us_per_control_step']:.1f} us per"
-            f" control step -> {pr['full_over_pruned']:.2f}x (median of {pr['rounds']} alternating rounds)")
+            f" control step -> {pr['full_over_pruned']:.2f}x (median of {pr['rounds']} alternating rounds)"
+        )
     e2 = rep.get("env_2ms")
     if e2:
         lines.append(
             f"  same env at timestep=0.002 ({e2['substeps']} substeps): step {e2['env_step_us']:.1f} us ({e2['realtime_factor_env']:.0f}x real time),"
             f" physics {e2['env_physics_us']:.1f} us, patient {e2['patient_model_us']:.1f} us ({100 * e2['patient_ratio_vs_physics']:.0f} % of physics),"
-            f" everything else {e2['env_overhead_us']:.1f} us ({100 * e2['env_overhead_ratio_vs_physics']:.0f} %)")
+            f" everything else {e2['env_overhead_us']:.1f} us ({100 * e2['env_overhead_ratio_vs_physics']:.0f} %)"
+        )
     for key, c in [*rep["cmc"].items(), *(("2 ms, " + k, v) for k, v in rep.get("cmc_2ms", {}).items())]:
         lines.append(
             f"CMC ({key} control, {c['env']}): QP solve median {c['qp_solve_us_median']:.1f} us, p95 {c['qp_solve_us_p95']:.1f} us;"
@@ -519,16 +590,21 @@ def format_report(rep: dict) -> str:
             f" medians): {my['steps_per_s']:.0f} steps/s x"
             f" {my['dt_s'] * 1e3:.0f} ms = {my['realtime_factor']:.1f}x real time; ours {my['ours_realtime_factor']:.1f}x ->"
             f" {my['ours_over_myosuite_realtime_factor']:.2f}x MyoSuite's real-time factor"
-            + (f"; at timestep=0.002 {my['ours_2ms_realtime_factor']:.1f}x -> {my['ours_2ms_over_myosuite_realtime_factor']:.2f}x"
-               if "ours_2ms_realtime_factor" in my else "")
+            + (
+                f"; at timestep=0.002 {my['ours_2ms_realtime_factor']:.1f}x -> {my['ours_2ms_over_myosuite_realtime_factor']:.2f}x"
+                if "ours_2ms_realtime_factor" in my
+                else ""
+            )
         )
     if "goals" in rep:
         lines.append("Issue 13's goals (measured at 1 ms / at 2 ms):")
         for g in rep["goals"]:
             fmt = lambda v: "-" if v is None else f"{v:.3g}"  # noqa: E731
-            lines.append(f"  {g['goal']:52s} target {g['target']:>7s}: {fmt(g['at_1ms']):>7s} / {fmt(g['at_2ms']):>7s}"
-                         f" -> {'met' if g['met'] else 'not met' if g['met'] is not None else 'not measured'}"
-                         + (" (at 1 ms only, not at the default 2 ms)" if g["met"] and g.get("met_at_default") is False else ""))
+            lines.append(
+                f"  {g['goal']:52s} target {g['target']:>7s}: {fmt(g['at_1ms']):>7s} / {fmt(g['at_2ms']):>7s}"
+                f" -> {'met' if g['met'] else 'not met' if g['met'] is not None else 'not measured'}"
+                + (" (at 1 ms only, not at the default 2 ms)" if g["met"] and g.get("met_at_default") is False else "")
+            )
     return "\n".join(lines)
 
 

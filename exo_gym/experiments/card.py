@@ -86,7 +86,8 @@ def goal_check(rows: list[dict], agent: str, has_cmc: bool) -> list[str]:
         ok, ok_j = a <= best, ja <= JRF_FACTOR * jp
         parts.append(f"JRF RMS {ja:.1f} N vs PID {jp:.1f} N ({ja / jp:.2f}x)")
         short = ([f"RMSE {a - best:+.2f} deg over the best classical controller"] if not ok else []) + (
-            [f"JRF {ja / jp:.2f}x PID's > {JRF_FACTOR}x"] if not ok_j else [])
+            [f"JRF {ja / jp:.2f}x PID's > {JRF_FACTOR}x"] if not ok_j else []
+        )
         verdict = "meets the goal" if not short else "short: " + ", ".join(short)
         lines.append("; ".join(parts) + f" -- {verdict}")
     return lines
@@ -105,14 +106,16 @@ def _train_wall(run: Path) -> str:
     return f"{steps} steps in {total / 60:.1f} min"
 
 
-def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progress: bool = False,
-              recoveries: tuple[float, ...] = RECOVERIES) -> str:
+def make_card(
+    out: str | Path, runs: list[str | Path], episodes: int = 5, progress: bool = False, recoveries: tuple[float, ...] = RECOVERIES
+) -> str:
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import evaluate, format_table
     from exo_gym.registry import make_env
 
     out = Path(out)
     runs = [Path(r) for r in runs]
+
     def gain(r):  # best return over the run's own start (seeds evaluate on different episodes)
         y = np.load(r / "evaluations.npz")["results"].mean(axis=1)
         return float(np.max(y) - y[0])
@@ -123,7 +126,9 @@ def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progre
         shutil.copy2(best / name, out / name)
     cfg = yaml.safe_load((best / "config.yaml").read_text())
     env_id, residual = cfg["env"], cfg.get("residual")
-    recipe = f"{cfg['algo'].upper()}" + (f" residual over {residual['base'].upper()} (scale {residual['scale']:g})" if residual else "")
+    recipe = f"{cfg['algo'].upper()}" + (
+        f" residual over {residual['base'].upper()} (scale {residual['scale']:g})" if residual else ""
+    )
     curves = learning_curves(runs, out / "learning_curve.png", f"{recipe} on {env_id}, {len(runs)} seeds", relative=True)
     probe = make_env(env_id).unwrapped
     ctrls = []
@@ -138,66 +143,92 @@ def make_card(out: str | Path, runs: list[str | Path], episodes: int = 5, progre
     # nominal: the registered env as published; held out: the training distribution (recovery is the axis)
     nominal = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=recoveries, episodes=1, progress=progress)
     train_kw = {k: v for k, v in cfg["env_kwargs"].items() if k not in ("recovery", "recovery_range")}
-    held = evaluate(env_id=env_id, controllers=(*ctrls, str(out)), recoveries=recoveries, episodes=episodes,
-                    seed=HELD_OUT_SEED, env_kwargs=train_kw, progress=progress)
+    held = evaluate(
+        env_id=env_id,
+        controllers=(*ctrls, str(out)),
+        recoveries=recoveries,
+        episodes=episodes,
+        seed=HELD_OUT_SEED,
+        env_kwargs=train_kw,
+        progress=progress,
+    )
     has_cmc = "cmc" in ctrls
     walls = "; ".join(f"seed {yaml.safe_load((r / 'config.yaml').read_text())['seed']}: {_train_wall(r)}" for r in runs)
-    commands = "\n".join(f"    {(r / 'command.txt').read_text().strip().splitlines()[0]}" for r in runs if (r / "command.txt").is_file())
+    commands = "\n".join(
+        f"    {(r / 'command.txt').read_text().strip().splitlines()[0]}" for r in runs if (r / "command.txt").is_file()
+    )
     ev = np.load(best / "evaluations.npz")
     best_i = int(np.argmax(ev["results"].mean(axis=1)))
     final = curves["mean"][-1], curves["ci95"][-1]
     text = f"""# Shipped agent `{agent}`: {recipe} on `{env_id}`
 
-* Recipe: `configs/train/{cfg['algo']}.yaml`, block `{env_id}` (resolved copy: `config.yaml`). Training env kwargs:
-  `{ {k: v for k, v in cfg['env_kwargs'].items()} }`.
-* Trained {len(runs)} seeds on the 2-core development machine (DummyVecEnv, {cfg['n_envs']} envs, 1 torch thread,
+* Recipe: `configs/train/{cfg["algo"]}.yaml`, block `{env_id}` (resolved copy: `config.yaml`). Training env kwargs:
+  `{ {k: v for k, v in cfg["env_kwargs"].items()} }`.
+* Trained {len(runs)} seeds on the 2-core development machine (DummyVecEnv, {cfg["n_envs"]} envs, 1 torch thread,
   VecNormalize), wall time: {walls}.
 * Commands:
 
 {commands}
 
-* Shipped: the best evaluation of seed {cfg['seed']} (at {int(ev['timesteps'][best_i])} steps{' = before learning: the base controller within 1 % of the scale' if best_i == 0 else ''}): `best_model.zip`,
+* Shipped: the best evaluation of seed {cfg["seed"]} (at {int(ev["timesteps"][best_i])} steps{" = before learning: the base controller within 1 % of the scale" if best_i == 0 else ""}): `best_model.zip`,
   `best_vecnormalize.pkl`. Loading them runs pickle code: load only agents you trust.
 * Use: `exo-gym evaluate --env {env_id}` (in its defaults) or `--controller agents/{agent}`; export:
   `exo-gym export agents/{agent} --onnx {agent}.onnx`.
 
-![learning curves]({'learning_curve.png'})
+![learning curves]({"learning_curve.png"})
 
 Learning curves: each seed's evaluation return on its own 6 fixed episodes (seed + 10,000) minus its return
 before learning (for a residual policy: its base controller's); final gain, mean over seeds:
-{final[0]:+.1f} +/- {final[1]:.1f} (95 % CI); per seed, best gain {', '.join(f'{gain(r):+.1f}' for r in runs)}.
+{final[0]:+.1f} +/- {final[1]:.1f} (95 % CI); per seed, best gain {", ".join(f"{gain(r):+.1f}" for r in runs)}.
 The shipped model is the run with the largest best gain, at its best evaluation.
 
 ## Against PID and CMC, the env as registered (deterministic, seed 0)
 
 ```
-{format_table([dict(r, controller='agent' if r['controller'] == agent else r['controller']) for r in nominal.metrics])}
+{format_table([dict(r, controller="agent" if r["controller"] == agent else r["controller"]) for r in nominal.metrics])}
 ```
 
-{chr(10).join('* ' + v for v in goal_check(nominal.metrics, agent, has_cmc))}
+{chr(10).join("* " + v for v in goal_check(nominal.metrics, agent, has_cmc))}
 
 ## Held-out episodes of the training distribution ({episodes} per cell, seeds {HELD_OUT_SEED}+)
 
 ```
-{format_table([dict(r, controller='agent' if r['controller'] == agent else r['controller']) for r in held.metrics])}
+{format_table([dict(r, controller="agent" if r["controller"] == agent else r["controller"]) for r in held.metrics])}
 ```
 
-{chr(10).join('* ' + v for v in goal_check(held.metrics, agent, has_cmc))}
+{chr(10).join("* " + v for v in goal_check(held.metrics, agent, has_cmc))}
 
-Reproduce this card: `python -m exo_gym.experiments.card agents/{agent} {' '.join(str(r) for r in runs)} --episodes {episodes}`
+Reproduce this card: `python -m exo_gym.experiments.card agents/{agent} {" ".join(str(r) for r in runs)} --episodes {episodes}`
 """
     (out / "README.md").write_text(text)
     import json
 
     def summary(rows):
         recs = sorted({r["recovery"] for r in rows})
-        return {f"{rec:g}": {c: {"rmse_deg": _mean_over_joints(rows, agent if c == "agent" else c, rec, "rmse_deg"),
-                                 "jrf_rms_n": _mean_over_joints(rows, agent if c == "agent" else c, rec, "jrf_rms_n")}
-                             for c in ("agent", *ctrls)} for rec in recs}
+        return {
+            f"{rec:g}": {
+                c: {
+                    "rmse_deg": _mean_over_joints(rows, agent if c == "agent" else c, rec, "rmse_deg"),
+                    "jrf_rms_n": _mean_over_joints(rows, agent if c == "agent" else c, rec, "jrf_rms_n"),
+                }
+                for c in ("agent", *ctrls)
+            }
+            for rec in recs
+        }
 
-    (out / "card.json").write_text(json.dumps({"env": env_id, "recipe": recipe, "seeds": len(runs),
-                                               "nominal": summary(nominal.metrics), "held_out": summary(held.metrics),
-                                               "held_out_episodes": episodes}, indent=1))
+    (out / "card.json").write_text(
+        json.dumps(
+            {
+                "env": env_id,
+                "recipe": recipe,
+                "seeds": len(runs),
+                "nominal": summary(nominal.metrics),
+                "held_out": summary(held.metrics),
+                "held_out_episodes": episodes,
+            },
+            indent=1,
+        )
+    )
     return text
 
 
@@ -223,8 +254,10 @@ def compare_runs(runs: dict[str, Path], budget: int, env_id: str = "exo_gym/Sinu
 
     from exo_gym.experiments.evaluate import evaluate
 
-    lines = ["| recipe | best eval return <= %dk steps | return at step 0 | wall time | mean RMSE deg | mean JRF RMS N |" % (budget // 1000),
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"| recipe | best eval return <= {budget // 1000}k steps | return at step 0 | wall time | mean RMSE deg | mean JRF RMS N |",
+        "|---|---|---|---|---|---|",
+    ]
     for label, run in runs.items():
         run = Path(run)
         if not (run / "evaluations.npz").is_file():
@@ -246,5 +279,7 @@ def compare_runs(runs: dict[str, Path], budget: int, env_id: str = "exo_gym/Sinu
         rm = np.mean([x["rmse_deg"] for x in res.metrics])
         jr = np.mean([x["jrf_rms_n"] for x in res.metrics])
         wall = _train_wall(run)
-        lines.append(f"| {label} | {r.max():.1f} (at {int(ev['timesteps'][keep][np.argmax(r)])}) | {r[0]:.1f} | {wall} | {rm:.2f} | {jr:.1f} |")
+        lines.append(
+            f"| {label} | {r.max():.1f} (at {int(ev['timesteps'][keep][np.argmax(r)])}) | {r[0]:.1f} | {wall} | {rm:.2f} | {jr:.1f} |"
+        )
     return "\n".join(lines)

@@ -35,9 +35,9 @@ import math
 import numpy as np
 
 from exo_gym.controllers import make_controller
+from exo_gym.env import ExoEnv
 from exo_gym.errors import ParameterError
 from exo_gym.fileio import out_dir
-from exo_gym.env import ExoEnv
 from exo_gym.linkage import metrics as LM
 from exo_gym.rollout import rollout
 
@@ -45,9 +45,25 @@ GESTURES = {
     "open": {"patient": "passive", "recovery": 0.0, "hypertonia": 4.0},
     "close": {"patient": "voluntary", "recovery": 1.0, "hypertonia": 1.0},
 }
-COLUMNS = ("device", "gesture", "controller", "rmse_deg", "max_error_deg", "track_mean_mm", "track_max_mm", "jrf_peak_n",
-           "jrf_rms_n", "interaction_peak_n", "interaction_rms_n", "effort_mean_n", "effort_peak_n", "effort_peak_pct_limit",
-           "transparency_mean_mm", "transparency_max_mm", "unstable")
+COLUMNS = (
+    "device",
+    "gesture",
+    "controller",
+    "rmse_deg",
+    "max_error_deg",
+    "track_mean_mm",
+    "track_max_mm",
+    "jrf_peak_n",
+    "jrf_rms_n",
+    "interaction_peak_n",
+    "interaction_rms_n",
+    "effort_mean_n",
+    "effort_peak_n",
+    "effort_peak_pct_limit",
+    "transparency_mean_mm",
+    "transparency_max_mm",
+    "unstable",
+)
 
 
 def _env(device: str, gesture: str, subject: str, finger: str) -> ExoEnv:
@@ -79,20 +95,29 @@ def _row(device, gesture, cname, ro, F, ten, limit, q_bare, fp) -> dict:
     # the most loaded actuator against its own limit (a sum over tendons would hide one saturating)
     pct = max(0.0, float(100.0 * np.max(ten.max(axis=0, initial=0.0) / lim))) if ten.size and np.all(lim > 0) else 0.0
     return {
-        "device": device, "gesture": gesture, "controller": cname,
-        "rmse_deg": float(np.sqrt(np.mean(e**2, axis=0)).mean()), "max_error_deg": float(np.abs(e).max(axis=0).mean()),
-        "track_mean_mm": tr_ref["mean_mm"], "track_max_mm": tr_ref["max_mm"],
-        "jrf_peak_n": float(jrf.max()), "jrf_rms_n": float(np.sqrt(np.mean(jrf**2, axis=0)).mean()),
-        "interaction_peak_n": float(F.max(initial=0.0)), "interaction_rms_n": float(np.sqrt(np.mean(F**2))) if F.size else 0.0,
-        "effort_mean_n": float(np.mean(total)) if total.size else 0.0, "effort_peak_n": float(np.max(total, initial=0.0)),
+        "device": device,
+        "gesture": gesture,
+        "controller": cname,
+        "rmse_deg": float(np.sqrt(np.mean(e**2, axis=0)).mean()),
+        "max_error_deg": float(np.abs(e).max(axis=0).mean()),
+        "track_mean_mm": tr_ref["mean_mm"],
+        "track_max_mm": tr_ref["max_mm"],
+        "jrf_peak_n": float(jrf.max()),
+        "jrf_rms_n": float(np.sqrt(np.mean(jrf**2, axis=0)).mean()),
+        "interaction_peak_n": float(F.max(initial=0.0)),
+        "interaction_rms_n": float(np.sqrt(np.mean(F**2))) if F.size else 0.0,
+        "effort_mean_n": float(np.mean(total)) if total.size else 0.0,
+        "effort_peak_n": float(np.max(total, initial=0.0)),
         "effort_peak_pct_limit": pct,
-        "transparency_mean_mm": tr_bare["mean_mm"], "transparency_max_mm": tr_bare["max_mm"],
+        "transparency_mean_mm": tr_bare["mean_mm"],
+        "transparency_max_mm": tr_bare["max_mm"],
         "unstable": int(ro.unstable),
     }
 
 
-def compare_devices(subject: str = "TH1", finger: str = "index", seed: int = 0, out=None,
-                    gestures=("open", "close"), controllers=("pid", "none")) -> list[dict]:
+def compare_devices(
+    subject: str = "TH1", finger: str = "index", seed: int = 0, out=None, gestures=("open", "close"), controllers=("pid", "none")
+) -> list[dict]:
     """Run every (device, gesture, controller) cell; write ``compare_devices.csv`` and ``.md`` to ``out``."""
     for g in gestures:
         if g not in GESTURES:
@@ -121,13 +146,18 @@ def compare_devices(subject: str = "TH1", finger: str = "index", seed: int = 0, 
             for r in rows:
                 w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in r.items()})
         (outp / "compare_devices.md").write_text(
-            f"# Serial-spring (seed 000) vs linkage (seed 001): {subject} {finger}, seed {seed}\n\n" + format_markdown(rows) + "\n")
+            f"# Serial-spring (seed 000) vs linkage (seed 001): {subject} {finger}, seed {seed}\n\n"
+            + format_markdown(rows)
+            + "\n"
+        )
     return rows
 
 
 def format_markdown(rows: list[dict]) -> str:
-    head = ("| device | gesture | ctrl | RMSE deg | max err deg | track mm mean/max | JRF peak N | JRF rms N | "
-            "interaction peak/rms N | effort mean/peak N (max % of a limit) | transparency mm mean/max |")
+    head = (
+        "| device | gesture | ctrl | RMSE deg | max err deg | track mm mean/max | JRF peak N | JRF rms N | "
+        "interaction peak/rms N | effort mean/peak N (max % of a limit) | transparency mm mean/max |"
+    )
     lines = [head, "|" + "---|" * 11]
     for r in rows:
         tr = "-" if math.isnan(r["transparency_mean_mm"]) else f"{r['transparency_mean_mm']:.1f} / {r['transparency_max_mm']:.1f}"
@@ -135,5 +165,6 @@ def format_markdown(rows: list[dict]) -> str:
             f"| {r['device']} | {r['gesture']} | {r['controller']} | {r['rmse_deg']:.2f} | {r['max_error_deg']:.2f} | "
             f"{r['track_mean_mm']:.1f} / {r['track_max_mm']:.1f} | {r['jrf_peak_n']:.1f} | {r['jrf_rms_n']:.1f} | "
             f"{r['interaction_peak_n']:.1f} / {r['interaction_rms_n']:.1f} | {r['effort_mean_n']:.1f} / {r['effort_peak_n']:.1f} "
-            f"({r['effort_peak_pct_limit']:.0f} %) | {tr} |")
+            f"({r['effort_peak_pct_limit']:.0f} %) | {tr} |"
+        )
     return "\n".join(lines)

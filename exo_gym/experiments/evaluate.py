@@ -22,8 +22,8 @@ import numpy as np
 from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
 from exo_gym.controllers.base import ZeroController, check_actions
-from exo_gym.fileio import output_lock
 from exo_gym.errors import ParameterError, check_int, check_range
+from exo_gym.fileio import output_lock
 from exo_gym.model.params import JOINTS
 from exo_gym.registry import check_env_id, make_env
 from exo_gym.rollout import Rollout, rollout
@@ -32,16 +32,43 @@ from exo_gym.rollout import Rollout, rollout
 #: Student's t on the episodes' values; NaN with one episode)
 CI_KEYS = ("rmse_deg", "max_error_deg", "overshoot_pct", "jrf_rms_n", "jrf_peak_n")
 METRIC_COLUMNS = (
-    "controller", "recovery", "joint", "rmse_deg", "max_error_deg", "overshoot_pct", "steady_state_error_deg",
-    "rise_time_s", "settling_time_s", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg", "reserve_rms_nm", "reserve_peak_nm",
-    "exo_reserve_rms_nm", "episodes", "unstable", "outside_envelope",
+    "controller",
+    "recovery",
+    "joint",
+    "rmse_deg",
+    "max_error_deg",
+    "overshoot_pct",
+    "steady_state_error_deg",
+    "rise_time_s",
+    "settling_time_s",
+    "jrf_peak_n",
+    "jrf_rms_n",
+    "exo_rms_deg",
+    "reserve_rms_nm",
+    "reserve_peak_nm",
+    "exo_reserve_rms_nm",
+    "episodes",
+    "unstable",
+    "outside_envelope",
     *(k + "_ci95" for k in CI_KEYS),
 )
 ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
 
 
-_JOINT_KEYS = ("rmse_deg", "max_error_deg", "steady_state_error_deg", "jrf_peak_n", "jrf_rms_n", "exo_rms_deg",
-               "overshoot_pct", "rise_time_s", "settling_time_s", "reserve_rms_nm", "reserve_peak_nm", "exo_reserve_rms_nm")
+_JOINT_KEYS = (
+    "rmse_deg",
+    "max_error_deg",
+    "steady_state_error_deg",
+    "jrf_peak_n",
+    "jrf_rms_n",
+    "exo_rms_deg",
+    "overshoot_pct",
+    "rise_time_s",
+    "settling_time_s",
+    "reserve_rms_nm",
+    "reserve_peak_nm",
+    "exo_reserve_rms_nm",
+)
 
 
 def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
@@ -87,8 +114,11 @@ def step_response_metrics(ro: Rollout) -> dict[str, np.ndarray]:
     if ro.n - jump < 3:
         return nan
     sm = M.step_metrics(ro.t[jump:], ro.q[jump:], ro.q_ref[-1], ro.q[jump])
-    return {"overshoot_pct": sm["overshoot_pct"], "rise_time_s": sm["rise_time_s"],
-            "settling_time_s": sm["settling_time_s"] - ro.t[jump]}
+    return {
+        "overshoot_pct": sm["overshoot_pct"],
+        "rise_time_s": sm["rise_time_s"],
+        "settling_time_s": sm["settling_time_s"] - ro.t[jump],
+    }
 
 
 def actuator_metrics(ro: Rollout) -> dict[str, np.ndarray]:
@@ -110,8 +140,15 @@ class EvalResult:
 
 
 #: the env keywords that make episodes differ by seed (exo_gym.variability)
-VARIABILITY_KEYS = ("weakness_range", "hypertonia_range", "spasticity_range", "task_ranges", "init_noise_deg",
-                    "sensor_noise_deg", "sensor_noise_deg_s")
+VARIABILITY_KEYS = (
+    "weakness_range",
+    "hypertonia_range",
+    "spasticity_range",
+    "task_ranges",
+    "init_noise_deg",
+    "sensor_noise_deg",
+    "sensor_noise_deg_s",
+)
 
 
 def evaluation_kwargs(env_id: str, env_kwargs: dict, episodes: int, nominal: bool = False) -> dict:
@@ -240,10 +277,18 @@ def evaluate(
             env.close()
             rows = []
             for j, joint in enumerate(JOINTS):
-                row = {"controller": ctrl.name, "recovery": r, "joint": joint, "episodes": episodes, "unstable": unstable,
-                       "outside_envelope": outside}
+                row = {
+                    "controller": ctrl.name,
+                    "recovery": r,
+                    "joint": joint,
+                    "episodes": episodes,
+                    "unstable": unstable,
+                    "outside_envelope": outside,
+                }
                 for key in jm[0]:
-                    row[key] = float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
+                    row[key] = (
+                        float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
+                    )
                 for key in CI_KEYS:
                     row[key + "_ci95"] = ci95([m[key][j] for m in jm])
                 rows.append(row)
@@ -258,8 +303,14 @@ def evaluate(
             res.actuators.extend(arows)
             drows = []
             if dm:
-                drows = [{"controller": ctrl.name, "recovery": r, "episodes": episodes,
-                          **{k: float(np.mean([d[k] for d in dm])) for k in dm[0]}}]
+                drows = [
+                    {
+                        "controller": ctrl.name,
+                        "recovery": r,
+                        "episodes": episodes,
+                        **{k: float(np.mean([d[k] for d in dm])) for k in dm[0]},
+                    }
+                ]
                 res.device.extend(drows)
             if writers:  # every file staged first, then the renames: the set on disk stays one run's
                 for w, new in zip(writers, (rows, arows, drows)):
@@ -287,11 +338,30 @@ def format_table(rows: list[dict]) -> str:
         return lambda r: f"{r[key]:.{d}f}±{r.get(key + '_ci95', float('nan')):.{d}f}".rjust(w)
 
     wr, wj = (13, 13) if with_ci else (8, 9)
-    cols = [lambda r: f"{r['controller']:<{cw}}", lambda r: f"{r['recovery']:>8.2f}", lambda r: f"{r['joint']:>5}",
-            pm("rmse_deg", wr, 2), lambda r: f"{r['max_error_deg']:>9.2f}", lambda r: f"{r['overshoot_pct']:>9.1f}",
-            lambda r: f"{r['jrf_peak_n']:>10.2f}", pm("jrf_rms_n", wj, 2), lambda r: f"{r['exo_rms_deg']:>8.2f}",
-            lambda r: f"{r['unstable']:>8d}"]
-    heads = ["controller", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg", "unstable"]
+    cols = [
+        lambda r: f"{r['controller']:<{cw}}",
+        lambda r: f"{r['recovery']:>8.2f}",
+        lambda r: f"{r['joint']:>5}",
+        pm("rmse_deg", wr, 2),
+        lambda r: f"{r['max_error_deg']:>9.2f}",
+        lambda r: f"{r['overshoot_pct']:>9.1f}",
+        lambda r: f"{r['jrf_peak_n']:>10.2f}",
+        pm("jrf_rms_n", wj, 2),
+        lambda r: f"{r['exo_rms_deg']:>8.2f}",
+        lambda r: f"{r['unstable']:>8d}",
+    ]
+    heads = [
+        "controller",
+        "recovery",
+        "joint",
+        "RMSE deg",
+        "max err",
+        "overshoot%",
+        "JRF peak N",
+        "JRF rms N",
+        "exo deg",
+        "unstable",
+    ]
     widths = [cw, 8, 5, wr, 9, 9, 10, wj, 8, 8]
     lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
     for r in rows:

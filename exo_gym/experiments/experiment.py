@@ -27,9 +27,9 @@ import numpy as np
 import yaml
 
 from exo_gym.errors import ParameterError
+from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, csv_row, evaluate
 from exo_gym.fileio import read_yaml
 from exo_gym.model.paths import relative_to_config
-from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, csv_row, evaluate
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "episodes", "seed", "env_kwargs", "variants"}
 
@@ -55,10 +55,17 @@ def load_config(path: str | Path) -> dict:
     where = f"config={str(path)!r}"
     if not isinstance(cfg["env"], str):
         raise ParameterError(f"{where}: 'env' must be an environment id string, got {cfg['env']!r}")
-    if not isinstance(cfg["controllers"], list) or not cfg["controllers"] or not all(isinstance(c, str) for c in cfg["controllers"]):
+    if (
+        not isinstance(cfg["controllers"], list)
+        or not cfg["controllers"]
+        or not all(isinstance(c, str) for c in cfg["controllers"])
+    ):
         raise ParameterError(f"{where}: 'controllers' must be a non-empty list of names, got {cfg['controllers']!r}")
-    if (not isinstance(cfg["recoveries"], list) or not cfg["recoveries"]
-            or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in cfg["recoveries"])):
+    if (
+        not isinstance(cfg["recoveries"], list)
+        or not cfg["recoveries"]
+        or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in cfg["recoveries"])
+    ):
         raise ParameterError(f"{where}: 'recoveries' must be a non-empty list of numbers in [0, 1], got {cfg['recoveries']!r}")
     for key in ("episodes", "seed"):
         if key in cfg and (not isinstance(cfg[key], int) or isinstance(cfg[key], bool)):
@@ -118,8 +125,13 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
             kw = dict(cfg.get("env_kwargs") or {})
             kw.update(vkw)
             res = evaluate(
-                env_id=cfg["env"], controllers=tuple(cfg["controllers"]), recoveries=tuple(cfg["recoveries"]),
-                episodes=int(cfg.get("episodes", 1)), seed=int(cfg.get("seed", 0)), out=None, env_kwargs=kw,
+                env_id=cfg["env"],
+                controllers=tuple(cfg["controllers"]),
+                recoveries=tuple(cfg["recoveries"]),
+                episodes=int(cfg.get("episodes", 1)),
+                seed=int(cfg.get("seed", 0)),
+                out=None,
+                env_kwargs=kw,
                 progress=progress,
             )
             for r in res.metrics:
@@ -140,8 +152,11 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
     from exo_gym.provenance import provenance_md
 
     figs = "".join(f"![{p.stem}]({p.name})\n\n" for p in pngs)
-    (outp / "summary.md").write_text(f"# {cfg['name']}\n\n{cfg.get('description', '')}\n\n```\n{summary}\n```\n\n{figs}"
-                                     + "\n".join(provenance_md(config=str(path))) + "\n")
+    (outp / "summary.md").write_text(
+        f"# {cfg['name']}\n\n{cfg.get('description', '')}\n\n```\n{summary}\n```\n\n{figs}"
+        + "\n".join(provenance_md(config=str(path)))
+        + "\n"
+    )
     return {"metrics": rows_m, "actuators": rows_a, "out": outp, "summary": summary, "config": cfg}
 
 
@@ -152,10 +167,15 @@ def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
         k = (r["variant"], r["controller"], r["recovery"])
         if k not in keys:
             keys.append(k)
-    head = (f"{'variant':<10} {'ctrl':<5} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
-            f"  {'muscles N':>9} {'exotend N':>9} {'reserve mNm':>11}")
-    lines = [head, "(RMSE, exo-link angle RMS, JRF: means over MCP/PIP/DIP; forces: sums of mean tensions;"
-                   " reserve: the largest per-joint RMS)"]
+    head = (
+        f"{'variant':<10} {'ctrl':<5} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
+        f"  {'muscles N':>9} {'exotend N':>9} {'reserve mNm':>11}"
+    )
+    lines = [
+        head,
+        "(RMSE, exo-link angle RMS, JRF: means over MCP/PIP/DIP; forces: sums of mean tensions;"
+        " reserve: the largest per-joint RMS)",
+    ]
     for k in keys:
         jm = [r for r in rows_m if (r["variant"], r["controller"], r["recovery"]) == k]
         am = {r["actuator"]: r for r in rows_a if (r["variant"], r["controller"], r["recovery"]) == k}
@@ -189,11 +209,21 @@ def experiment_figures(rows_m: list[dict], rows_a: list[dict], outp: Path, name:
         keys = [(v, c) for v in variants for c in ctrls]
         width = 0.8 / len(keys)
         r0 = recs[0]
-        for ax, (key, label) in zip(axes, (("rmse_deg", "finger RMSE [deg]"), ("exo_rms_deg", "exo-link angle RMS [deg]"),
-                                           ("jrf_rms_n", "JRF RMS [N]"))):
+        for ax, (key, label) in zip(
+            axes, (("rmse_deg", "finger RMSE [deg]"), ("exo_rms_deg", "exo-link angle RMS [deg]"), ("jrf_rms_n", "JRF RMS [N]"))
+        ):
             for i, (v, c) in enumerate(keys):
-                vals = [next((float(r[key]) for r in rows_m if (r["variant"], r["controller"], r["joint"]) == (v, c, j)
-                              and float(r["recovery"]) == r0), np.nan) for j in joints]
+                vals = [
+                    next(
+                        (
+                            float(r[key])
+                            for r in rows_m
+                            if (r["variant"], r["controller"], r["joint"]) == (v, c, j) and float(r["recovery"]) == r0
+                        ),
+                        np.nan,
+                    )
+                    for j in joints
+                ]
                 ax.bar(np.arange(len(joints)) + (i - (len(keys) - 1) / 2) * width, vals, width, label=f"{v} / {c}")
             ax.set_xticks(range(len(joints)), [j.upper() for j in joints])
             ax.set_title(label)
@@ -209,9 +239,20 @@ def experiment_figures(rows_m: list[dict], rows_a: list[dict], outp: Path, name:
 
         fig, axes = plt.subplots(1, len(variants) * len(ctrls), figsize=(6.5 * len(variants) * len(ctrls), 4.0), squeeze=False)
         for ax, (v, c) in zip(axes[0], [(v, c) for v in variants for c in ctrls]):
+
             def series(a):
-                return [next((float(r["force_mean_n"]) for r in rows_a if (r["variant"], r["controller"], r["actuator"]) == (v, c, a)
-                              and float(r["recovery"]) == rec), np.nan) for rec in recs]
+                return [
+                    next(
+                        (
+                            float(r["force_mean_n"])
+                            for r in rows_a
+                            if (r["variant"], r["controller"], r["actuator"]) == (v, c, a) and float(r["recovery"]) == rec
+                        ),
+                        np.nan,
+                    )
+                    for rec in recs
+                ]
+
             mus = np.zeros(len(recs))
             exo = np.zeros(len(recs))
             for i, a in enumerate(acts):

@@ -180,7 +180,9 @@ def run(hand: str = "mobl", muscles: str | None = None, out: str | Path = "runs/
     sm = single_muscle(hand, muscles)
     with open(out / "single_muscle.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["muscle", "force_n", "mcp_deg", "pip_deg", "dip_deg", "cadaver_mcp_deg", "cadaver_pip_deg", "cadaver_dip_deg"])
+        w.writerow(
+            ["muscle", "force_n", "mcp_deg", "pip_deg", "dip_deg", "cadaver_mcp_deg", "cadaver_pip_deg", "cadaver_dip_deg"]
+        )
         for k, r in sm.items():
             cad = CADAVER_DEG.get(k, (math.nan,) * 3)
             w.writerow([k, f"{r['force_n']:.2f}"] + [f"{v:.2f}" for v in r["rotation_deg"]] + [f"{v:.1f}" for v in cad])
@@ -196,15 +198,22 @@ def run(hand: str = "mobl", muscles: str | None = None, out: str | Path = "runs/
 
 
 def format_report(res: dict) -> str:
-    lines = [f"MCP mean passive stiffness over {MCP_STIFFNESS_RANGE_DEG[0]:g}-{MCP_STIFFNESS_RANGE_DEG[1]:g} deg: "
-             f"{res['mcp_mean_slope']:.4f} N m/rad (PMC7775510 healthy: {MCP_STIFFNESS_BAND[0]}-{MCP_STIFFNESS_BAND[1]})",
-             "single tendon at 10 % F0, rotation from rest [deg]   model MCP/PIP/DIP   |  cadaver (Nimbarte 2008)"]
+    lines = [
+        f"MCP mean passive stiffness over {MCP_STIFFNESS_RANGE_DEG[0]:g}-{MCP_STIFFNESS_RANGE_DEG[1]:g} deg: "
+        f"{res['mcp_mean_slope']:.4f} N m/rad (PMC7775510 healthy: {MCP_STIFFNESS_BAND[0]}-{MCP_STIFFNESS_BAND[1]})",
+        "single tendon at 10 % F0, rotation from rest [deg]   model MCP/PIP/DIP   |  cadaver (Nimbarte 2008)",
+    ]
     for k, r in res["single_muscle"].items():
         cad = CADAVER_DEG.get(k)
         c = " / ".join(f"{v:5.1f}" for v in cad) if cad else "   -"
         lines.append(f"  {k:4s} {r['force_n']:6.1f} N   " + " / ".join(f"{v:6.1f}" for v in r["rotation_deg"]) + f"   |  {c}")
     pa = res["patient_alone"]
-    lines.append("healthy patient alone (recovery 1, device none): sinusoid RMSE "
-                 + " / ".join(f"{v:.2f}" for v in pa["sinusoid_rmse_deg"]) + " deg; closing min MCP "
-                 + f"{pa['close_min_mcp_deg']:.1f} deg; step overshoot " + " / ".join(f"{v:.1f}" for v in pa["step_overshoot_pct"]) + " %")
+    lines.append(
+        "healthy patient alone (recovery 1, device none): sinusoid RMSE "
+        + " / ".join(f"{v:.2f}" for v in pa["sinusoid_rmse_deg"])
+        + " deg; closing min MCP "
+        + f"{pa['close_min_mcp_deg']:.1f} deg; step overshoot "
+        + " / ".join(f"{v:.1f}" for v in pa["step_overshoot_pct"])
+        + " %"
+    )
     return "\n".join(lines)

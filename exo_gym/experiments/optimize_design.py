@@ -86,8 +86,23 @@ import yaml
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.runner import Runner
 
-KEYS = {"name", "description", "device", "tasks", "env_kwargs", "controller", "recoveries", "seed", "variables",
-        "mode", "objectives", "sampler", "population", "trials", "constraints"}
+KEYS = {
+    "name",
+    "description",
+    "device",
+    "tasks",
+    "env_kwargs",
+    "controller",
+    "recoveries",
+    "seed",
+    "variables",
+    "mode",
+    "objectives",
+    "sampler",
+    "population",
+    "trials",
+    "constraints",
+}
 #: config keys that do not change what a trial computes (left out of the config hash)
 UNHASHED = ("name", "description", "trials")
 OBJECTIVES = ("tracking", "force", "jrf")
@@ -114,8 +129,9 @@ def device_class(name: str):
         raise ParameterError(f"device={name!r} is unknown; valid values are {', '.join(map(repr, DEVICES))}")
     if not cls.design_variables():
         have = [n for n, c in DEVICES.items() if c.design_variables()]
-        raise ParameterError(f"device={name!r} declares no design variables; devices with a design space: "
-                             f"{', '.join(map(repr, have))}")
+        raise ParameterError(
+            f"device={name!r} declares no design variables; devices with a design space: {', '.join(map(repr, have))}"
+        )
     return cls
 
 
@@ -148,17 +164,24 @@ def load_design_config(path: str | Path) -> dict:
         raise ParameterError(f"{where}: 'env_kwargs' must be a mapping, got {kw!r}")
     bad = sorted({"recovery", "design", "device"} & set(kw))
     if bad:
-        raise ParameterError(f"{where}: env_kwargs {bad[0]!r} is set by the study itself ('recoveries', the "
-                             "candidate design, 'device'); remove it")
+        raise ParameterError(
+            f"{where}: env_kwargs {bad[0]!r} is set by the study itself ('recoveries', the candidate design, 'device'); remove it"
+        )
     cfg["env_kwargs"] = kw
     ctrl = cfg.setdefault("controller", "cmc")
     if not isinstance(ctrl, str):
         raise ParameterError(f"{where}: 'controller' must be a controller name or an agent path, got {ctrl!r}")
     recs = cfg.get("recoveries", [0.15, 0.85])
-    if (not isinstance(recs, list) or not recs or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in recs)
-            or len({f"{float(r):g}" for r in recs}) != len(recs)):
-        raise ParameterError(f"{where}: 'recoveries' must be a non-empty list of distinct levels in [0, 1] (distinct "
-                             f"when printed with 6 digits), got {recs!r}")
+    if (
+        not isinstance(recs, list)
+        or not recs
+        or not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in recs)
+        or len({f"{float(r):g}" for r in recs}) != len(recs)
+    ):
+        raise ParameterError(
+            f"{where}: 'recoveries' must be a non-empty list of distinct levels in [0, 1] (distinct "
+            f"when printed with 6 digits), got {recs!r}"
+        )
     cfg["recoveries"] = [float(check_range("recovery", r, 0.0, 1.0)) for r in recs]
     seed = cfg.setdefault("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31:
@@ -171,18 +194,24 @@ def load_design_config(path: str | Path) -> dict:
         set_by_design |= set(cls.design_values(dict(b), kw))
     clash = sorted(set_by_design & set(kw))
     if clash:
-        raise ParameterError(f"{where}: env_kwargs {clash[0]!r} is set by every candidate design (the variables or "
-                             "the baselines); remove it from env_kwargs")
+        raise ParameterError(
+            f"{where}: env_kwargs {clash[0]!r} is set by every candidate design (the variables or "
+            "the baselines); remove it from env_kwargs"
+        )
     if any(not k.startswith("min_") for k in cls.design_constraints):
-        raise ParameterError(f"device={dev!r} declares design_constraints {sorted(cls.design_constraints)}; each must be "
-                             "min_<measure> (a lower bound on one of its design_measures)")
+        raise ParameterError(
+            f"device={dev!r} declares design_constraints {sorted(cls.design_constraints)}; each must be "
+            "min_<measure> (a lower bound on one of its design_measures)"
+        )
     mode = cfg.setdefault("mode", "weighted")
     if mode not in SAMPLERS:
         raise ParameterError(f"{where}: mode={mode!r} is unknown; valid values are {', '.join(map(repr, SAMPLERS))}")
     sampler = cfg.setdefault("sampler", SAMPLERS[mode][0])
     if sampler not in SAMPLERS[mode]:
-        raise ParameterError(f"{where}: sampler={sampler!r} does not apply to mode={mode!r}; valid values are "
-                             f"{', '.join(map(repr, SAMPLERS[mode]))}")
+        raise ParameterError(
+            f"{where}: sampler={sampler!r} does not apply to mode={mode!r}; valid values are "
+            f"{', '.join(map(repr, SAMPLERS[mode]))}"
+        )
     w = cfg.get("objectives", {"tracking": 1.0, "force": 0.2, "jrf": 0.5})
     if not isinstance(w, dict) or set(w) - set(OBJECTIVES):
         raise ParameterError(f"{where}: 'objectives' must map {', '.join(OBJECTIVES)} to weights >= 0, got {w!r}")
@@ -216,13 +245,16 @@ def load_design_config(path: str | Path) -> dict:
 
 def _check_variables(v, device: str, valid: dict, where: str) -> dict[str, dict]:
     if not isinstance(v, dict) or not v:
-        raise ParameterError(f"{where}: 'variables' must map design variables to [low, high] bounds; valid variables "
-                             f"of device={device!r}: {', '.join(valid)}")
+        raise ParameterError(
+            f"{where}: 'variables' must map design variables to [low, high] bounds; valid variables "
+            f"of device={device!r}: {', '.join(valid)}"
+        )
     out = {}
     for name, b in v.items():
         if name not in valid:
-            raise ParameterError(f"{where}: variable {name!r} is unknown for device={device!r}; valid variables are "
-                                 f"{', '.join(valid)}")
+            raise ParameterError(
+                f"{where}: variable {name!r} is unknown for device={device!r}; valid variables are {', '.join(valid)}"
+            )
         if isinstance(b, (list, tuple)) and len(b) == 2:
             b = {"low": b[0], "high": b[1]}
         if not isinstance(b, dict) or set(b) - {"low", "high", "log"} or not {"low", "high"} <= set(b):
@@ -316,8 +348,10 @@ def constraints_of(cfg: dict, res: dict) -> dict[str, float]:
     """The constraint values of a scored candidate (each <= 0 when satisfied)."""
     lv = res["levels"]
     sat = max((v["saturation"] for v in lv.values()), default=1.0)
-    out = {"stable": 1.0 if (res["error"] or res["unstable"] or len(lv) < len(cfg["recoveries"])) else -1.0,
-           "saturation": (sat if math.isfinite(sat) else 1.0) - cfg["constraints"]["max_saturation"]}
+    out = {
+        "stable": 1.0 if (res["error"] or res["unstable"] or len(lv) < len(cfg["recoveries"])) else -1.0,
+        "saturation": (sat if math.isfinite(sat) else 1.0) - cfg["constraints"]["max_saturation"],
+    }
     meas = res.get("measures") or {}
     for key, lo in cfg["constraints"].items():
         if key.startswith("min_"):  # a device's design measure, e.g. the linkage's clearance_mm
@@ -369,27 +403,31 @@ def _check_before_writing(cfg: dict, config: str | Path) -> None:
     controller is a one-line error before anything is written."""
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
-    from exo_gym.registry import make_env
-
     from exo_gym.controllers.base import check_actions
+    from exo_gym.registry import make_env
 
     for env_id in cfg["tasks"]:
         try:
             env = make_env(env_id, recovery=cfg["recoveries"][0], **cfg["env_kwargs"], **_device_kw(cfg["device"]))
             try:
                 if env.unwrapped.device.name != cfg["device_name"]:
-                    raise ParameterError(f"task {env_id!r} runs device={env.unwrapped.device.name!r}, not the config's "
-                                         f"device={cfg['device_name']!r}")
+                    raise ParameterError(
+                        f"task {env_id!r} runs device={env.unwrapped.device.name!r}, not the config's "
+                        f"device={cfg['device_name']!r}"
+                    )
                 if env.unwrapped.control != "device":
-                    raise ParameterError(f"task {env_id!r} is a joint-control env; the study scores device-control envs "
-                                         "(the patient drives the muscles, the controller the device)")
+                    raise ParameterError(
+                        f"task {env_id!r} is a joint-control env; the study scores device-control envs "
+                        "(the patient drives the muscles, the controller the device)"
+                    )
                 try:
                     check_actions(make_controller(cfg["controller"], env), env)
                 except ParameterError:
                     raise
                 except Exception as e:  # noqa: BLE001 - the user's controller failing on its first step
-                    raise ParameterError(f"controller={cfg['controller']!r} fails on the first step of {env_id!r}: "
-                                         f"{type(e).__name__}: {e}") from None
+                    raise ParameterError(
+                        f"controller={cfg['controller']!r} fails on the first step of {env_id!r}: {type(e).__name__}: {e}"
+                    ) from None
             finally:
                 env.close()
         except ParameterError as e:
@@ -407,11 +445,9 @@ def _sampler(cfg: dict, seed: int):
 
     # the constraints reach TPE and NSGA-II as each trial's ``set_constraint`` values (Optuna >= 5)
     if cfg["sampler"] == "tpe":
-        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=10,
-                                          multivariate=True, constant_liar=True)
+        return optuna.samplers.TPESampler(seed=seed, n_startup_trials=10, multivariate=True, constant_liar=True)
     if cfg["sampler"] == "cmaes":
-        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=5,
-                                            warn_independent_sampling=False)
+        return optuna.samplers.CmaEsSampler(seed=seed, n_startup_trials=5, warn_independent_sampling=False)
     return optuna.samplers.NSGAIISampler(seed=seed, population_size=cfg["population"])
 
 
@@ -419,13 +455,15 @@ def _open_study(cfg: dict, folder: Path, h: str, create: bool):
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    storage = optuna.storages.RDBStorage(f"sqlite:///{(folder / 'study.db').resolve()}",
-                                         engine_kwargs={"connect_args": {"timeout": 30}})
+    storage = optuna.storages.RDBStorage(
+        f"sqlite:///{(folder / 'study.db').resolve()}", engine_kwargs={"connect_args": {"timeout": 30}}
+    )
     directions = ["minimize"] if cfg["mode"] == "weighted" else ["minimize"] * 3
     if not create:
         return optuna.load_study(study_name=STUDY_NAME, storage=storage, sampler=_sampler(cfg, cfg["seed"]))
-    study = optuna.create_study(study_name=STUDY_NAME, storage=storage, directions=directions,
-                                sampler=_sampler(cfg, cfg["seed"]), load_if_exists=True)
+    study = optuna.create_study(
+        study_name=STUDY_NAME, storage=storage, directions=directions, sampler=_sampler(cfg, cfg["seed"]), load_if_exists=True
+    )
     if study.user_attrs.get("config_hash") is None:
         study.set_user_attr("config_hash", h)
     return study
@@ -451,8 +489,15 @@ def _stored_hash(folder: Path) -> str | None:
     return None
 
 
-def optimize_design(config: str | Path, out: str | Path | None = None, backend: str = "pool", workers: int | None = None,
-                    address: str | None = None, trials: int | None = None, progress: bool = True) -> Path:
+def optimize_design(
+    config: str | Path,
+    out: str | Path | None = None,
+    backend: str = "pool",
+    workers: int | None = None,
+    address: str | None = None,
+    trials: int | None = None,
+    progress: bool = True,
+) -> Path:
     """Run (or resume) a design study; returns its folder."""
     try:
         import optuna  # noqa: F401
@@ -480,8 +525,10 @@ def optimize_design(config: str | Path, out: str | Path | None = None, backend: 
     if folder.is_dir():
         old = _stored_hash(folder)
         if old is not None and old != h:
-            raise ParameterError(f"out={str(folder)!r} holds a study of another config (hash {old}, this config {h}); "
-                                 "use another --out, or the same config to resume it")
+            raise ParameterError(
+                f"out={str(folder)!r} holds a study of another config (hash {old}, this config {h}); "
+                "use another --out, or the same config to resume it"
+            )
     from exo_gym.fileio import out_dir, output_lock
 
     folder = out_dir(folder)
@@ -512,8 +559,10 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
     study = _open_study(cfg, folder, h, create=True)
     if study.user_attrs.get("config_hash") != h:
         runner.close()
-        raise ParameterError(f"out={str(folder)!r}: its study.db holds a study of another config "
-                             f"(hash {study.user_attrs.get('config_hash')}, this config {h}); use another --out")
+        raise ParameterError(
+            f"out={str(folder)!r}: its study.db holds a study of another config "
+            f"(hash {study.user_attrs.get('config_hash')}, this config {h}); use another --out"
+        )
     if not study.user_attrs.get("baselines"):
         study.set_user_attr("baselines", baselines)
     # trials a killed run left in flight: their parameters queued again (once: a point that was itself queued
@@ -528,8 +577,11 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
         study.tell(t.number, state=TrialState.FAIL)
     kept = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
     if kept or stale:
-        sys.stderr.write(f"exo-gym: resuming the study in {folder}: {kept} finished trials kept"
-                         + (f", {len(stale)} interrupted ({requeued} queued again)" if stale else "") + "\n")
+        sys.stderr.write(
+            f"exo-gym: resuming the study in {folder}: {kept} finished trials kept"
+            + (f", {len(stale)} interrupted ({requeued} queued again)" if stale else "")
+            + "\n"
+        )
     # a resumed run draws on from where the stored trials leave the sampler, not from its first numbers again
     study.sampler = _sampler(cfg, cfg["seed"] + len(study.trials))
     t_start = time.time()
@@ -539,23 +591,28 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
     log.append({"backend": backend, "workers": n_workers, "new_trials": 0, "wall_s": 0.0, "ended": None})
 
     def save_log(ended: bool = False) -> None:
-        log[-1].update(new_trials=n_new, wall_s=round(time.time() - t_start, 2),
-                       ended=time.strftime("%Y-%m-%dT%H:%M:%S") if ended else None)
+        log[-1].update(
+            new_trials=n_new, wall_s=round(time.time() - t_start, 2), ended=time.strftime("%Y-%m-%dT%H:%M:%S") if ended else None
+        )
         tmp = folder / "runs.json.tmp"
         tmp.write_text(json.dumps(log, indent=1) + "\n")
         os.replace(tmp, folder / "runs.json")
 
     save_log()
     # a point already scored (the sampler may propose it again) is told its stored result, not simulated again
-    seen = {_key(t.params): (t.number, t.user_attrs["result"])
-            for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if "result" in t.user_attrs}
+    seen = {
+        _key(t.params): (t.number, t.user_attrs["result"])
+        for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+        if "result" in t.user_attrs
+    }
     try:
         ref = _baselines(cfg, study, folder)
         done = len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
         todo = max(cfg["trials"] - done, 0)
         if todo == 0:
-            sys.stderr.write(f"exo-gym: the study in {folder} already has {done} finished trials (asked: {cfg['trials']}); "
-                             "nothing to run\n")
+            sys.stderr.write(
+                f"exo-gym: the study in {folder} already has {done} finished trials (asked: {cfg['trials']}); nothing to run\n"
+            )
         bar = None
         if progress and todo:
             from tqdm import tqdm
@@ -645,8 +702,10 @@ def _score_baselines(cfg, runner) -> dict:
     stored = {n: stored[n] for n in names}
     bad = [n for n, r in stored.items() if r["error"] or r["unstable"]]
     if bad:
-        raise ParameterError(f"baseline design {bad[0]!r} is not stable under controller={cfg['controller']!r} on "
-                             f"{cfg['tasks']}: {stored[bad[0]]['error'] or 'the rollout blew up'}")
+        raise ParameterError(
+            f"baseline design {bad[0]!r} is not stable under controller={cfg['controller']!r} on "
+            f"{cfg['tasks']}: {stored[bad[0]]['error'] or 'the rollout blew up'}"
+        )
     return stored
 
 
@@ -658,8 +717,9 @@ def _baselines(cfg, study, folder: Path) -> dict:
     for n, r in stored.items():
         j = weighted_levels(cfg, r["levels"], ref)
         for lv, m in r["levels"].items():
-            rows.append({"design": n, "recovery": lv, **{k: m[k] for k in (*OBJECTIVES, "force_peak", "saturation")},
-                         "weighted": j[lv]})
+            rows.append(
+                {"design": n, "recovery": lv, **{k: m[k] for k in (*OBJECTIVES, "force_peak", "saturation")}, "weighted": j[lv]}
+            )
     _write_csv(folder / "baselines.csv", rows)
     return ref
 
@@ -712,9 +772,11 @@ def best_trial(cfg: dict, study):
     ok = [t for t in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)) if t.user_attrs.get("feasible")]
     if not ok:
         return None
+
     def score(t):
         j = weighted_levels(cfg, t.user_attrs["result"]["levels"], ref)
         return float(np.mean(list(j.values())))
+
     if cfg["mode"] == "pareto":
         front = {t.number for t in pareto_front(ok)}
         ok = [t for t in ok if t.number in front]
@@ -739,11 +801,15 @@ def _write_tables(cfg, study, folder: Path, ref: dict) -> None:
     if best is not None:
         vals = design_values(cfg["device"], best.params, cfg["env_kwargs"])
         j = weighted_levels(cfg, best.user_attrs["result"]["levels"], ref)
-        write_design(folder / "best_design.yaml", cfg["device_name"], vals,
-                     header=f"exo-gym optimize-design: trial {best.number} of study {cfg['name']!r} (config hash "
-                            f"{config_hash(cfg)})\nweighted objective per recovery level (reference = 1): "
-                            + ", ".join(f"{r}: {v:.4f}" for r, v in j.items())
-                            + f"\nrun it: exo-gym evaluate --env {cfg['tasks'][0]} --env-kwargs design={folder / 'best_design.yaml'}")
+        write_design(
+            folder / "best_design.yaml",
+            cfg["device_name"],
+            vals,
+            header=f"exo-gym optimize-design: trial {best.number} of study {cfg['name']!r} (config hash "
+            f"{config_hash(cfg)})\nweighted objective per recovery level (reference = 1): "
+            + ", ".join(f"{r}: {v:.4f}" for r, v in j.items())
+            + f"\nrun it: exo-gym evaluate --env {cfg['tasks'][0]} --env-kwargs design={folder / 'best_design.yaml'}",
+        )
 
 
 def _write_figures(cfg, study, folder: Path) -> None:
@@ -759,8 +825,10 @@ def _write_figures(cfg, study, folder: Path) -> None:
     if not done:
         return
     feas = [t for t in done if t.user_attrs.get("feasible")]
+
     def mean_j(t):
         return float(np.mean(list(weighted_levels(cfg, t.user_attrs["result"]["levels"], ref).values())))
+
     fig, ax = plt.subplots(figsize=(6.4, 4.0))
     xs = [t.number for t in feas]
     ys = [mean_j(t) for t in feas]
@@ -786,11 +854,18 @@ def _write_figures(cfg, study, folder: Path) -> None:
     if cfg["mode"] != "pareto" and len(feas) < 2:
         return
     # tracking vs JRF, colour = force: the trade-off (pareto mode: the front; weighted mode: the cloud)
-    pts = [(float(np.mean([m["tracking"] for m in t.user_attrs["result"]["levels"].values()])),
+    pts = [
+        (
+            float(np.mean([m["tracking"] for m in t.user_attrs["result"]["levels"].values()])),
             float(np.mean([m["jrf"] for m in t.user_attrs["result"]["levels"].values()])),
-            float(np.mean([m["force"] for m in t.user_attrs["result"]["levels"].values()])), t) for t in feas]
+            float(np.mean([m["force"] for m in t.user_attrs["result"]["levels"].values()])),
+            t,
+        )
+        for t in feas
+    ]
     if not pts:
         return
+
     def means(t_levels):
         lv = list(t_levels.values())
         return float(np.mean([m["tracking"] for m in lv])), float(np.mean([m["jrf"] for m in lv]))
@@ -807,17 +882,39 @@ def _write_figures(cfg, study, folder: Path) -> None:
     near += [means(r["levels"]) for r in base.values()][-1:]  # the nearest seed design (its last: 'low') in view
     x_hi, y_lo, y_hi = max(x for x, _ in near), min(y for _, y in near), max(y for _, y in near)
     for ax, zoom in zip(axes, (False, True)):
-        sc = ax.scatter([p[0] for p in pts], [p[1] for p in pts], c=[p[2] for p in pts], cmap="viridis", s=18,
-                        alpha=0.8, label="feasible trial (colour: force)")
+        sc = ax.scatter(
+            [p[0] for p in pts],
+            [p[1] for p in pts],
+            c=[p[2] for p in pts],
+            cmap="viridis",
+            s=18,
+            alpha=0.8,
+            label="feasible trial (colour: force)",
+        )
         if front:
             f = sorted(means(t.user_attrs["result"]["levels"]) for t in front)
-            ax.scatter(*zip(*f), facecolors="none", edgecolors="k", s=60, label=f"Pareto front ({len(front)} designs, 3 objectives)")
+            ax.scatter(
+                *zip(*f), facecolors="none", edgecolors="k", s=60, label=f"Pareto front ({len(front)} designs, 3 objectives)"
+            )
         for i, (n, r) in enumerate(base.items()):
-            ax.scatter(*[[v] for v in means(r["levels"])], marker="*", s=160, color=f"C{i + 1}", edgecolors="k",
-                       label=f"baseline design {n}")
+            ax.scatter(
+                *[[v] for v in means(r["levels"])],
+                marker="*",
+                s=160,
+                color=f"C{i + 1}",
+                edgecolors="k",
+                label=f"baseline design {n}",
+            )
         if best is not None:
-            ax.scatter(*[[v] for v in means(best.user_attrs["result"]["levels"])], marker="D", s=70, facecolors="none",
-                       edgecolors="C3", linewidths=2, label=f"best_design.yaml (trial {best.number})")
+            ax.scatter(
+                *[[v] for v in means(best.user_attrs["result"]["levels"])],
+                marker="D",
+                s=70,
+                facecolors="none",
+                edgecolors="C3",
+                linewidths=2,
+                label=f"best_design.yaml (trial {best.number})",
+            )
         ax.set_xlabel(LABELS["tracking"] + " (mean over levels)")
         ax.set_ylabel(LABELS["jrf"])
         if zoom:
@@ -846,13 +943,18 @@ def _write_summary(cfg, study, folder: Path, log: list[dict]) -> None:
     done = [t for t in trials if t.state == TrialState.COMPLETE]
     feas = [t for t in done if t.user_attrs.get("feasible")]
     best = best_trial(cfg, study)
-    lines = [f"# Design study `{cfg['name']}`", "",
-             f"Device `{cfg['device']}`, controller `{cfg['controller']}`, tasks {', '.join(f'`{t}`' for t in cfg['tasks'])}, "
-             f"recovery levels {', '.join(f'{r:g}' for r in cfg['recoveries'])}, episode seed {cfg['seed']}; mode "
-             f"`{cfg['mode']}`, sampler `{cfg['sampler']}`; config hash `{config_hash(cfg)}`.", "",
-             f"Trials: {len(done)} finished ({len(feas)} feasible, {len(done) - len(feas)} infeasible), "
-             f"{len([t for t in trials if t.state == TrialState.FAIL])} failed or interrupted (their parameters are queued "
-             "again), study in `study.db`.", ""]
+    lines = [
+        f"# Design study `{cfg['name']}`",
+        "",
+        f"Device `{cfg['device']}`, controller `{cfg['controller']}`, tasks {', '.join(f'`{t}`' for t in cfg['tasks'])}, "
+        f"recovery levels {', '.join(f'{r:g}' for r in cfg['recoveries'])}, episode seed {cfg['seed']}; mode "
+        f"`{cfg['mode']}`, sampler `{cfg['sampler']}`; config hash `{config_hash(cfg)}`.",
+        "",
+        f"Trials: {len(done)} finished ({len(feas)} feasible, {len(done) - len(feas)} infeasible), "
+        f"{len([t for t in trials if t.state == TrialState.FAIL])} failed or interrupted (their parameters are queued "
+        "again), study in `study.db`.",
+        "",
+    ]
     tot_new = sum(r["new_trials"] for r in log)
     tot_wall = sum(r["wall_s"] for r in log)
     lines.append("Runs of this study (wall time includes the baselines' first scoring):")
@@ -866,54 +968,95 @@ def _write_summary(cfg, study, folder: Path, log: list[dict]) -> None:
     if tot_wall > 0:
         lines += ["", f"All runs: {tot_new} trials in {tot_wall:.1f} s = {60 * tot_new / tot_wall:.1f} trials/min."]
     w = cfg["objectives"]
-    lines += ["", "Weighted objective J = sum_i w_i m_i / m_i(" + ref_name + ") / sum_i w_i per recovery level, weights "
-              + ", ".join(f"{k} {v:g}" for k, v in w.items()) + f"; `{ref_name}` scores 1, lower is better."]
+    lines += [
+        "",
+        "Weighted objective J = sum_i w_i m_i / m_i("
+        + ref_name
+        + ") / sum_i w_i per recovery level, weights "
+        + ", ".join(f"{k} {v:g}" for k, v in w.items())
+        + f"; `{ref_name}` scores 1, lower is better.",
+    ]
     if best is None:
         lines += ["", "No feasible design yet."]
     else:
-        designs = {f"optimum (trial {best.number})": best.user_attrs["result"]["levels"], **{n: r["levels"] for n, r in base.items()}}
-        lines += ["", "## The optimum against the baselines", "",
-                  "| recovery | design | tracking RMSE [deg] | device force [N] | JRF RMS [N] | saturated steps | J |",
-                  "|---|---|---|---|---|---|---|"]
+        designs = {
+            f"optimum (trial {best.number})": best.user_attrs["result"]["levels"],
+            **{n: r["levels"] for n, r in base.items()},
+        }
+        lines += [
+            "",
+            "## The optimum against the baselines",
+            "",
+            "| recovery | design | tracking RMSE [deg] | device force [N] | JRF RMS [N] | saturated steps | J |",
+            "|---|---|---|---|---|---|---|",
+        ]
         jall = {n: weighted_levels(cfg, lv, ref) for n, lv in designs.items()}
         for r in ref:
             for n, lv in designs.items():
                 m = lv[r]
-                lines.append(f"| {r} | {n} | {m['tracking']:.3f} | {m['force']:.3f} | {m['jrf']:.3f} | "
-                             f"{100 * m['saturation']:.1f} % | {jall[n][r]:.4f} |")
+                lines.append(
+                    f"| {r} | {n} | {m['tracking']:.3f} | {m['force']:.3f} | {m['jrf']:.3f} | "
+                    f"{100 * m['saturation']:.1f} % | {jall[n][r]:.4f} |"
+                )
         bname = next(iter(designs))
-        lines += ["", "Change of the optimum against each baseline (negative: the optimum is lower, i.e. better):", "",
-                  "| recovery | against | tracking | force | JRF | J | optimum better on J |", "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Change of the optimum against each baseline (negative: the optimum is lower, i.e. better):",
+            "",
+            "| recovery | against | tracking | force | JRF | J | optimum better on J |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in ref:
             for n in base:
                 o, b = designs[bname][r], base[n]["levels"][r]
                 pct = {k: 100 * (o[k] - b[k]) / b[k] if b[k] else math.nan for k in OBJECTIVES}
                 jo, jb = jall[bname][r], jall[n][r]
-                lines.append(f"| {r} | {n} | {pct['tracking']:+.1f} % | {pct['force']:+.1f} % | {pct['jrf']:+.1f} % | "
-                             f"{jo - jb:+.4f} | {'yes' if jo < jb else 'no'} |")
+                lines.append(
+                    f"| {r} | {n} | {pct['tracking']:+.1f} % | {pct['force']:+.1f} % | {pct['jrf']:+.1f} % | "
+                    f"{jo - jb:+.4f} | {'yes' if jo < jb else 'no'} |"
+                )
         vals = design_values(cfg["device"], best.params, cfg["env_kwargs"])
         shown = {k: v for k, v in vals.items() if isinstance(v, (int, float, list))}
-        lines += ["", "Optimum design (`best_design.yaml`): " + ", ".join(
-            f"{k} = {[round(x, 1) for x in v] if isinstance(v, list) else f'{v:.4g}'}" for k, v in shown.items()), "",
-                  f"Run it: `exo-gym evaluate --env {cfg['tasks'][0]} --controller {cfg['controller']} "
-                  f"--env-kwargs design={folder / 'best_design.yaml'}`"]
+        lines += [
+            "",
+            "Optimum design (`best_design.yaml`): "
+            + ", ".join(f"{k} = {[round(x, 1) for x in v] if isinstance(v, list) else f'{v:.4g}'}" for k, v in shown.items()),
+            "",
+            f"Run it: `exo-gym evaluate --env {cfg['tasks'][0]} --controller {cfg['controller']} "
+            f"--env-kwargs design={folder / 'best_design.yaml'}`",
+        ]
         if cfg["mode"] == "pareto":
             front = pareto_front(feas)
-            lines += ["", f"## Pareto front ({len(front)} of {len(feas)} feasible designs; objectives: mean tracking, JRF, "
-                      "force over the levels)", ""]
+            lines += [
+                "",
+                f"## Pareto front ({len(front)} of {len(feas)} feasible designs; objectives: mean tracking, JRF, "
+                "force over the levels)",
+                "",
+            ]
             for n, r in base.items():
                 lv = r["levels"].values()
                 v = np.array([np.mean([m[k] for m in lv]) for k in ("tracking", "jrf", "force")])
                 dom = [t.number for t in front if np.all(np.asarray(t.values) <= v) and np.any(np.asarray(t.values) < v)]
-                lines.append(f"- `{n}` (tracking {v[0]:.3f} deg, JRF {v[1]:.3f} N, force {v[2]:.3f} N): "
-                             + (f"dominated by {len(dom)} front designs (trials {', '.join(map(str, dom[:12]))}"
-                                f"{' ...' if len(dom) > 12 else ''})" if dom else "not dominated by any design found"))
+                lines.append(
+                    f"- `{n}` (tracking {v[0]:.3f} deg, JRF {v[1]:.3f} N, force {v[2]:.3f} N): "
+                    + (
+                        f"dominated by {len(dom)} front designs (trials {', '.join(map(str, dom[:12]))}"
+                        f"{' ...' if len(dom) > 12 else ''})"
+                        if dom
+                        else "not dominated by any design found"
+                    )
+                )
             lines += ["", "![Pareto](pareto.png)"]
         elif (folder / "tradeoff.png").is_file():
             lines += ["", "![trade-off](tradeoff.png)"]
-    lines += ["", "![convergence](convergence.png)", "",
-              f"Watch a long run: `optuna-dashboard sqlite:///{(folder / 'study.db').resolve()}` (pip install optuna-dashboard; "
-              "it serves on 127.0.0.1:8080).", ""]
+    lines += [
+        "",
+        "![convergence](convergence.png)",
+        "",
+        f"Watch a long run: `optuna-dashboard sqlite:///{(folder / 'study.db').resolve()}` (pip install optuna-dashboard; "
+        "it serves on 127.0.0.1:8080).",
+        "",
+    ]
     from exo_gym.provenance import provenance_md
 
     lines += provenance_md(config_hash=config_hash(cfg))
@@ -923,8 +1066,13 @@ def _write_summary(cfg, study, folder: Path, log: list[dict]) -> None:
 # ---------------------------------------------------------------------------------------------- workers
 def _failed(e: BaseException) -> dict:
     """The result of a candidate whose worker failed (an infeasible trial, with the reason)."""
-    return {"levels": {}, "error": f"worker failed: {type(e).__name__}: {e}", "unstable": False, "measures": None,
-            "duration_s": 0.0}
+    return {
+        "levels": {},
+        "error": f"worker failed: {type(e).__name__}: {e}",
+        "unstable": False,
+        "measures": None,
+        "duration_s": 0.0,
+    }
 
 
 class _Runner(Runner):

@@ -42,8 +42,9 @@ def setup_line(env_id: str, env_kwargs: dict) -> str:
     return "Setup: " + ", ".join(parts)
 
 
-def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup: str | None = None,
-                    provenance: list[str] | None = None) -> list[Path]:
+def evaluate_report(
+    res, out: str | Path, title: str = "exo-gym evaluate", setup: str | None = None, provenance: list[str] | None = None
+) -> list[Path]:
     """Write summary.md, tracking.png, jrf.png, forces.png for an ``EvalResult``; returns the PNG paths."""
     from exo_gym.experiments.evaluate import format_actuators, format_table
 
@@ -109,8 +110,11 @@ def evaluate_report(res, out: str | Path, title: str = "exo-gym evaluate", setup
     fig.savefig(p)
     plt.close(fig)
     pngs.append(p)
-    md = [f"# {title}", ""] + ([setup, ""] if setup else []) + [
-        "```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
+    md = (
+        [f"# {title}", ""]
+        + ([setup, ""] if setup else [])
+        + ["```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
+    )
     md += [f"![{q.stem}]({q.name})" for q in pngs]
     md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")
@@ -128,8 +132,11 @@ def _coinciding(res, c: str, recs: list[float], kind: str, tol: float = 1e-3) ->
     groups, left = [], list(curves)
     while left:
         r0 = left.pop(0)
-        g = [r0] + [r for r in left if curves[r].shape == curves[r0].shape and np.abs(curves[r] - curves[r0]).max()
-                    <= tol * max(np.ptp(curves[r0]), 1e-9)]
+        g = [r0] + [
+            r
+            for r in left
+            if curves[r].shape == curves[r0].shape and np.abs(curves[r] - curves[r0]).max() <= tol * max(np.ptp(curves[r0]), 1e-9)
+        ]
         left = [r for r in left if r not in g]
         if len(g) > 1:
             groups.append("recovery " + ", ".join(f"{r:g}" for r in g))
@@ -177,17 +184,48 @@ def sweep_report(results_csv: str | Path, out: str | Path, params: list[str], pr
         v = [float(r[k]) for r in rs if r.get(k) not in (None, "", "nan")]
         return f"{np.mean(v):.3f}" if v else "-"
 
-    head = ["controller", "recovery", "seed", *params, "RMSE [deg]", "max error [deg]", "JRF RMS [N]", "JRF peak [N]",
-            "exotendon force [N]", "unstable"]
-    md += ["Per cell, mean over MCP, PIP, DIP (forces: summed mean tension):", "", "| " + " | ".join(head) + " |",
-           "|" + "---|" * len(head)]
-    order = sorted(cells.values(), key=lambda rs: (rs[0]["controller"], float(rs[0]["recovery"]), rs[0]["seed"],
-                                                   *[rs[0].get(p, "") for p in params]))
+    head = [
+        "controller",
+        "recovery",
+        "seed",
+        *params,
+        "RMSE [deg]",
+        "max error [deg]",
+        "JRF RMS [N]",
+        "JRF peak [N]",
+        "exotendon force [N]",
+        "unstable",
+    ]
+    md += [
+        "Per cell, mean over MCP, PIP, DIP (forces: summed mean tension):",
+        "",
+        "| " + " | ".join(head) + " |",
+        "|" + "---|" * len(head),
+    ]
+    order = sorted(
+        cells.values(),
+        key=lambda rs: (rs[0]["controller"], float(rs[0]["recovery"]), rs[0]["seed"], *[rs[0].get(p, "") for p in params]),
+    )
     for rs in order:
         r0 = rs[0]
-        md.append("| " + " | ".join([r0["controller"], r0["recovery"], r0["seed"], *[r0.get(p, "") for p in params],
-                                     num(rs, "rmse_deg"), num(rs, "max_error_deg"), num(rs, "jrf_rms_n"), num(rs, "jrf_peak_n"),
-                                     num(rs, "exotendon_force_n"), str(max(int(float(r.get("unstable") or 0)) for r in rs))]) + " |")
+        md.append(
+            "| "
+            + " | ".join(
+                [
+                    r0["controller"],
+                    r0["recovery"],
+                    r0["seed"],
+                    *[r0.get(p, "") for p in params],
+                    num(rs, "rmse_deg"),
+                    num(rs, "max_error_deg"),
+                    num(rs, "jrf_rms_n"),
+                    num(rs, "jrf_peak_n"),
+                    num(rs, "exotendon_force_n"),
+                    str(max(int(float(r.get("unstable") or 0)) for r in rs)),
+                ]
+            )
+            + " |"
+        )
     md += [""]
     md += [f"![{q.stem}]({q.name})" for q in pngs]
     md += [""] + (provenance or [])

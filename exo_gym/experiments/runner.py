@@ -56,8 +56,13 @@ class Runner:
             except ImportError:
                 raise ParameterError("backend='ray' needs Ray: pip install 'ray>=2.9'") from None
             if not ray.is_initialized():
-                ray.init(address=address, num_cpus=None if address or workers is None else workers,
-                         include_dashboard=False, log_to_driver=False, ignore_reinit_error=True)
+                ray.init(
+                    address=address,
+                    num_cpus=None if address or workers is None else workers,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    ignore_reinit_error=True,
+                )
                 self._ray_started = True
             self._remote = ray.remote(num_cpus=1)(fn)
 
@@ -65,8 +70,9 @@ class Runner:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        return ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"),
-                                   initializer=die_with_parent, initargs=(os.getpid(),))
+        return ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=mp.get_context("spawn"), initializer=die_with_parent, initargs=(os.getpid(),)
+        )
 
     def submit(self, *args):
         """``fn(*args)`` queued. A pool broken by a worker that died (its future reports it) is replaced by a

@@ -35,10 +35,10 @@ from pathlib import Path
 import yaml
 
 from exo_gym.errors import ParameterError
-from exo_gym.fileio import out_dir, output_lock
-from exo_gym.model.paths import relative_to_config
 from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
 from exo_gym.experiments.runner import Runner
+from exo_gym.fileio import out_dir, output_lock
+from exo_gym.model.paths import relative_to_config
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs", "fingerprint"}
 #: Largest process pool accepted [OWN]: beyond a few hundred processes a single machine only thrashes.
@@ -105,10 +105,13 @@ def cells(cfg: dict) -> list[dict]:
     id and the fixed env kwargs, so no two sweeps share a key by accident)."""
     keys = sorted(cfg["grid"])
     out = []
-    for ctrl, rec, seed, *vals in itertools.product(cfg["controllers"], cfg["recoveries"], cfg["seeds"], *[cfg["grid"][k] for k in keys]):
+    for ctrl, rec, seed, *vals in itertools.product(
+        cfg["controllers"], cfg["recoveries"], cfg["seeds"], *[cfg["grid"][k] for k in keys]
+    ):
         params = {"controller": ctrl, "recovery": float(rec), "seed": int(seed), **dict(zip(keys, vals))}
-        params["cell"] = json.dumps({**params, "env": cfg["env"], "env_kwargs": cfg.get("env_kwargs") or {}},
-                                    sort_keys=True, default=str)
+        params["cell"] = json.dumps(
+            {**params, "env": cfg["env"], "env_kwargs": cfg.get("env_kwargs") or {}}, sort_keys=True, default=str
+        )
         out.append(params)
     return out
 
@@ -119,8 +122,8 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> li
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import joint_metrics
-    from exo_gym.registry import make_env
     from exo_gym.model.params import JOINTS
+    from exo_gym.registry import make_env
     from exo_gym.rollout import rollout
 
     kw = dict(env_kwargs)
@@ -132,11 +135,21 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> li
     m = joint_metrics(ro)
     mean_tension = ro.tension.clip(min=0).mean(axis=0)
     lay = env.unwrapped.layout
-    forces = {"muscle_force_n": float(mean_tension[lay.muscle_slice].sum()), "exotendon_force_n": float(mean_tension[lay.device_slice].sum())}
+    forces = {
+        "muscle_force_n": float(mean_tension[lay.muscle_slice].sum()),
+        "exotendon_force_n": float(mean_tension[lay.device_slice].sum()),
+    }
     rows = []
     for j, joint in enumerate(JOINTS):
-        row = {**params, "controller": ctrl.name, "joint": joint, "episodes": 1, "unstable": int(ro.unstable),
-               "outside_envelope": int(ro.outside_envelope), **forces}
+        row = {
+            **params,
+            "controller": ctrl.name,
+            "joint": joint,
+            "episodes": 1,
+            "unstable": int(ro.unstable),
+            "outside_envelope": int(ro.outside_envelope),
+            **forces,
+        }
         row.update({key: float(vals[j]) for key, vals in m.items()})
         rows.append(row)
     env.close()
@@ -176,9 +189,17 @@ def done_cells(path: Path, n_joints: int = 3) -> set[str]:
     return done
 
 
-def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = "pool", workers: int | None = None,
-              address: str | None = None, progress: bool = True, max_cells: int | None = None,
-              env_kwargs: dict | None = None, controllers: list | None = None) -> Path:
+def run_sweep(
+    config: str | Path,
+    out: str | Path | None = None,
+    backend: str = "pool",
+    workers: int | None = None,
+    address: str | None = None,
+    progress: bool = True,
+    max_cells: int | None = None,
+    env_kwargs: dict | None = None,
+    controllers: list | None = None,
+) -> Path:
     """Run (or complete) a sweep; returns the path of results.csv. ``env_kwargs`` (the CLI's ``--env-kwargs``) are
     fixed env keywords added to the config's (they are part of its fingerprint). ``controllers`` (the API's)
     replaces the config's list: names, specs or controller objects (each object is pickled to the workers, so its
@@ -211,7 +232,9 @@ def run_sweep(config: str | Path, out: str | Path | None = None, backend: str = 
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= MAX_WORKERS):
         raise ParameterError(f"workers={workers!r} is out of range; valid range is [1, {MAX_WORKERS}]")
     if workers is not None and backend != "pool":
-        raise ParameterError("workers applies to backend='pool' (Ray places the cells itself); drop --workers or use --backend pool")
+        raise ParameterError(
+            "workers applies to backend='pool' (Ray places the cells itself); drop --workers or use --backend pool"
+        )
     if address is not None and backend != "ray":
         raise ParameterError(f"address={address!r} applies to backend='ray'; add --backend ray or drop --address")
     import exo_gym  # noqa: F401
@@ -248,21 +271,29 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
             except (yaml.YAMLError, UnicodeDecodeError):
                 old_fp = None
         if old_fp == fp and header != cols:
-            raise ParameterError(f"out={str(outp)!r} holds results of this sweep config written by an older exo_gym "
-                                 f"(its columns differ: {sorted(set(header) ^ set(cols))}); use another --out")
+            raise ParameterError(
+                f"out={str(outp)!r} holds results of this sweep config written by an older exo_gym "
+                f"(its columns differ: {sorted(set(header) ^ set(cols))}); use another --out"
+            )
         if header != cols or old_fp != fp:
-            raise ParameterError(f"out={str(outp)!r} holds the results of another sweep config (fingerprint {old_fp}, this "
-                                 f"config {fp}); use another --out, or the same config to resume it")
+            raise ParameterError(
+                f"out={str(outp)!r} holds the results of another sweep config (fingerprint {old_fp}, this "
+                f"config {fp}); use another --out, or the same config to resume it"
+            )
     done = done_cells(res_path)
     tmp = outp / "config.yaml.tmp"
-    tmp.write_text(yaml.safe_dump({**{k: v for k, v in cfg.items() if not k.startswith("_")}, "fingerprint": fp}, sort_keys=False))
+    tmp.write_text(
+        yaml.safe_dump({**{k: v for k, v in cfg.items() if not k.startswith("_")}, "fingerprint": fp}, sort_keys=False)
+    )
     os.replace(tmp, outp / "config.yaml")
     todo = [c for c in cells(cfg) if c["cell"] not in done]
     if not todo:
         import sys
 
-        sys.stderr.write(f"exo-gym: all {len(done)} cells of this sweep are already in {res_path}; nothing to run "
-                         "(the reports are rewritten)\n")
+        sys.stderr.write(
+            f"exo-gym: all {len(done)} cells of this sweep are already in {res_path}; nothing to run "
+            "(the reports are rewritten)\n"
+        )
     if max_cells is not None:
         todo = todo[:max_cells]
     new_file = not res_path.is_file()

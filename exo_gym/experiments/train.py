@@ -47,8 +47,10 @@ def load_hyperparams(algo: str, env_id: str, config: str | Path | None = None) -
     path = Path(config) if config else CONFIG_DIR / f"{algo}.yaml"
     data = read_yaml(path, "config")
     if data is None and config:  # an empty file given on purpose is a mistake, not "all defaults"
-        raise ParameterError(f"config={str(path)!r} is empty; give a 'default' block of hyper-parameters "
-                             f"(e.g. configs/train/{algo}.yaml) or leave --config out")
+        raise ParameterError(
+            f"config={str(path)!r} is empty; give a 'default' block of hyper-parameters "
+            f"(e.g. configs/train/{algo}.yaml) or leave --config out"
+        )
     data = data or {}
     if not isinstance(data, dict):
         raise ParameterError(f"config={str(path)!r} must map 'default' and env ids to hyper-parameters")
@@ -67,8 +69,16 @@ def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
     return base / f"{name}_{n}"
 
 
-def make_vec(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict, monitor_dir: Path | None, append: bool = False,
-             vec_env_cls=None, residual: dict | None = None):
+def make_vec(
+    env_id: str,
+    n_envs: int,
+    seed: int | None,
+    env_kwargs: dict,
+    monitor_dir: Path | None,
+    append: bool = False,
+    vec_env_cls=None,
+    residual: dict | None = None,
+):
     """``n_envs`` training copies of ``env_id`` as an SB3 vector env (Monitor logs in ``monitor_dir`` unless None,
     appended with ``append``; ``residual``: each wrapped in :class:`~exo_gym.residual.ResidualWrapper`), the one
     way ``train``, ``tune`` and ``bench`` build them."""
@@ -84,9 +94,16 @@ def make_vec(env_id: str, n_envs: int, seed: int | None, env_kwargs: dict, monit
         from exo_gym.residual import ResidualWrapper
 
         wrap = {"wrapper_class": ResidualWrapper, "wrapper_kwargs": dict(residual)}
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, vec_env_cls=vec_env_cls or sb3_vec_env_cls(),
-                        monitor_dir=str(monitor_dir) if monitor_dir else None, **wrap,
-                        monitor_kwargs={"info_keywords": INFO_KEYWORDS, "override_existing": not append})
+    return make_vec_env(
+        env_id,
+        n_envs=n_envs,
+        seed=seed,
+        env_kwargs=env_kwargs,
+        vec_env_cls=vec_env_cls or sb3_vec_env_cls(),
+        monitor_dir=str(monitor_dir) if monitor_dir else None,
+        **wrap,
+        monitor_kwargs={"info_keywords": INFO_KEYWORDS, "override_existing": not append},
+    )
 
 
 def _rng_file(run: Path, steps: int | None) -> Path:
@@ -140,7 +157,9 @@ def latest_checkpoint(run: Path) -> tuple[Path, Path, int]:
         if m and vn.is_file():
             found.append((int(m.group(1)), p, vn))
     if not found:
-        raise ParameterError(f"resume={str(run)!r} has no checkpoint (checkpoints/rl_model_<steps>_steps.zip with its vecnormalize)")
+        raise ParameterError(
+            f"resume={str(run)!r} has no checkpoint (checkpoints/rl_model_<steps>_steps.zip with its vecnormalize)"
+        )
     for steps, p, vn in sorted(found, reverse=True):  # the newest intact one (a kill can cut the newest short)
         why = _damaged(p, vn)
         if why is None:
@@ -187,11 +206,23 @@ def _resume_point(run: Path, algo_cls) -> tuple[Path, Path | None, int]:
 
 #: Numeric hyper-parameters checked before anything is written: (kind, lo, hi) [OWN]: sanity ranges that hold
 #: every value SB3 accepts in practice (rates and coefficients in [0, 1] or [0, 10], counts >= 1).
-_HP_RANGES = {"learning_rate": (float, 0.0, 1.0), "n_steps": (int, 1, 10**7), "batch_size": (int, 1, 10**7),
-              "n_epochs": (int, 1, 10**4), "gamma": (float, 0.0, 1.0), "gae_lambda": (float, 0.0, 1.0),
-              "clip_range": (float, 0.0, 10.0), "ent_coef": (float, 0.0, 10.0), "vf_coef": (float, 0.0, 10.0),
-              "max_grad_norm": (float, 0.0, 1e6), "buffer_size": (int, 1, 10**9), "learning_starts": (int, 0, 10**9),
-              "tau": (float, 0.0, 1.0), "train_freq": (int, 1, 10**7), "gradient_steps": (int, -1, 10**6)}
+_HP_RANGES = {
+    "learning_rate": (float, 0.0, 1.0),
+    "n_steps": (int, 1, 10**7),
+    "batch_size": (int, 1, 10**7),
+    "n_epochs": (int, 1, 10**4),
+    "gamma": (float, 0.0, 1.0),
+    "gae_lambda": (float, 0.0, 1.0),
+    "clip_range": (float, 0.0, 10.0),
+    "ent_coef": (float, 0.0, 10.0),
+    "vf_coef": (float, 0.0, 10.0),
+    "max_grad_norm": (float, 0.0, 1e6),
+    "buffer_size": (int, 1, 10**9),
+    "learning_starts": (int, 0, 10**9),
+    "tau": (float, 0.0, 1.0),
+    "train_freq": (int, 1, 10**7),
+    "gradient_steps": (int, -1, 10**6),
+}
 
 
 def check_hyperparams(algo_cls, hp: dict) -> None:
@@ -200,12 +231,18 @@ def check_hyperparams(algo_cls, hp: dict) -> None:
     import inspect
 
     params = inspect.signature(algo_cls.__init__).parameters
-    valid = sorted(k for k in params if k not in ("self", "env", "policy", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model"))
+    valid = sorted(
+        k
+        for k in params
+        if k not in ("self", "env", "policy", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model")
+    )
     for k, v in hp.items():
         if k == "policy":
             if v not in getattr(algo_cls, "policy_aliases", {}):
-                raise ParameterError(f"policy={v!r} is unknown to {algo_cls.__name__}; valid values are "
-                                     + ", ".join(map(repr, getattr(algo_cls, "policy_aliases", {}))))
+                raise ParameterError(
+                    f"policy={v!r} is unknown to {algo_cls.__name__}; valid values are "
+                    + ", ".join(map(repr, getattr(algo_cls, "policy_aliases", {})))
+                )
             continue
         if k not in params:
             raise ParameterError(f"hyper-parameter {k}={v!r} is not one {algo_cls.__name__} takes; valid: {', '.join(valid)}")
@@ -314,7 +351,7 @@ def train(
     the run's own budget and is refused (by name) if there is nothing left. A resume keeps the run's algo, env,
     env kwargs and residual: naming different ones is refused."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(int(torch_threads))
@@ -333,15 +370,30 @@ def train(
         for key, v in given.items():
             have = (cfg.get("residual") or {}).get("base", "none") if key == "residual" else cfg.get(key)
             if v is not None and v != have:
-                raise ParameterError(f"resume={str(resume)!r} is a {key}={have!r} run; {key}={v!r} contradicts it "
-                                     f"(leave it out, or start a new run)")
-        extra = {k: v for k, v in {"recovery": recovery, "recovery_range": recovery_range, "config": config, "out": out,
-                                   "muscle_paths": muscle_paths, "device": device, "hand": hand, "n_envs": n_envs,
-                                   "env_kwargs": env_kwargs or None}.items() if v is not None}
+                raise ParameterError(
+                    f"resume={str(resume)!r} is a {key}={have!r} run; {key}={v!r} contradicts it "
+                    f"(leave it out, or start a new run)"
+                )
+        extra = {
+            k: v
+            for k, v in {
+                "recovery": recovery,
+                "recovery_range": recovery_range,
+                "config": config,
+                "out": out,
+                "muscle_paths": muscle_paths,
+                "device": device,
+                "hand": hand,
+                "n_envs": n_envs,
+                "env_kwargs": env_kwargs or None,
+            }.items()
+            if v is not None
+        }
         if extra:
             k = sorted(extra)[0]
-            raise ParameterError(f"{k} cannot change on resume (the run keeps its settings; only --timesteps, the steps "
-                                 "to add, can be given)")
+            raise ParameterError(
+                f"{k} cannot change on resume (the run keeps its settings; only --timesteps, the steps to add, can be given)"
+            )
         if timesteps is not None:
             add = _whole("timesteps", timesteps)
             if add < 1:
@@ -361,7 +413,13 @@ def train(
 
         res_spec = None
         if base not in (None, "none"):
-            scale = res_scale if res_scale is not None else (res_cfg or {}).get("scale", DEFAULT_SCALE) if isinstance(res_cfg, dict) else DEFAULT_SCALE
+            scale = (
+                res_scale
+                if res_scale is not None
+                else (res_cfg or {}).get("scale", DEFAULT_SCALE)
+                if isinstance(res_cfg, dict)
+                else DEFAULT_SCALE
+            )
             res_spec = check_residual({"base": base, "scale": scale})
         if recovery is not None and recovery_range is not None:
             raise ParameterError("give either --recovery or --recovery-range, not both")
@@ -399,10 +457,18 @@ def train(
                 raise ParameterError(f"{name}={v} must be >= 1 environment steps")
         normalize = hp.pop("normalize", True)
         cfg = {
-            "algo": algo, "env": env_id, "timesteps": ts, "n_envs": ne, "seed": int(seed), "env_kwargs": env_kwargs,
-            "normalize": bool(normalize), "hyperparams": hp,
-            "eval_freq": int(eval_freq or max(2000, ts // 10)), "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
-            "eval_episodes": int(eval_episodes), "residual": res_spec,
+            "algo": algo,
+            "env": env_id,
+            "timesteps": ts,
+            "n_envs": ne,
+            "seed": int(seed),
+            "env_kwargs": env_kwargs,
+            "normalize": bool(normalize),
+            "hyperparams": hp,
+            "eval_freq": int(eval_freq or max(2000, ts // 10)),
+            "checkpoint_freq": int(checkpoint_freq or max(2000, ts // 10)),
+            "eval_episodes": int(eval_episodes),
+            "residual": res_spec,
         }
         run = Path(out) if out else next_run_dir(Path("runs"), algo, env_id)
         if (run / "config.yaml").exists():
@@ -424,8 +490,10 @@ def train(
         if resume_add is not None:  # RL Zoo: the steps to add
             cfg["timesteps"] = steps + resume_add
         elif cfg["timesteps"] <= steps:
-            raise ParameterError(f"resume={str(resume)!r} has finished its {cfg['timesteps']} steps (checkpoint at {steps}); "
-                                 "give --timesteps K to train K more")
+            raise ParameterError(
+                f"resume={str(resume)!r} has finished its {cfg['timesteps']} steps (checkpoint at {steps}); "
+                "give --timesteps K to train K more"
+            )
     out_dir(run)  # an unwritable --out is a one-line error
     with output_lock(run):  # a second train into this folder is refused, not interleaved
         if resume is None:
@@ -442,8 +510,10 @@ def train(
             # loading re-seeds the envs with the run's seed (SB3's set_random_seed): drop that, continue the streams
             venv.unwrapped._reset_seeds()
             if not restore_rng(venv, rng_path):
-                sys.stderr.write(f"exo-gym: warning: no random-stream file {rng_path.name} with this checkpoint; "
-                                 f"seeding the envs with seed + steps = {cfg['seed'] + steps}\n")
+                sys.stderr.write(
+                    f"exo-gym: warning: no random-stream file {rng_path.name} with this checkpoint; "
+                    f"seeding the envs with seed + steps = {cfg['seed'] + steps}\n"
+                )
                 venv.seed(cfg["seed"] + steps)
             rb = run / "checkpoints" / f"rl_model_replay_buffer_{steps}_steps.pkl"
             if hasattr(model, "load_replay_buffer") and rb.is_file():
@@ -482,8 +552,16 @@ def train(
                     save_rng(venv, _rng_file(run, self.num_timesteps))
                 return True
 
-        evcb = DomainEvalCallback(eval_env, eval_seed=cfg["seed"] + 10_000, n_eval_episodes=cfg["eval_episodes"], eval_freq=max(cfg["eval_freq"] // ne, 1),
-                            best_model_save_path=str(run), log_path=str(run), deterministic=True, callback_on_new_best=_OnBest())
+        evcb = DomainEvalCallback(
+            eval_env,
+            eval_seed=cfg["seed"] + 10_000,
+            n_eval_episodes=cfg["eval_episodes"],
+            eval_freq=max(cfg["eval_freq"] // ne, 1),
+            best_model_save_path=str(run),
+            log_path=str(run),
+            deterministic=True,
+            callback_on_new_best=_OnBest(),
+        )
         if resume is not None and (run / "evaluations.npz").is_file():  # keep the history and the best so far
             import numpy as np
 
@@ -494,8 +572,12 @@ def train(
             evcb.evaluations_length = old["ep_lengths"][keep].tolist()
             if keep.any():
                 evcb.best_mean_reward = float(np.max(old["results"][keep].mean(axis=1)))
-        ckcb = CheckpointCallback(save_freq=ck_every, save_path=str(run / "checkpoints"),
-                                  save_vecnormalize=cfg["normalize"], save_replay_buffer=cfg["algo"] in ("sac", "td3"))
+        ckcb = CheckpointCallback(
+            save_freq=ck_every,
+            save_path=str(run / "checkpoints"),
+            save_vecnormalize=cfg["normalize"],
+            save_replay_buffer=cfg["algo"] in ("sac", "td3"),
+        )
         remaining = cfg["timesteps"] - model.num_timesteps
         if remaining <= 0:
             venv.close()
@@ -505,8 +587,13 @@ def train(
         interrupted = False
         try:
             if remaining > 0:
-                model.learn(total_timesteps=remaining, callback=CallbackList([ckcb, _SaveRng(), evcb]), progress_bar=progress,
-                            reset_num_timesteps=resume is None, tb_log_name=cfg["algo"])
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=CallbackList([ckcb, _SaveRng(), evcb]),
+                    progress_bar=progress,
+                    reset_num_timesteps=resume is None,
+                    tb_log_name=cfg["algo"],
+                )
         except KeyboardInterrupt:
             sys.stderr.write(f"exo-gym: interrupted at {model.num_timesteps} steps; saving the model and statistics\n")
             interrupted = True
@@ -534,8 +621,9 @@ def _finished(run: Path) -> bool:
         return False
 
 
-def train_seeds(n_seeds: int, out: str | Path | None = None, seed: int = 0, algo: str | None = None,
-                env_id: str | None = None, **kw) -> tuple[Path, Path]:
+def train_seeds(
+    n_seeds: int, out: str | Path | None = None, seed: int = 0, algo: str | None = None, env_id: str | None = None, **kw
+) -> tuple[Path, Path]:
     """``n_seeds`` runs of one recipe, seeds ``seed .. seed + n_seeds - 1``, in ``OUT/seed_<s>``, one after the
     other (each uses the machine's cores through its envs); then ``OUT/learning_curve.png``, the mean over seeds
     with its 95 % confidence band. A folder whose run finished is skipped, so a rerun after an interrupt

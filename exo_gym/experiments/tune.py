@@ -33,17 +33,26 @@ def sample_params(trial, algo: str) -> dict:
     if algo == "ppo":
         n_steps = trial.suggest_categorical("n_steps", [128, 256, 512, 1024])
         batch = trial.suggest_categorical("batch_size", [64, 128, 256])
-        return {"learning_rate": lr, "gamma": gamma, "n_steps": n_steps, "batch_size": batch,
-                "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
-                "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
-                "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
-                "ent_coef": trial.suggest_float("ent_coef", 1e-8, 1e-2, log=True),
-                "policy_kwargs": {"net_arch": arch, "log_std_init": trial.suggest_float("log_std_init", -3.0, 0.0)}}
-    out = {"learning_rate": lr, "gamma": gamma, "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
-           "tau": trial.suggest_categorical("tau", [0.005, 0.01, 0.02]),
-           "train_freq": trial.suggest_categorical("train_freq", [1, 4, 8]),
-           "learning_starts": trial.suggest_categorical("learning_starts", [500, 1000, 2000]),
-           "policy_kwargs": {"net_arch": arch}}
+        return {
+            "learning_rate": lr,
+            "gamma": gamma,
+            "n_steps": n_steps,
+            "batch_size": batch,
+            "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+            "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98]),
+            "clip_range": trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+            "ent_coef": trial.suggest_float("ent_coef", 1e-8, 1e-2, log=True),
+            "policy_kwargs": {"net_arch": arch, "log_std_init": trial.suggest_float("log_std_init", -3.0, 0.0)},
+        }
+    out = {
+        "learning_rate": lr,
+        "gamma": gamma,
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
+        "tau": trial.suggest_categorical("tau", [0.005, 0.01, 0.02]),
+        "train_freq": trial.suggest_categorical("train_freq", [1, 4, 8]),
+        "learning_starts": trial.suggest_categorical("learning_starts", [500, 1000, 2000]),
+        "policy_kwargs": {"net_arch": arch},
+    }
     out["gradient_steps"] = out["train_freq"]
     return out
 
@@ -123,16 +132,28 @@ def _write_best(study, algo: str, env_id: str, base: dict, path: Path) -> None:
     hp = sample_params(Fixed(best.params), algo)
     block = {k: v for k, v in base.items() if k not in hp}
     block.update(hp)
-    text = (f"# exo-gym tune: best of {len(done)} finished trials (trial {best.number}, mean eval return "
-            f"{best.value:.2f}); study {study.study_name} in {path.parent / 'study.db'}\n")
+    text = (
+        f"# exo-gym tune: best of {len(done)} finished trials (trial {best.number}, mean eval return "
+        f"{best.value:.2f}); study {study.study_name} in {path.parent / 'study.db'}\n"
+    )
     tmp = path.with_suffix(".tmp")
     tmp.write_text(text + yaml.safe_dump({"default": block, env_id: {}}, sort_keys=False))
     tmp.replace(path)
 
 
-def tune(algo: str = "ppo", env_id: str = "exo_gym/Sinusoid-v0", trials: int = 20, timesteps: int = 20_000,
-         n_evaluations: int = 4, eval_episodes: int = 2, out: str | Path | None = None, backend: str = "local",
-         jobs: int = 2, seed: int = 0, progress: bool = True) -> Path:
+def tune(
+    algo: str = "ppo",
+    env_id: str = "exo_gym/Sinusoid-v0",
+    trials: int = 20,
+    timesteps: int = 20_000,
+    n_evaluations: int = 4,
+    eval_episodes: int = 2,
+    out: str | Path | None = None,
+    backend: str = "local",
+    jobs: int = 2,
+    seed: int = 0,
+    progress: bool = True,
+) -> Path:
     """Run (or resume) a study; returns its folder (``study.db``, ``best.yaml``)."""
     try:
         import optuna
@@ -140,8 +161,13 @@ def tune(algo: str = "ppo", env_id: str = "exo_gym/Sinusoid-v0", trials: int = 2
         raise ParameterError("tune needs optuna: pip install -e .[tune]") from None
     if algo not in ALGOS:
         raise ParameterError(f"algo={algo!r} is unknown; valid values are {', '.join(map(repr, ALGOS))}")
-    for name, v, lo in (("trials", trials, 1), ("timesteps", timesteps, 100), ("n_evaluations", n_evaluations, 1),
-                        ("eval_episodes", eval_episodes, 1), ("jobs", jobs, 1)):
+    for name, v, lo in (
+        ("trials", trials, 1),
+        ("timesteps", timesteps, 100),
+        ("n_evaluations", n_evaluations, 1),
+        ("eval_episodes", eval_episodes, 1),
+        ("jobs", jobs, 1),
+    ):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise ParameterError(f"{name}={v!r} must be an integer >= {lo}")
     if backend not in ("local", "ray"):
@@ -160,8 +186,9 @@ def tune(algo: str = "ppo", env_id: str = "exo_gym/Sinusoid-v0", trials: int = 2
     sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=5)
     pruner = optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=n_evaluations // 3)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(study_name=name, storage=storage, direction="maximize", sampler=sampler, pruner=pruner,
-                                load_if_exists=True)
+    study = optuna.create_study(
+        study_name=name, storage=storage, direction="maximize", sampler=sampler, pruner=pruner, load_if_exists=True
+    )
     finished = len([t for t in study.trials if t.state.is_finished()])
     todo = max(trials - finished, 0)
     if todo == 0:
@@ -173,8 +200,7 @@ def tune(algo: str = "ppo", env_id: str = "exo_gym/Sinusoid-v0", trials: int = 2
         _write_best(st, algo, env_id, base, best_path)
 
     if backend == "local":
-        study.optimize(objective, n_trials=todo, callbacks=[after], show_progress_bar=progress and todo > 0,
-                       catch=(ValueError,))
+        study.optimize(objective, n_trials=todo, callbacks=[after], show_progress_bar=progress and todo > 0, catch=(ValueError,))
     else:
         import ray
 
@@ -185,8 +211,9 @@ def tune(algo: str = "ppo", env_id: str = "exo_gym/Sinusoid-v0", trials: int = 2
             import optuna as o
 
             o.logging.set_verbosity(o.logging.WARNING)
-            st = o.load_study(study_name=name, storage=storage,
-                              sampler=o.samplers.TPESampler(seed=seed_i, n_startup_trials=5), pruner=pruner)
+            st = o.load_study(
+                study_name=name, storage=storage, sampler=o.samplers.TPESampler(seed=seed_i, n_startup_trials=5), pruner=pruner
+            )
             st.optimize(objective, n_trials=1, catch=(ValueError,))
             return True
 

@@ -104,25 +104,57 @@ def optimize_muscle(prob, maxiter: int = 200) -> MuscleResult:
         return float(max(0.0, np.max(lb[keep] - prob.clearances(x)[keep]))) if keep.any() else 0.0
 
     n = len(x0)  # the clearances are near-linear in the offsets: a zero Hessian, a finite-difference Jacobian
-    cons = [NonlinearConstraint(lambda x: prob.clearances(x)[keep], lb[keep], np.inf, jac="2-point",
-                                hess=lambda x, v: np.zeros((n, n)))] if keep.any() else []
+    cons = (
+        [
+            NonlinearConstraint(
+                lambda x: prob.clearances(x)[keep], lb[keep], np.inf, jac="2-point", hess=lambda x, v: np.zeros((n, n))
+            )
+        ]
+        if keep.any()
+        else []
+    )
     # the interior point's QR factorisations are of ~100-400 rows: BLAS threads only contend (measured: 14 s
     # instead of 1 s on 2 busy cores), so one thread
     with threadpool_limits(limits=1, user_api="blas"):
-        res = minimize(fun, x0, method="trust-constr", jac=True, hess=hess, bounds=prob.bounds, constraints=cons,
-                       options={"maxiter": maxiter, "gtol": 1e-10, "xtol": 1e-10, "verbose": 0})
+        res = minimize(
+            fun,
+            x0,
+            method="trust-constr",
+            jac=True,
+            hess=hess,
+            bounds=prob.bounds,
+            constraints=cons,
+            options={"maxiter": maxiter, "gtol": 1e-10, "xtol": 1e-10, "verbose": 0},
+        )
     raw = np.asarray(res.x, float)
     bound_violation = float(max(0.0, np.max(prob.bounds.lb - raw), np.max(raw - prob.bounds.ub)))
     x = np.clip(raw, prob.bounds.lb, prob.bounds.ub)  # removes interior-point round-off only (checked below)
     j, message = prob.objective(x), str(res.message)
     if bound_violation > 1e-6 or violation(x) > 1e-6:  # never return a path the builder would reject
-        message = (f"infeasible result (bounds off by {bound_violation:.2g} mm, wrap constraints by "
-                   f"{violation(x):.2g} mm): kept the initial path; {message}")
+        message = (
+            f"infeasible result (bounds off by {bound_violation:.2g} mm, wrap constraints by "
+            f"{violation(x):.2g} mm): kept the initial path; {message}"
+        )
         x, j = x0, j0
     elif prob.acceptable(x) is not None:  # e.g. a MoBL path that gained a moment-arm jump
         message = f"refused ({prob.acceptable(x)}): kept the initial path; {message}"
         x, j = x0, j0
     elif j > j0:  # never return something worse than the start
         x, j, message = x0, j0, f"no improvement: kept the initial path; {message}"
-    return MuscleResult(prob.muscle, x0, x, j0, j, rmse0, _rmse_per_joint(prob, x), int(res.nit), prob.n_evals,
-                        message, prob.bounds.lb, prob.bounds.ub, list(prob.layout), bound_violation, violation(x))
+    return MuscleResult(
+        prob.muscle,
+        x0,
+        x,
+        j0,
+        j,
+        rmse0,
+        _rmse_per_joint(prob, x),
+        int(res.nit),
+        prob.n_evals,
+        message,
+        prob.bounds.lb,
+        prob.bounds.ub,
+        list(prob.layout),
+        bound_violation,
+        violation(x),
+    )

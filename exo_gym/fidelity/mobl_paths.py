@@ -43,8 +43,10 @@ class MoblPathProblem(Eq2):
         self.hand = hand
         self.params = hand.params
         if muscle not in hand.muscles:
-            raise ParameterError(f"muscle={muscle!r} is not on hand='mobl' with muscles={hand.params.muscles!r}; valid values are "
-                                 f"{', '.join(map(repr, hand.muscles))}")
+            raise ParameterError(
+                f"muscle={muscle!r} is not on hand='mobl' with muscles={hand.params.muscles!r}; valid values are "
+                f"{', '.join(map(repr, hand.muscles))}"
+            )
         self.muscle = muscle
         self.targets = targets
         self.epsilon_mm = check_range("epsilon_mm", epsilon_mm, 0.0, 10.0, lo_open=True)
@@ -133,7 +135,9 @@ def mobl_targets(muscle: str, fits: dict, hand: MoblHand, n_grid: int = 19, hold
         if f is not None:
             a, b = max(f.angle_range_deg[0], lo), min(f.angle_range_deg[1], hi)
             if b < a:
-                raise ParameterError(f"fit {muscle} {j}: its angles {f.angle_range_deg} lie outside the model's range {rom[j]} deg")
+                raise ParameterError(
+                    f"fit {muscle} {j}: its angles {f.angle_range_deg} lie outside the model's range {rom[j]} deg"
+                )
             th = np.linspace(a, b, n_grid) if b > a else np.array([a])
             out[j] = Target(th, np.asarray(f(th), dtype=float))
         elif hold_unfitted:
@@ -142,14 +146,24 @@ def mobl_targets(muscle: str, fits: dict, hand: MoblHand, n_grid: int = 19, hold
     return out
 
 
-def optimize_mobl_paths(fits: dict, hand: MoblHand, epsilon_mm: float = 2.0, muscles: list[str] | None = None,
-                        n_grid: int = 19, hold_unfitted: bool = True, maxiter: int = 200, progress=None):
+def optimize_mobl_paths(
+    fits: dict,
+    hand: MoblHand,
+    epsilon_mm: float = 2.0,
+    muscles: list[str] | None = None,
+    n_grid: int = 19,
+    hold_unfitted: bool = True,
+    maxiter: int = 200,
+    progress=None,
+):
     """Every muscle of ``hand`` with a fit (or those named), one at a time (seed 000): (offsets, results)."""
     for mus in muscles or ():
         if mus not in hand.muscles:
             raise ParameterError(f"muscle={mus!r} is not on hand='mobl'; valid values are {', '.join(map(repr, hand.muscles))}")
     if muscles and len(set(muscles)) != len(muscles):
-        raise ParameterError(f"muscle={list(muscles)!r} names a muscle twice; each is optimised once within +/- epsilon of its start")
+        raise ParameterError(
+            f"muscle={list(muscles)!r} names a muscle twice; each is optimised once within +/- epsilon of its start"
+        )
     todo = list(muscles) if muscles else [m for m in hand.muscles if any(f.muscle == m for f in fits.values())]
     if not todo:
         raise ParameterError("the fits name no muscle of this hand to optimise")

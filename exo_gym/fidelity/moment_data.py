@@ -87,7 +87,9 @@ def read_moment_arm_csv(path: str | Path) -> list[Measurement]:
             raise ParameterError(f"{where}: muscle={get['muscle']!r} is unknown; valid values are {', '.join(MUSCLES)}")
         joint = get["joint"].lower()
         if joint not in CROSSES[muscle]:
-            raise ParameterError(f"{where}: joint={get['joint']!r} is not crossed by {muscle}; valid values are {', '.join(CROSSES[muscle])}")
+            raise ParameterError(
+                f"{where}: joint={get['joint']!r} is not crossed by {muscle}; valid values are {', '.join(CROSSES[muscle])}"
+            )
         unit = get["unit"].lower()
         if unit not in UNITS_TO_MM:
             raise ParameterError(f"{where}: unit={get['unit']!r} is unknown; valid values are {', '.join(UNITS_TO_MM)}")
@@ -161,8 +163,9 @@ def fit_polynomial(theta_deg, arm_mm, degree: int = 2) -> tuple[np.ndarray, floa
     return c, r2, rmse
 
 
-def fit_moment_arms(data: list[Measurement], model_length_mm: float, rom_deg: dict[str, tuple[float, float]],
-                    degree: int = 2) -> dict[str, Fit]:
+def fit_moment_arms(
+    data: list[Measurement], model_length_mm: float, rom_deg: dict[str, tuple[float, float]], degree: int = 2
+) -> dict[str, Fit]:
     """One fit per (muscle, joint) present in ``data``, on values normalised to ``model_length_mm``.
 
     ``rom_deg`` (joint -> (lo, hi) deg, the model's range of motion): its flexion part is the validity range of
@@ -179,8 +182,10 @@ def fit_moment_arms(data: list[Measurement], model_length_mm: float, rom_deg: di
             posed = [m for m in rows if m.angle_deg is not None]
             if posed and len(posed) != len(rows):
                 bad = next(m for m in rows if m.angle_deg is None)
-                raise ParameterError(f"{bad.file}:{bad.line}: {mus} {j} has rows with and without angle_deg; give every "
-                                     f"row's angle or none (a value without posture fits a constant)")
+                raise ParameterError(
+                    f"{bad.file}:{bad.line}: {mus} {j} has rows with and without angle_deg; give every "
+                    f"row's angle or none (a value without posture fits a constant)"
+                )
             y = [normalised_mm(m, model_length_mm) for m in rows]
             if posed:
                 th = [m.angle_deg for m in rows]
@@ -191,9 +196,18 @@ def fit_moment_arms(data: list[Measurement], model_length_mm: float, rom_deg: di
                 r2 = float("nan")
                 lo, hi = rom_deg[j]
                 rng = (float(max(lo, 0.0)), float(hi))
-            fits[f"{mus}_{j}"] = Fit(mus, j, tuple(float(v) for v in c), r2, rmse, len(rows), rng,
-                                     tuple(sorted({m.source for m in rows})), sum(m.finger_length_mm is None for m in rows),
-                                     bool(posed))
+            fits[f"{mus}_{j}"] = Fit(
+                mus,
+                j,
+                tuple(float(v) for v in c),
+                r2,
+                rmse,
+                len(rows),
+                rng,
+                tuple(sorted({m.source for m in rows})),
+                sum(m.finger_length_mm is None for m in rows),
+                bool(posed),
+            )
     return fits
 
 
@@ -211,8 +225,13 @@ def table_i(fits: dict[str, Fit]) -> str:
         "| RMSE (mm) | " + " | ".join(f"{fits[k].rmse_mm:.2f}" for k in keys) + " |",
         "| points | " + " | ".join(str(fits[k].n) for k in keys) + " |",
         "| degree | " + " | ".join(str(fits[k].degree) for k in keys) + " |",
-        "| angles (deg) | " + " | ".join(f"{fits[k].angle_range_deg[0]:g}..{fits[k].angle_range_deg[1]:g}"
-                                         + ("" if fits[k].posture_reported else " (no posture)") for k in keys) + " |",
+        "| angles (deg) | "
+        + " | ".join(
+            f"{fits[k].angle_range_deg[0]:g}..{fits[k].angle_range_deg[1]:g}"
+            + ("" if fits[k].posture_reported else " (no posture)")
+            for k in keys
+        )
+        + " |",
     ]
     return "\n".join([head, sep, *rows])
 
@@ -220,9 +239,13 @@ def table_i(fits: dict[str, Fit]) -> str:
 def save_fits(fits: dict[str, Fit], path: str | Path, model_length_mm: float, data_path: str) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"format": "exo_gym/moment-arm-fits-v1", "units": {"angle": "deg", "moment_arm": "mm"},
-           "model_finger_length_mm": model_length_mm, "data": data_path,
-           "fits": {k: {**asdict(f), "r2": None if math.isnan(f.r2) else f.r2} for k, f in fits.items()}}
+    doc = {
+        "format": "exo_gym/moment-arm-fits-v1",
+        "units": {"angle": "deg", "moment_arm": "mm"},
+        "model_finger_length_mm": model_length_mm,
+        "data": data_path,
+        "fits": {k: {**asdict(f), "r2": None if math.isnan(f.r2) else f.r2} for k, f in fits.items()},
+    }
     p.write_text(json.dumps(doc, indent=2))
     return p
 
@@ -236,15 +259,26 @@ def load_fits(path: str | Path, model_length_mm: float | None = None) -> dict[st
         doc = json.loads(p.read_text())
         if doc.get("format") != "exo_gym/moment-arm-fits-v1":
             raise ValueError("format")
-        fits = {k: Fit(**{**f, "r2": float("nan") if f["r2"] is None else f["r2"], "coeffs": tuple(f["coeffs"]),
-                          "angle_range_deg": tuple(f["angle_range_deg"]), "sources": tuple(f["sources"])})
-                for k, f in doc["fits"].items()}
+        fits = {
+            k: Fit(
+                **{
+                    **f,
+                    "r2": float("nan") if f["r2"] is None else f["r2"],
+                    "coeffs": tuple(f["coeffs"]),
+                    "angle_range_deg": tuple(f["angle_range_deg"]),
+                    "sources": tuple(f["sources"]),
+                }
+            )
+            for k, f in doc["fits"].items()
+        }
         L = float(doc["model_finger_length_mm"])
     except (ValueError, KeyError, TypeError):
         raise ParameterError(f"fits={str(path)!r} is not a moment-arm fit file (format exo_gym/moment-arm-fits-v1)") from None
     if model_length_mm is not None and abs(L - model_length_mm) > 0.05:
-        raise ParameterError(f"fits={str(path)!r} were normalised to a {L:g} mm finger, the model's is {model_length_mm:g} mm; "
-                             f"refit with `exo-gym fit-moment-arms --subject/--finger` of the model")
+        raise ParameterError(
+            f"fits={str(path)!r} were normalised to a {L:g} mm finger, the model's is {model_length_mm:g} mm; "
+            f"refit with `exo-gym fit-moment-arms --subject/--finger` of the model"
+        )
     return fits
 
 
@@ -274,8 +308,15 @@ def plot_fits(data: list[Measurement], fits: dict[str, Fit], model_length_mm: fl
         for src in f.sources:
             rows = [m for m in data if m.muscle == f.muscle and m.joint == f.joint and m.source == src]
             if f.posture_reported:
-                ax.plot([m.angle_deg for m in rows], [normalised_mm(m, model_length_mm) for m in rows], markers[src],
-                        ms=4, ls="none", label=src, alpha=0.8)
+                ax.plot(
+                    [m.angle_deg for m in rows],
+                    [normalised_mm(m, model_length_mm) for m in rows],
+                    markers[src],
+                    ms=4,
+                    ls="none",
+                    label=src,
+                    alpha=0.8,
+                )
             else:  # no posture: the value is drawn as a band over the range it is taken to hold
                 for m in rows:
                     ax.axhline(normalised_mm(m, model_length_mm), color="C1", lw=4, alpha=0.3, label=f"{src} (no posture)")
@@ -288,8 +329,10 @@ def plot_fits(data: list[Measurement], fits: dict[str, Fit], model_length_mm: fl
         ax.grid(alpha=0.3)
         ax.legend(fontsize=6)
     degs = sorted({f.degree for f in fits.values()})
-    fig.suptitle(f"Moment-arm data normalised to a {model_length_mm:.0f} mm finger, polynomial fits of degree "
-                 f"{'/'.join(map(str, degs))}", fontsize=10)
+    fig.suptitle(
+        f"Moment-arm data normalised to a {model_length_mm:.0f} mm finger, polynomial fits of degree {'/'.join(map(str, degs))}",
+        fontsize=10,
+    )
     fig.tight_layout()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)

@@ -32,6 +32,7 @@ import numpy as np
 from scipy.optimize import Bounds
 
 from exo_gym.errors import ParameterError, check_range
+
 # eq. 2's hand-independent part (also imported from here, where it was first defined)
 from exo_gym.fidelity.eq2 import FD_STEP_MM, Eq2, MuscleResult, Target, optimize_muscle  # noqa: F401
 from exo_gym.fidelity.moment_data import CROSSES, Fit, panel_grid
@@ -41,8 +42,9 @@ from exo_gym.model.params import JOINTS, ModelParams
 from exo_gym.model.paths import COORDS, MIN_WRAP_RADIUS_M, PathOffsets, path_elements
 
 
-def targets_from_fits(muscle: str, fits: dict[str, Fit], params: ModelParams, n_grid: int = 19,
-                      hold_unfitted: bool = True) -> dict[str, Target]:
+def targets_from_fits(
+    muscle: str, fits: dict[str, Fit], params: ModelParams, n_grid: int = 19, hold_unfitted: bool = True
+) -> dict[str, Target]:
     """Grid targets for ``muscle`` from fitted polynomials; unfitted spanned joints held to the model."""
     n_grid = int(check_range("n_grid", n_grid, 3, 500))
     out: dict[str, Target] = {}
@@ -54,7 +56,9 @@ def targets_from_fits(muscle: str, fits: dict[str, Fit], params: ModelParams, n_
         if f is not None:
             a, b = max(f.angle_range_deg[0], lo), min(f.angle_range_deg[1], hi)
             if b < a:
-                raise ParameterError(f"fit {muscle} {j}: its angles {f.angle_range_deg} lie outside the model's range {rom[j]} deg")
+                raise ParameterError(
+                    f"fit {muscle} {j}: its angles {f.angle_range_deg} lie outside the model's range {rom[j]} deg"
+                )
             th = np.linspace(a, b, n_grid) if b > a else np.array([a])
             out[j] = Target(th, np.asarray(f(th), dtype=float))
         elif hold_unfitted:
@@ -73,8 +77,14 @@ def finger_of(params):
 class PathProblem(Eq2):
     """Eq. 2 for one muscle: residuals, Jacobian, bounds over that muscle's path offsets."""
 
-    def __init__(self, muscle: str, targets: dict[str, Target], params: ModelParams | None = None,
-                 epsilon_mm: float = 2.0, free: list[tuple[str, str]] | None = None):
+    def __init__(
+        self,
+        muscle: str,
+        targets: dict[str, Target],
+        params: ModelParams | None = None,
+        epsilon_mm: float = 2.0,
+        free: list[tuple[str, str]] | None = None,
+    ):
         params = params or ModelParams()
         self.params = replace(params)  # moment arms are the muscle's; the device is not needed
         mp = {m.name: m for m in self.params.muscles}.get(muscle)
@@ -84,7 +94,9 @@ class PathProblem(Eq2):
         self.targets = targets
         for j in targets:
             if j not in CROSSES[muscle]:
-                raise ParameterError(f"target joint={j!r} is not crossed by {muscle}; valid values are {', '.join(CROSSES[muscle])}")
+                raise ParameterError(
+                    f"target joint={j!r} is not crossed by {muscle}; valid values are {', '.join(CROSSES[muscle])}"
+                )
         self.epsilon_mm = check_range("epsilon_mm", epsilon_mm, 0.0, 10.0, lo_open=True)
         bm = build_model(self.params)
         self.model, self.data = bm.model, mujoco.MjData(bm.model)
@@ -178,16 +190,25 @@ class PathProblem(Eq2):
         return PathOffsets(keep + mine)
 
 
-def optimize_paths(fits: dict[str, Fit], params: ModelParams | None = None, epsilon_mm: float = 2.0,
-                   muscles: list[str] | None = None, n_grid: int = 19, hold_unfitted: bool = True,
-                   maxiter: int = 200, progress=None) -> tuple[PathOffsets, list[MuscleResult]]:
+def optimize_paths(
+    fits: dict[str, Fit],
+    params: ModelParams | None = None,
+    epsilon_mm: float = 2.0,
+    muscles: list[str] | None = None,
+    n_grid: int = 19,
+    hold_unfitted: bool = True,
+    maxiter: int = 200,
+    progress=None,
+) -> tuple[PathOffsets, list[MuscleResult]]:
     """Optimise every muscle that has at least one fit (or those named), one at a time (seed 000)."""
     params = params or ModelParams()
     for mus in muscles or ():
         if mus not in CROSSES:
             raise ParameterError(f"muscle={mus!r} is unknown; valid values are {', '.join(CROSSES)}")
     if muscles and len(set(muscles)) != len(muscles):
-        raise ParameterError(f"muscle={list(muscles)!r} names a muscle twice; each is optimised once within +/- epsilon of its start")
+        raise ParameterError(
+            f"muscle={list(muscles)!r} names a muscle twice; each is optimised once within +/- epsilon of its start"
+        )
     todo = list(muscles) if muscles else [m for m in CROSSES if any(f.muscle == m for f in fits.values())]
     if not todo:
         raise ParameterError("the fits name no muscle to optimise (need at least one FDP/FDS/EDC/EIP fit)")
@@ -271,13 +292,21 @@ def plot_paths(before: ModelParams, after: ModelParams, muscles, path, q_deg=(47
         for i, mus in enumerate(muscles):
             tid = m.tendon(mus).id
             adr, num = m.tendon_adr[tid], m.tendon_num[tid]
-            pts = d.wrap_xpos.reshape(-1, 3)[d.ten_wrapadr[tid]:d.ten_wrapadr[tid] + d.ten_wrapnum[tid]]
+            pts = d.wrap_xpos.reshape(-1, 3)[d.ten_wrapadr[tid] : d.ten_wrapadr[tid] + d.ten_wrapnum[tid]]
             ax.plot(pts[:, 0] * 1e3, pts[:, 2] * 1e3, "-", color=f"C{i}", lw=1.2, label=mus)
             for w in range(adr, adr + num):
                 if m.wrap_type[w] == mujoco.mjtWrap.mjWRAP_CYLINDER:
                     g = m.wrap_objid[w]
-                    ax.add_patch(Circle((d.geom_xpos[g, 0] * 1e3, d.geom_xpos[g, 2] * 1e3), m.geom_size[g, 0] * 1e3,
-                                        fill=False, color=f"C{i}", lw=0.8, ls=":"))
+                    ax.add_patch(
+                        Circle(
+                            (d.geom_xpos[g, 0] * 1e3, d.geom_xpos[g, 2] * 1e3),
+                            m.geom_size[g, 0] * 1e3,
+                            fill=False,
+                            color=f"C{i}",
+                            lw=0.8,
+                            ls=":",
+                        )
+                    )
                 elif m.wrap_type[w] == mujoco.mjtWrap.mjWRAP_SITE:
                     sid = m.wrap_objid[w]
                     ax.plot(d.site_xpos[sid, 0] * 1e3, d.site_xpos[sid, 2] * 1e3, ".", color=f"C{i}", ms=5)

@@ -256,10 +256,12 @@ class LinkageDevice:
         self.L_open = float(lk.cable_length(a[0])[0])
         travel, cap = abs(self.L_closed - self.L_open), lp.servo.max_travel_m
         if travel > cap:
-            raise ParameterError(f"the design's cable travel {travel * 1e3:.1f} mm exceeds what the servo's pulley reels in "
-                                 f"({cap * 1e3:.1f} mm = {math.degrees(lp.servo.rotation_rad):.0f} deg x "
-                                 f"{lp.servo.pulley_radius_m * 1e3:g} mm); valid: pulley_radius_m >= "
-                                 f"{travel / lp.servo.rotation_rad:.4f}")
+            raise ParameterError(
+                f"the design's cable travel {travel * 1e3:.1f} mm exceeds what the servo's pulley reels in "
+                f"({cap * 1e3:.1f} mm = {math.degrees(lp.servo.rotation_rad):.0f} deg x "
+                f"{lp.servo.pulley_radius_m * 1e3:g} mm); valid: pulley_radius_m >= "
+                f"{travel / lp.servo.rotation_rad:.4f}"
+            )
 
     # -------------------------------------------------------------------------------- bodies
     def add_bodies(self, spec: mujoco.MjSpec, bodies, hand=None) -> None:
@@ -336,7 +338,9 @@ class LinkageDevice:
         _site(s2, "lk_D4", (0.0, 0.0), size=0.0008)
         tc = lp.constraint_timeconst_s
         for a, b in (("lk_B1", "lk_B"), ("lk_D4", "lk_D")):
-            e = spec.add_equality(name=f"eq_{b}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_SITE, name1=a, name2=b)
+            e = spec.add_equality(
+                name=f"eq_{b}", type=mujoco.mjtEq.mjEQ_CONNECT, objtype=mujoco.mjtObj.mjOBJ_SITE, name1=a, name2=b
+            )
             e.solref = [tc, 1.0]
             e.solimp = [0.9999, 0.9999, 0.001, 0.5, 2.0]
         # servo spool: a slide joint carrying the cable's spool end, 20 mm proximal of the exit guide (any
@@ -361,8 +365,9 @@ class LinkageDevice:
         cable.solimp_limit = [0.9999, 0.9999, 0.001, 0.5, 2.0]
         cable.width = 0.0005
         cable.rgba = [0.95, 0.5, 0.0, 1]
-        spec.add_sensor(name="cable_tension", type=mujoco.mjtSensor.mjSENS_TENDONLIMITFRC,
-                        objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="cable")
+        spec.add_sensor(
+            name="cable_tension", type=mujoco.mjtSensor.mjSENS_TENDONLIMITFRC, objtype=mujoco.mjtObj.mjOBJ_TENDON, objname="cable"
+        )
         # bushings to the phalanges
         if self.finger is not None and len(bodies) == 4:
             L, r = self.finger.lengths, self.finger.radii
@@ -399,6 +404,7 @@ class LinkageDevice:
         lk = self.lp.linkage
         st = solve([alpha2], lk.R, lk.branch)
         B = st.points["B"][0]
+
         def wrap(x: float) -> float:
             return float((x + math.pi) % (2 * math.pi) - math.pi)
 
@@ -422,8 +428,9 @@ class LinkageBuilt:
     params: LinkageParams
 
 
-def build_linkage_model(lp: LinkageParams, finger: FingerParams | None = None, timestep: float = 0.001,
-                        gravity: bool = True, paths=None) -> LinkageBuilt:
+def build_linkage_model(
+    lp: LinkageParams, finger: FingerParams | None = None, timestep: float = 0.001, gravity: bool = True, paths=None
+) -> LinkageBuilt:
     """The finger of ``finger`` (muscles, passive properties, JRF sensors; no serial exo) wearing the
     linkage, or - with ``finger=None`` - the mechanism alone on a fixed hand body. ``paths``: muscle-path
     offsets (``exo_gym.model.paths.PathOffsets``) of the finger."""

@@ -18,8 +18,16 @@ from exo_gym.model.params import FingerParams
 CHECKED = "ABCDEF"
 
 
-def chain_deviation(lk: Linkage, finger: FingerParams | None = None, n_steps: int = 1500, every: int = 25,
-                    closed_deg=None, kp: float = 5.0, kd: float = 0.05, disable: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+def chain_deviation(
+    lk: Linkage,
+    finger: FingerParams | None = None,
+    n_steps: int = 1500,
+    every: int = 25,
+    closed_deg=None,
+    kp: float = 5.0,
+    kd: float = 0.05,
+    disable: tuple[str, ...] = (),
+) -> dict[str, np.ndarray]:
     """Drive alpha_2 from the closed to the open hand (minimum jerk over ``n_steps - 200`` steps of 1 ms,
     then held) by a PD torque at pivot A [kp N m/rad, kd N m s/rad]; the finger, if given, starts at
     ``closed_deg`` and is passive (it loads the chain through the bushings). Returns per sample the
@@ -83,11 +91,15 @@ def run_check(subject: str = "TH1", finger: str = "index", out=None) -> dict:
         for ax, (k, v) in zip(axes, res.items()):
             for i, c in enumerate(CHECKED):
                 exact = float(v["deviation"][:, i].max()) * 1e3 < 1e-9  # coincides with the others on the floor: say so
-                ax.semilogy(np.degrees(v["alpha2"]), np.maximum(v["deviation"][:, i] * 1e3, 1e-9), ".-",
-                            label=f"{c} (0: drawn at 1e-9)" if exact else c)
+                ax.semilogy(
+                    np.degrees(v["alpha2"]),
+                    np.maximum(v["deviation"][:, i] * 1e3, 1e-9),
+                    ".-",
+                    label=f"{c} (0: drawn at 1e-9)" if exact else c,
+                )
             ax.axhline(0.1, color="k", ls="--", lw=1, label="0.1 mm")
             # the largest deviation plotted (every checked point, F included), then A-E's
-            ax.set_title(f"{k}: max {float(v['deviation'][:, :len(CHECKED)].max()) * 1e3:.2g} mm (A-E {summary[k]:.2g} mm)")
+            ax.set_title(f"{k}: max {float(v['deviation'][:, : len(CHECKED)].max()) * 1e3:.2g} mm (A-E {summary[k]:.2g} mm)")
             ax.set_xlabel("alpha_2 [deg]")
             ax.grid(alpha=0.3)
         axes[0].set_ylabel("|MuJoCo - closed form| [mm]")

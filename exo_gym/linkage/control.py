@@ -55,7 +55,9 @@ class LinkagePID:
         del obs
         x_ref, v_ref = self.spool_target(env)
         e = x_ref - env.sim.dev.spool_position()
-        self._int = float(np.clip(self._int + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12)))
+        self._int = float(
+            np.clip(self._int + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12))
+        )
         v = v_ref + self.kp * e + self.ki * self._int
         sv = env.device.servo
         return np.array([np.clip(v / sv.max_wire_speed_m_s, -1.0, 1.0)], dtype=np.float32)

@@ -142,8 +142,15 @@ def phalanx_points(theta, lengths, dorsal_offsets=(0.0, 0.0, 0.0)) -> PhalanxPoi
         joints.append(joints[-1] + L[i] * d[:, i])
     mids = tuple(joints[i] + 0.5 * L[i] * d[:, i] for i in range(3))
     dors = tuple(mids[i] + off[i] * n[:, i] for i in range(3))
-    return PhalanxPoints(mcp=joints[0], pip=joints[1], dip=joints[2], tip=joints[3], mid=mids, dorsal=dors,  # type: ignore[arg-type]
-                         angle=(cum[:, 0], cum[:, 1], cum[:, 2]))
+    return PhalanxPoints(
+        mcp=joints[0],
+        pip=joints[1],
+        dip=joints[2],
+        tip=joints[3],
+        mid=mids,
+        dorsal=dors,  # type: ignore[arg-type]
+        angle=(cum[:, 0], cum[:, 1], cum[:, 2]),
+    )
 
 
 def gesture_joint_trajectory(gesture: str = "open", n: int = 41, closed_deg=None, open_deg=None) -> tuple[np.ndarray, np.ndarray]:
@@ -185,6 +192,7 @@ def virtual_gesture(theta_source, source_lengths, target_lengths, elbow: int = 1
 
 def segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
     """Distance between planar segments a-b and c-d, row by row (arrays (N, 2)) [m]; 0 where they cross."""
+
     def point_seg(p, s0, s1):
         v = s1 - s0
         t = np.clip(np.einsum("ij,ij->i", p - s0, v) / np.maximum(np.einsum("ij,ij->i", v, v), 1e-18), 0.0, 1.0)
@@ -193,6 +201,8 @@ def segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray)
     def cross(u, v):
         return u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
 
-    crossing = (np.sign(cross(b - a, c - a)) != np.sign(cross(b - a, d - a))) & (np.sign(cross(d - c, a - c)) != np.sign(cross(d - c, b - c)))
+    crossing = (np.sign(cross(b - a, c - a)) != np.sign(cross(b - a, d - a))) & (
+        np.sign(cross(d - c, a - c)) != np.sign(cross(d - c, b - c))
+    )
     dist = np.minimum.reduce([point_seg(a, c, d), point_seg(b, c, d), point_seg(c, a, b), point_seg(d, a, b)])
     return np.where(crossing, 0.0, dist)

@@ -27,7 +27,7 @@ class DeviceRecord:
     servo_speed_rad_s: np.ndarray  # (T,)
 
     @classmethod
-    def empty(cls, n: int) -> "DeviceRecord":
+    def empty(cls, n: int) -> DeviceRecord:
         return cls(np.zeros((n, 2)), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
@@ -56,9 +56,14 @@ def transparency_mm(q_device: np.ndarray, q_free: np.ndarray, lengths, radii) ->
     b = dorsal_points(q_free[:n], lengths, radii)
     di = np.linalg.norm(a[0] - b[0], axis=1) * 1e3
     dd = np.linalg.norm(a[1] - b[1], axis=1) * 1e3
-    return {"inter_mean_mm": float(di.mean()), "inter_max_mm": float(di.max()), "dist_mean_mm": float(dd.mean()),
-            "dist_max_mm": float(dd.max()), "mean_mm": float(np.concatenate([di, dd]).mean()),
-            "max_mm": float(max(di.max(), dd.max()))}
+    return {
+        "inter_mean_mm": float(di.mean()),
+        "inter_max_mm": float(di.max()),
+        "dist_mean_mm": float(dd.mean()),
+        "dist_max_mm": float(dd.max()),
+        "mean_mm": float(np.concatenate([di, dd]).mean()),
+        "max_mm": float(max(di.max(), dd.max())),
+    }
 
 
 def gesture_transparency_mm(gesture: str, q_device: np.ndarray, q_bare: np.ndarray, lengths, radii) -> dict[str, float]:
@@ -70,10 +75,23 @@ def gesture_transparency_mm(gesture: str, q_device: np.ndarray, q_bare: np.ndarr
 
 
 DEVICE_COLUMNS = (
-    "controller", "recovery", "interaction_mid_peak_n", "interaction_dist_peak_n", "interaction_rms_n",
-    "cable_tension_peak_n", "cable_tension_limit_n", "servo_torque_peak_nm", "servo_torque_rms_nm", "servo_torque_limit_nm",
-    "servo_speed_peak_rad_s", "servo_speed_limit_rad_s", "track_mean_mm", "track_max_mm", "transparency_mean_mm",
-    "transparency_max_mm", "episodes",
+    "controller",
+    "recovery",
+    "interaction_mid_peak_n",
+    "interaction_dist_peak_n",
+    "interaction_rms_n",
+    "cable_tension_peak_n",
+    "cable_tension_limit_n",
+    "servo_torque_peak_nm",
+    "servo_torque_rms_nm",
+    "servo_torque_limit_nm",
+    "servo_speed_peak_rad_s",
+    "servo_speed_limit_rad_s",
+    "track_mean_mm",
+    "track_max_mm",
+    "transparency_mean_mm",
+    "transparency_max_mm",
+    "episodes",
 )
 
 
@@ -84,7 +102,12 @@ def episode_summary(ro: Rollout, ro_bare: Rollout, finger, servo, gesture: str) 
     out = device_summary(device_record(ro), servo)
     tr = transparency_mm(ro.q, ro.q_ref, finger.lengths, finger.radii)
     tb = gesture_transparency_mm(gesture, ro.q, ro_bare.q, finger.lengths, finger.radii)
-    out.update(track_mean_mm=tr["mean_mm"], track_max_mm=tr["max_mm"], transparency_mean_mm=tb["mean_mm"], transparency_max_mm=tb["max_mm"])
+    out.update(
+        track_mean_mm=tr["mean_mm"],
+        track_max_mm=tr["max_mm"],
+        transparency_mean_mm=tb["mean_mm"],
+        transparency_max_mm=tb["max_mm"],
+    )
     return out
 
 
@@ -92,7 +115,8 @@ def device_summary(rec: DeviceRecord, servo) -> dict[str, float]:
     """Peaks and RMS of the device signals, and the peaks as fractions of the servo's limits."""
     F = rec.interaction_n
     return {
-        "interaction_mid_peak_n": float(F[:, 0].max(initial=0.0)), "interaction_dist_peak_n": float(F[:, 1].max(initial=0.0)),
+        "interaction_mid_peak_n": float(F[:, 0].max(initial=0.0)),
+        "interaction_dist_peak_n": float(F[:, 1].max(initial=0.0)),
         "interaction_rms_n": float(np.sqrt(np.mean(F**2))) if F.size else float("nan"),
         "cable_tension_peak_n": float(rec.cable_tension_n.max(initial=0.0)),
         "cable_tension_limit_n": servo.max_tension_n,
@@ -106,11 +130,15 @@ def device_summary(rec: DeviceRecord, servo) -> dict[str, float]:
 
 def format_device_rows(rows: list[dict]) -> str:
     """The evaluate table of these metrics (means over episodes), one line per (controller, recovery)."""
-    lines = ["linkage device (means over episodes): interaction peak N (mid / dist), cable peak N / limit, servo torque peak N m / limit, "
-             "speed peak rad/s / limit, dorsal points vs reference mm (mean / max), vs bare finger mm (mean / max)"]
+    lines = [
+        "linkage device (means over episodes): interaction peak N (mid / dist), cable peak N / limit, servo torque peak N m / limit, "
+        "speed peak rad/s / limit, dorsal points vs reference mm (mean / max), vs bare finger mm (mean / max)"
+    ]
     for d in rows:
-        lines.append(f"  {d['controller']:<10} {d['recovery']:5.2f}  {d['interaction_mid_peak_n']:5.1f} / {d['interaction_dist_peak_n']:5.1f}  "
-                     f"{d['cable_tension_peak_n']:5.1f} / {d['cable_tension_limit_n']:.1f}  {d['servo_torque_peak_nm']:.3f} / {d['servo_torque_limit_nm']:.3f}  "
-                     f"{d['servo_speed_peak_rad_s']:.2f} / {d['servo_speed_limit_rad_s']:.2f}  {d['track_mean_mm']:.1f} / {d['track_max_mm']:.1f}  "
-                     f"{d['transparency_mean_mm']:.1f} / {d['transparency_max_mm']:.1f}")
+        lines.append(
+            f"  {d['controller']:<10} {d['recovery']:5.2f}  {d['interaction_mid_peak_n']:5.1f} / {d['interaction_dist_peak_n']:5.1f}  "
+            f"{d['cable_tension_peak_n']:5.1f} / {d['cable_tension_limit_n']:.1f}  {d['servo_torque_peak_nm']:.3f} / {d['servo_torque_limit_nm']:.3f}  "
+            f"{d['servo_speed_peak_rad_s']:.2f} / {d['servo_speed_limit_rad_s']:.2f}  {d['track_mean_mm']:.1f} / {d['track_max_mm']:.1f}  "
+            f"{d['transparency_mean_mm']:.1f} / {d['transparency_max_mm']:.1f}"
+        )
     return "\n".join(lines)

@@ -108,9 +108,16 @@ LINKAGE_CLOSED_DEG = GRASP_CLOSED_DEG
 LINKAGE_OPEN_DEG = GRASP_OPEN_DEG
 
 
-def desired_from_gesture(subject: str = "TH1", finger: str = "index", gesture: str = "open", n: int = 41,
-                         mount_m=(-0.020, 0.020), virtual: bool = True, closed_deg=LINKAGE_CLOSED_DEG,
-                         open_deg=LINKAGE_OPEN_DEG) -> Desired:
+def desired_from_gesture(
+    subject: str = "TH1",
+    finger: str = "index",
+    gesture: str = "open",
+    n: int = 41,
+    mount_m=(-0.020, 0.020),
+    virtual: bool = True,
+    closed_deg=LINKAGE_CLOSED_DEG,
+    open_deg=LINKAGE_OPEN_DEG,
+) -> Desired:
     """Desired trajectories for ``subject``'s finger from seed 001's gesture, in <1> of a mechanism whose
     pivot A is at ``mount_m`` (model plane, MCP origin).
 
@@ -122,7 +129,11 @@ def desired_from_gesture(subject: str = "TH1", finger: str = "index", gesture: s
     sit on the back of the phalanges; seed 001 places its phalanx markers "in the middle points"].
     """
     from exo_gym.linkage.kinematics import (
-        finger_lengths, finger_radii, gesture_joint_trajectory, phalanx_points, virtual_gesture,
+        finger_lengths,
+        finger_radii,
+        gesture_joint_trajectory,
+        phalanx_points,
+        virtual_gesture,
     )
 
     theta, _ = gesture_joint_trajectory(gesture, n, closed_deg=closed_deg, open_deg=open_deg)
@@ -180,8 +191,17 @@ def errors_mm(q_des: np.ndarray, q_sim: np.ndarray) -> tuple[float, float, float
 class _Problem:
     """Residuals, constraints and their forward-difference Jacobians for one synthesis, cached per x."""
 
-    def __init__(self, des: Desired, R0, branch, alpha2_range0, enc: Encumbrance, free: np.ndarray, disc_min: float,
-                 weights: np.ndarray | None = None):
+    def __init__(
+        self,
+        des: Desired,
+        R0,
+        branch,
+        alpha2_range0,
+        enc: Encumbrance,
+        free: np.ndarray,
+        disc_min: float,
+        weights: np.ndarray | None = None,
+    ):
         self.des = des
         n = len(des.q_des)
         w = np.ones(n) if weights is None else np.asarray(weights, dtype=float)
@@ -232,7 +252,7 @@ class _Problem:
 
     def split(self, y):
         n = len(self.q_des)
-        return y[: 4 * n], y[4 * n: 5 * n], y[5 * n:]
+        return y[: 4 * n], y[4 * n : 5 * n], y[5 * n :]
 
     # objective in mm^2 (scaled for conditioning)
     def f(self, z):
@@ -270,8 +290,9 @@ class _Problem:
         return np.concatenate([np.full(4 * n, 1e3), np.full(n, 1e3), np.full(2 * n, 1e6)])
 
 
-def default_bounds(R0, alpha2_range0, length_mm: float = 15.0, normal: float = 0.5, offset_mm: float = 20.0,
-                   angle_rad: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+def default_bounds(
+    R0, alpha2_range0, length_mm: float = 15.0, normal: float = 0.5, offset_mm: float = 20.0, angle_rad: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """L_b, U_b in design units around an initial design [OWN]: point coordinates +/- ``length_mm``, line
     normal components +/- ``normal``, line offsets +/- ``offset_mm``, alpha_2 ends +/- ``angle_rad``. Wide
     enough to reshape the mechanism, narrow enough to keep it the same assembly mode and the size of the
@@ -281,9 +302,17 @@ def default_bounds(R0, alpha2_range0, length_mm: float = 15.0, normal: float = 0
     return x0 - w, x0 + w
 
 
-def synthesize(des: Desired, linkage: Linkage, max_error_m: float = 0.010, enc: Encumbrance | None = None,
-               bounds: tuple[np.ndarray, np.ndarray] | None = None, free=None, maxiter: int = 400,
-               disc_min_m2: float = 25e-6, weights=None) -> SynthesisResult:
+def synthesize(
+    des: Desired,
+    linkage: Linkage,
+    max_error_m: float = 0.010,
+    enc: Encumbrance | None = None,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+    free=None,
+    maxiter: int = 400,
+    disc_min_m2: float = 25e-6,
+    weights=None,
+) -> SynthesisResult:
     """Fit ``linkage.R`` (and alpha_2's range when ``des`` gives progress) to ``des`` (eq. 15-19).
 
     ``max_error_m`` is eq. 16's C [m]; ``enc`` the encumbrance curve h of eq. 17; ``bounds`` (L_b, U_b) in
@@ -330,9 +359,16 @@ def synthesize(des: Desired, linkage: Linkage, max_error_m: float = 0.010, enc: 
     # BLAS on one thread: the interior point's QR factorisations are small and only contend with threads.
     with warnings.catch_warnings(), threadpool_limits(limits=1, user_api="blas"):
         warnings.simplefilter("ignore")  # trust-constr warns about the delta_grad == 0 of a GN Hessian
-        sol = minimize(prob.f, z0, jac=prob.grad, hess=prob.hess, method="trust-constr",
-                       bounds=Bounds(lb[free], ub[free]), constraints=[con],
-                       options={"maxiter": int(maxiter), "gtol": 1e-10, "xtol": 1e-10, "verbose": 0})
+        sol = minimize(
+            prob.f,
+            z0,
+            jac=prob.grad,
+            hess=prob.hess,
+            method="trust-constr",
+            bounds=Bounds(lb[free], ub[free]),
+            constraints=[con],
+            options={"maxiter": int(maxiter), "gtol": 1e-10, "xtol": 1e-10, "verbose": 0},
+        )
     z, nit = np.clip(sol.x, lb[free], ub[free]), int(sol.nit)
     x = prob.full(z)
     R = x[:16] * R_SCALE
@@ -348,10 +384,23 @@ def synthesize(des: Desired, linkage: Linkage, max_error_m: float = 0.010, enc: 
     tol = 1e-4 * width  # the interior point stops ~1e-6..1e-5 of the width inside an active bound [measured]
     on_bound = (np.abs(z - lb[free]) <= tol) | (np.abs(z - ub[free]) <= tol)
     at_bounds = tuple(names[i] for i in free[on_bound])
-    return SynthesisResult(R=R, alpha2=a2, alpha2_range=rng, mean_error_mm=mean_e, max_error_mm=max_e,
-                           max_abs_component_mm=max_c, encumbrance_margin_mm=margin, initial_mean_error_mm=e0[0],
-                           initial_max_error_mm=e0[1], success=ok, message=str(sol.message), n_iter=nit,
-                           q_sim=q_sim, q_des=des.q_des, at_bounds=at_bounds)
+    return SynthesisResult(
+        R=R,
+        alpha2=a2,
+        alpha2_range=rng,
+        mean_error_mm=mean_e,
+        max_error_mm=max_e,
+        max_abs_component_mm=max_c,
+        encumbrance_margin_mm=margin,
+        initial_mean_error_mm=e0[0],
+        initial_max_error_mm=e0[1],
+        success=ok,
+        message=str(sol.message),
+        n_iter=nit,
+        q_sim=q_sim,
+        q_des=des.q_des,
+        at_bounds=at_bounds,
+    )
 
 
 def r_as_dict(R) -> dict[str, float]:
@@ -376,12 +425,24 @@ def table_linkage(subject: str = "TH1", finger: str = "index", n: int = 41) -> L
     from exo_gym.linkage.mechanism import DEFAULT_BRANCH, DEFAULT_MOUNT_M, table_R
 
     R = table_R(subject, finger)
-    lk = Linkage(R=tuple(R), branch=DEFAULT_BRANCH, mount_m=DEFAULT_MOUNT_M, alpha2_range_rad=TABLE_ALPHA2_START,
-                 name=f"table_{subject}_{finger}")
+    lk = Linkage(
+        R=tuple(R),
+        branch=DEFAULT_BRANCH,
+        mount_m=DEFAULT_MOUNT_M,
+        alpha2_range_rad=TABLE_ALPHA2_START,
+        name=f"table_{subject}_{finger}",
+    )
     des = desired_from_gesture(subject, finger, mount_m=lk.mount_m, n=n)
     res = synthesize(des, lk, max_error_m=0.05, free=list(TABLE_FREE), maxiter=300)
-    return Linkage(R=tuple(res.R), branch=lk.branch, mount_m=lk.mount_m, alpha2_range_rad=res.alpha2_range,
-                   cable_exit_m=lk.cable_exit_m, cable_anchor4_m=lk.cable_anchor4_m, name=lk.name)
+    return Linkage(
+        R=tuple(res.R),
+        branch=lk.branch,
+        mount_m=lk.mount_m,
+        alpha2_range_rad=res.alpha2_range,
+        cable_exit_m=lk.cable_exit_m,
+        cable_anchor4_m=lk.cable_anchor4_m,
+        name=lk.name,
+    )
 
 
 def linkage_to_dict(lk: Linkage) -> dict:
@@ -402,10 +463,15 @@ def linkage_from_dict(d: dict) -> Linkage:
     """Inverse of :func:`linkage_to_dict` (validated)."""
     try:
         R = [d["R"][k] * s for k, s in zip(R_NAMES, R_SCALE)]
-        return Linkage(R=tuple(R), branch=tuple(d["branch"]), mount_m=tuple(v * 1e-3 for v in d["mount_mm"]),
-                       alpha2_range_rad=tuple(math.radians(v) for v in d["alpha2_open_closed_deg"]),
-                       cable_exit_m=tuple(v * 1e-3 for v in d["cable_exit_mm"]),
-                       cable_anchor4_m=tuple(v * 1e-3 for v in d["cable_anchor4_mm"]), name=str(d.get("name", "custom")))
+        return Linkage(
+            R=tuple(R),
+            branch=tuple(d["branch"]),
+            mount_m=tuple(v * 1e-3 for v in d["mount_mm"]),
+            alpha2_range_rad=tuple(math.radians(v) for v in d["alpha2_open_closed_deg"]),
+            cable_exit_m=tuple(v * 1e-3 for v in d["cable_exit_mm"]),
+            cable_anchor4_m=tuple(v * 1e-3 for v in d["cable_anchor4_mm"]),
+            name=str(d.get("name", "custom")),
+        )
     except (KeyError, TypeError) as e:
         raise ParameterError(f"linkage description is missing or has a bad field: {e}") from None
 
@@ -422,9 +488,11 @@ def designed_linkage(subject: str = "TH1", finger: str = "index") -> Linkage:
     path = DESIGN_DIR / f"linkage_{subject}_{finger}.json"
     if not path.is_file():
         have = sorted(p.stem.removeprefix("linkage_") for p in DESIGN_DIR.glob("linkage_*.json"))
-        raise ParameterError(f"no synthesised design for subject={subject!r}, finger={finger!r}; valid: {', '.join(have)} "
-                             f"(or write one with `exo-gym synthesize --subject {subject} --finger {finger} "
-                             f"--out {DESIGN_DIR}`)")
+        raise ParameterError(
+            f"no synthesised design for subject={subject!r}, finger={finger!r}; valid: {', '.join(have)} "
+            f"(or write one with `exo-gym synthesize --subject {subject} --finger {finger} "
+            f"--out {DESIGN_DIR}`)"
+        )
     return linkage_from_dict(json.loads(path.read_text()))
 
 
@@ -438,7 +506,14 @@ def clearance_mm(lk: Linkage, subject: str, finger: str, n: int = 41) -> float:
     the skin of the metacarpal (a 70 mm capsule behind the MCP, radius 1.1 r1, as the model's) and of the
     proximal phalanx (radius r1); negative = the straight link passes through the finger. The real parts
     can be shaped around the finger (seed 001 Fig. 18); this measures how much they would have to be."""
-    from exo_gym.linkage.kinematics import finger_lengths, finger_radii, gesture_joint_trajectory, phalanx_points, segment_distance, virtual_gesture
+    from exo_gym.linkage.kinematics import (
+        finger_lengths,
+        finger_radii,
+        gesture_joint_trajectory,
+        phalanx_points,
+        segment_distance,
+        virtual_gesture,
+    )
 
     theta, _ = gesture_joint_trajectory("open", n, closed_deg=LINKAGE_CLOSED_DEG, open_deg=LINKAGE_OPEN_DEG)
     L, r = finger_lengths(subject, finger), finger_radii(subject, finger)
@@ -458,10 +533,18 @@ def clearance_mm(lk: Linkage, subject: str, finger: str, n: int = 41) -> float:
     return worst * 1e3
 
 
-def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int = 41, max_error_m: float = 0.010,
-                  maxiter: int = 600, enc: Encumbrance | None = None,
-                  endpoint_weight: float = 1.0, bounds_scale: float = 1.0,
-                  pulley_radius_m: float | None = None) -> tuple[Linkage, SynthesisResult, dict]:
+def run_synthesis(
+    subject: str = "TH1",
+    finger: str = "index",
+    out=None,
+    n: int = 41,
+    max_error_m: float = 0.010,
+    maxiter: int = 600,
+    enc: Encumbrance | None = None,
+    endpoint_weight: float = 1.0,
+    bounds_scale: float = 1.0,
+    pulley_radius_m: float | None = None,
+) -> tuple[Linkage, SynthesisResult, dict]:
     """``exo-gym synthesize``: table design -> full synthesis (all 16 R entries + alpha_2 range) on the
     subject's (virtual) opening gesture. Writes ``linkage_<S>_<F>.json``, ``synthesis_<S>_<F>.md`` and
     ``synthesis_<S>_<F>.png`` to ``out`` if given. Returns the design, the result and the report dict."""
@@ -471,12 +554,27 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
     des = desired_from_gesture(subject, finger, mount_m=start.mount_m, n=int(n))
     enc = enc or Encumbrance()
     k = check_range("bounds_scale", bounds_scale, 0.1, 10.0)
-    bounds = default_bounds(start.R, start.alpha2_range_rad, length_mm=15.0 * k, normal=min(0.5 * k, 1.0),
-                            offset_mm=20.0 * k, angle_rad=1.0 * k)
-    res = synthesize(des, start, max_error_m=max_error_m, enc=enc, maxiter=maxiter, bounds=bounds,
-                     weights=endpoint_weights(len(des.q_des), endpoint_weight))
-    lk = Linkage(R=tuple(res.R), branch=start.branch, mount_m=start.mount_m, alpha2_range_rad=res.alpha2_range,
-                 cable_exit_m=start.cable_exit_m, cable_anchor4_m=start.cable_anchor4_m, name=f"synth_{subject}_{finger}")
+    bounds = default_bounds(
+        start.R, start.alpha2_range_rad, length_mm=15.0 * k, normal=min(0.5 * k, 1.0), offset_mm=20.0 * k, angle_rad=1.0 * k
+    )
+    res = synthesize(
+        des,
+        start,
+        max_error_m=max_error_m,
+        enc=enc,
+        maxiter=maxiter,
+        bounds=bounds,
+        weights=endpoint_weights(len(des.q_des), endpoint_weight),
+    )
+    lk = Linkage(
+        R=tuple(res.R),
+        branch=start.branch,
+        mount_m=start.mount_m,
+        alpha2_range_rad=res.alpha2_range,
+        cable_exit_m=start.cable_exit_m,
+        cable_anchor4_m=start.cable_anchor4_m,
+        name=f"synth_{subject}_{finger}",
+    )
     from exo_gym.linkage.build import ServoParams
 
     servo = ServoParams() if pulley_radius_m is None else ServoParams(pulley_radius_m=pulley_radius_m)
@@ -485,19 +583,31 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
     table_err = errors_mm(des.q_des, _q_sim(start, des))
     P = lk.points_in_finger_frame(lk.grid(41))
     open_x = [P[k][0, 0] for k in "ABCDEF"]
-    size = {"pin_length_open_mm": (max(open_x) - min(open_x)) * 1e3,
-            "pin_height_max_mm": max(float(P[k][:, 1].max()) for k in "ABCDEF") * 1e3}
+    size = {
+        "pin_length_open_mm": (max(open_x) - min(open_x)) * 1e3,
+        "pin_height_max_mm": max(float(P[k][:, 1].max()) for k in "ABCDEF") * 1e3,
+    }
     report = {
-        "subject": subject, "finger": finger, "samples": int(n), "endpoint_weight": float(endpoint_weight),
+        "subject": subject,
+        "finger": finger,
+        "samples": int(n),
+        "endpoint_weight": float(endpoint_weight),
         "gesture": "virtual opening (TH2 joint trajectory on the subject's hand)" if subject != "TH2" else "opening",
         "table_design": {"mean_error_mm": table_err[0], "max_error_mm": table_err[1]},
-        "synthesised": {"mean_error_mm": res.mean_error_mm, "max_error_mm": res.max_error_mm,
-                        "max_abs_component_mm": res.max_abs_component_mm, "max_error_constraint_C_mm": max_error_m * 1e3,
-                        "encumbrance_margin_mm": res.encumbrance_margin_mm,
-                        "cable_travel_mm": travel * 1e3, "pulley_travel_mm": servo.max_travel_m * 1e3,
-                        "feasible": bool(res.success and travel <= servo.max_travel_m),
-                        "iterations": res.n_iter, "optimizer_message": res.message,
-                        "bounds_scale": float(bounds_scale), "at_bounds": list(res.at_bounds)},
+        "synthesised": {
+            "mean_error_mm": res.mean_error_mm,
+            "max_error_mm": res.max_error_mm,
+            "max_abs_component_mm": res.max_abs_component_mm,
+            "max_error_constraint_C_mm": max_error_m * 1e3,
+            "encumbrance_margin_mm": res.encumbrance_margin_mm,
+            "cable_travel_mm": travel * 1e3,
+            "pulley_travel_mm": servo.max_travel_m * 1e3,
+            "feasible": bool(res.success and travel <= servo.max_travel_m),
+            "iterations": res.n_iter,
+            "optimizer_message": res.message,
+            "bounds_scale": float(bounds_scale),
+            "at_bounds": list(res.at_bounds),
+        },
         "alpha2_open_closed_deg": [math.degrees(v) for v in res.alpha2_range],
         # outline check against seed 001 Tables 5-6 (total [length, height] of the real parts: TH1 index
         # 12 x 4.2 cm, TH2 index 11.6 x 4.0 cm, part outlines included): the pins' extent along the hand at the
@@ -506,10 +616,12 @@ def run_synthesis(subject: str = "TH1", finger: str = "index", out=None, n: int 
         "clearance_mm": clearance_mm(lk, subject, finger),
     }
     if travel > servo.max_travel_m:  # the servo could not reel the cable in: refused, nothing written
-        raise ParameterError(f"the synthesised {subject} {finger} design needs {travel * 1e3:.1f} mm of cable travel, more "
-                             f"than the servo's pulley reels in ({servo.max_travel_m * 1e3:.1f} mm = "
-                             f"{math.degrees(servo.rotation_rad):.0f} deg x {servo.pulley_radius_m * 1e3:g} mm); valid: "
-                             f"--pulley-radius-mm >= {travel / servo.rotation_rad * 1e3:.2f}")
+        raise ParameterError(
+            f"the synthesised {subject} {finger} design needs {travel * 1e3:.1f} mm of cable travel, more "
+            f"than the servo's pulley reels in ({servo.max_travel_m * 1e3:.1f} mm = "
+            f"{math.degrees(servo.rotation_rad):.0f} deg x {servo.pulley_radius_m * 1e3:g} mm); valid: "
+            f"--pulley-radius-mm >= {travel / servo.rotation_rad * 1e3:.2f}"
+        )
     if out is not None:
         _write_outputs(out, lk, start, res, report, enc)
     return lk, res, report
@@ -544,8 +656,11 @@ def _write_outputs(out, lk: Linkage, start: Linkage, res: SynthesisResult, repor
         f"{s['cable_travel_mm']:.1f} mm of the pulley's {s['pulley_travel_mm']:.1f} mm; feasible: {s['feasible']}; "
         f"{s['iterations']} iterations ({s['optimizer_message']}). On a bound L_b / U_b "
         f"(bounds x {s['bounds_scale']:g}): {', '.join(s['at_bounds']) or 'none'}"
-        + (" - the bounds, not the data, limit the fit (`exo-gym synthesize --bounds-scale` widens them)."
-           if s["at_bounds"] else "."),
+        + (
+            " - the bounds, not the data, limit the fit (`exo-gym synthesize --bounds-scale` widens them)."
+            if s["at_bounds"]
+            else "."
+        ),
         f"alpha_2 open / closed: {report['alpha2_open_closed_deg'][0]:.2f} / {report['alpha2_open_closed_deg'][1]:.2f} deg.",
         f"Size: the pins span {report['pin_length_open_mm']:.0f} mm along the hand at the open pose and rise at most "
         f"{report['pin_height_max_mm']:.0f} mm above the metacarpal axis (seed 001 Tables 5-6, whole parts: TH1 index "
@@ -594,7 +709,14 @@ def _plot(path, lk: Linkage, start: Linkage, res: SynthesisResult, enc: Encumbra
         ax.plot(chain[:, 0], chain[:, 1], "-", color="tan", lw=r[1] * 1e3 * 1.2, alpha=0.35, solid_capstyle="round", zorder=0)
     for k in (0, len(res.alpha2) // 2, len(res.alpha2) - 1):  # three poses of the linkage
         P = {n: st.points[n][k] * 1e3 + m for n in "ABCDEF"}
-        for a, b, c in (("A", "C", "orange"), ("C", "D", "orange"), ("B", "C", "red"), ("C", "E", "red"), ("E", "D", "green"), ("E", "F", "green")):
+        for a, b, c in (
+            ("A", "C", "orange"),
+            ("C", "D", "orange"),
+            ("B", "C", "red"),
+            ("C", "E", "red"),
+            ("E", "D", "green"),
+            ("E", "F", "green"),
+        ):
             ax.plot([P[a][0], P[b][0]], [P[a][1], P[b][1]], "-", color=c, lw=1.5, alpha=0.8)
         for n, p in P.items():
             ax.plot(*p, "ko", ms=3)
@@ -605,8 +727,10 @@ def _plot(path, lk: Linkage, start: Linkage, res: SynthesisResult, enc: Encumbra
     xs = np.linspace(C[:, 0].min() - 10, C[:, 0].max() + 10, 50)
     ax.plot(xs + m[0], enc.h(xs * 1e-3) * 1e3 + m[1], "k-.", lw=1, label="encumbrance limit h (C below)")
     s = report["synthesised"]
-    ax.set_title(f"{report['subject']} {report['finger']}: mean {s['mean_error_mm']:.2f} mm, max {s['max_error_mm']:.2f} mm "
-                 f"(table design {report['table_design']['mean_error_mm']:.1f} / {report['table_design']['max_error_mm']:.1f} mm)")
+    ax.set_title(
+        f"{report['subject']} {report['finger']}: mean {s['mean_error_mm']:.2f} mm, max {s['max_error_mm']:.2f} mm "
+        f"(table design {report['table_design']['mean_error_mm']:.1f} / {report['table_design']['max_error_mm']:.1f} mm)"
+    )
     ax.set_xlabel("x [mm] (MCP at 0, distal +)")
     ax.set_ylabel("z [mm] (dorsal +)")
     ax.set_aspect("equal")

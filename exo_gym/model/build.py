@@ -20,8 +20,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from exo_gym.errors import ParameterError
-from exo_gym.errors import route_mujoco_warnings
+from exo_gym.errors import ParameterError, route_mujoco_warnings
 from exo_gym.model.hands.parametric import ParametricHand
 from exo_gym.model.params import ModelParams
 from exo_gym.model.prune import prune_constant_paths
@@ -68,8 +67,9 @@ def build_model(hand=None, device=None, prune: bool = False) -> BuiltModel:
     expected = tuple(hand.muscles) + tuple(dev.actuator_names)
     if names != expected:  # pragma: no cover - a hand or device that breaks the protocol
         raise ParameterError(f"build_model: actuators {names!r}; the protocol expects {expected!r} (muscles, then the device's)")
-    return BuiltModel(model=model, params=hand.params, rest_qpos=hand.rest_qpos(model), hand=hand, device=device,
-                      path_offsets_m=offsets)
+    return BuiltModel(
+        model=model, params=hand.params, rest_qpos=hand.rest_qpos(model), hand=hand, device=device, path_offsets_m=offsets
+    )
 
 
 class _NoDevice:

@@ -17,8 +17,8 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 #: the environment variable that moves (or, set to ``off``, disables) the cache
 CACHE_ENV = "EXO_GYM_CACHE_DIR"

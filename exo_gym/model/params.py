@@ -56,6 +56,7 @@ SUBJECTS = tuple(SUBJECT_TABLES_CM)
 #: build: its joints are CMC-MCP-IP with a different anatomy).
 FINGERS = ("index", "middle", "ring", "little")
 from exo_gym.model.names import CROSSES, JOINTS, MUSCLES  # noqa: E402  (re-exported)
+
 EXOTENDONS = ("TFD", "TFP", "TE")
 ACTUATORS = MUSCLES + EXOTENDONS
 EXO_JOINTS = ("exo_prox", "exo_mid", "exo_dist")
@@ -244,7 +245,9 @@ def resolve_stiffness(stiffness: str | tuple[float, ...] | list[float]) -> tuple
         check_choice("stiffness", stiffness, SPRING_SETS)
         return SPRING_SETS[stiffness]
     if not isinstance(stiffness, (list, tuple)):
-        raise ParameterError(f"stiffness={stiffness!r} must be 'high', 'low' or four values k1..k4 in [0, {MAX_SPRING_N_M:g}] N/m")
+        raise ParameterError(
+            f"stiffness={stiffness!r} must be 'high', 'low' or four values k1..k4 in [0, {MAX_SPRING_N_M:g}] N/m"
+        )
     return check_vector("stiffness", stiffness, 4, 0.0, MAX_SPRING_N_M)  # type: ignore[return-value]
 
 

@@ -88,17 +88,23 @@ class PathOffsets:
 
     def __post_init__(self) -> None:
         if self.hand not in PATH_HANDS:
-            raise ParameterError(f"muscle_paths hand={self.hand!r} is unknown; valid values are {', '.join(map(repr, PATH_HANDS))}")
+            raise ParameterError(
+                f"muscle_paths hand={self.hand!r} is unknown; valid values are {', '.join(map(repr, PATH_HANDS))}"
+            )
         if self.hand == "mobl":
             return self._check_mobl()
         seen = set()
         for muscle, element, vals in self.entries:
             where = f"muscle_paths[{muscle}][{element}]"
             if muscle not in MUSCLES:
-                raise ParameterError(f"muscle_paths muscle={muscle!r} is unknown; valid values are {', '.join(map(repr, MUSCLES))}")
+                raise ParameterError(
+                    f"muscle_paths muscle={muscle!r} is unknown; valid values are {', '.join(map(repr, MUSCLES))}"
+                )
             names = {e: k for e, k in path_elements(len(CROSSES[muscle]))}
             if element not in names:
-                raise ParameterError(f"{where}: element={element!r} is not on {muscle}'s path; valid elements are {', '.join(map(repr, names))}")
+                raise ParameterError(
+                    f"{where}: element={element!r} is not on {muscle}'s path; valid elements are {', '.join(map(repr, names))}"
+                )
             _check_offsets(where, vals, COORDS[names[element]])
             if (muscle, element) in seen:
                 raise ParameterError(f"{where} is given twice")
@@ -111,7 +117,9 @@ class PathOffsets:
         for muscle, element, vals in self.entries:
             where = f"muscle_paths[{muscle}][{element}]"
             if muscle not in MOBL_MUSCLES:
-                raise ParameterError(f"muscle_paths muscle={muscle!r} is unknown on hand='mobl'; valid values are {', '.join(map(repr, MOBL_MUSCLES))}")
+                raise ParameterError(
+                    f"muscle_paths muscle={muscle!r} is unknown on hand='mobl'; valid values are {', '.join(map(repr, MOBL_MUSCLES))}"
+                )
             _check_offsets(where, vals, COORDS["site"])
             if (muscle, element) in seen:
                 raise ParameterError(f"{where} is given twice")
@@ -131,7 +139,7 @@ class PathOffsets:
         return out
 
     @classmethod
-    def from_dict(cls, muscles: dict, hand: str = "parametric") -> "PathOffsets":
+    def from_dict(cls, muscles: dict, hand: str = "parametric") -> PathOffsets:
         if not isinstance(muscles, dict):
             raise ParameterError(f"muscle_paths 'muscles'={muscles!r} must map muscle -> element -> offsets in mm")
         entries = []
@@ -147,8 +155,13 @@ class PathOffsets:
     def save(self, path: str | Path, provenance: dict | None = None) -> Path:
         p = Path(path)
         p.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"format": FORMAT, "units": "mm", **({"hand": self.hand} if self.hand != "parametric" else {}),
-               "muscles": self.to_dict(), "provenance": provenance or {}}
+        doc = {
+            "format": FORMAT,
+            "units": "mm",
+            **({"hand": self.hand} if self.hand != "parametric" else {}),
+            "muscles": self.to_dict(),
+            "provenance": provenance or {},
+        }
         tmp = p.with_name(p.name + ".tmp")  # write then rename: an interrupt never leaves half a file
         tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
         os.replace(tmp, p)
@@ -168,7 +181,7 @@ def load_path_offsets(path: str | Path) -> PathOffsets:
         raise ParameterError(f"{path}: {e}") from None
 
 
-def resolve_path_offsets(value: "str | Path | PathOffsets | None") -> PathOffsets | None:
+def resolve_path_offsets(value: str | Path | PathOffsets | None) -> PathOffsets | None:
     """The ``muscle_paths`` env kwarg: None (default geometry), a file path, or a :class:`PathOffsets`."""
     if value is None or isinstance(value, PathOffsets):
         return value

@@ -31,9 +31,29 @@ import mujoco
 import numpy as np
 
 _W = mujoco.mjtWrap
-_TENDON_ATTRS = ("actfrclimited", "actfrcrange", "armature", "damping", "frictionloss", "group", "info", "limited",
-                 "margin", "material", "range", "rgba", "solimp_friction", "solimp_limit", "solref_friction",
-                 "solref_limit", "springlength", "springyield", "stiffness", "userdata", "width")
+_TENDON_ATTRS = (
+    "actfrclimited",
+    "actfrcrange",
+    "armature",
+    "damping",
+    "frictionloss",
+    "group",
+    "info",
+    "limited",
+    "margin",
+    "material",
+    "range",
+    "rgba",
+    "solimp_friction",
+    "solimp_limit",
+    "solref_friction",
+    "solref_limit",
+    "springlength",
+    "springyield",
+    "stiffness",
+    "userdata",
+    "width",
+)
 _WRAP_ATTRS = ("info", "turns")  # what a path element carries beyond its kind, target, side site, coef, divisor
 _TENDONPOS, _ACTUATORPOS = int(mujoco.mjtSensor.mjSENS_TENDONPOS), int(mujoco.mjtSensor.mjSENS_ACTUATORPOS)
 
@@ -43,7 +63,9 @@ def _length_bound(model: mujoco.MjModel) -> set[int]:
     those a length sensor reads, those driving an actuator with a length term in an affine gain or bias or with
     user gain, bias or dynamics."""
     out = {t for t in range(model.ntendon) if model.tendon_limited[t]}
-    ten_of_act = {a: int(model.actuator_trnid[a, 0]) for a in range(model.nu) if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_TENDON}
+    ten_of_act = {
+        a: int(model.actuator_trnid[a, 0]) for a in range(model.nu) if model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_TENDON
+    }
     for s in range(model.nsensor):
         kind, oid = int(model.sensor_type[s]), int(model.sensor_objid[s])  # (ints: numpy ints never equal the enum in `in`)
         if kind == _TENDONPOS:
@@ -53,8 +75,13 @@ def _length_bound(model: mujoco.MjModel) -> set[int]:
     G, B = mujoco.mjtGain, mujoco.mjtBias
     for a, t in ten_of_act.items():
         gt, bt, dt = int(model.actuator_gaintype[a]), int(model.actuator_biastype[a]), int(model.actuator_dyntype[a])
-        if (gt == int(G.mjGAIN_AFFINE) and model.actuator_gainprm[a, 1] != 0.0) or (bt == int(B.mjBIAS_AFFINE) and model.actuator_biasprm[a, 1] != 0.0) \
-                or gt == int(G.mjGAIN_USER) or bt == int(B.mjBIAS_USER) or dt == int(mujoco.mjtDyn.mjDYN_USER):
+        if (
+            (gt == int(G.mjGAIN_AFFINE) and model.actuator_gainprm[a, 1] != 0.0)
+            or (bt == int(B.mjBIAS_AFFINE) and model.actuator_biasprm[a, 1] != 0.0)
+            or gt == int(G.mjGAIN_USER)
+            or bt == int(B.mjBIAS_USER)
+            or dt == int(mujoco.mjtDyn.mjDYN_USER)
+        ):
             out.add(t)
     return out
 
@@ -69,8 +96,11 @@ def constant_elements(model: mujoco.MjModel) -> dict[int, list[int]]:
             continue
         adr, num = int(model.tendon_adr[t]), int(model.tendon_num[t])
         types = [int(model.wrap_type[adr + k]) for k in range(num)]
-        if not types or types[0] != _W.mjWRAP_SITE or any(ty not in (_W.mjWRAP_SITE, _W.mjWRAP_SPHERE, _W.mjWRAP_CYLINDER)
-                                                           for ty in types):
+        if (
+            not types
+            or types[0] != _W.mjWRAP_SITE
+            or any(ty not in (_W.mjWRAP_SITE, _W.mjWRAP_SPHERE, _W.mjWRAP_CYLINDER) for ty in types)
+        ):
             continue
 
         def bodies(k):  # the body (bodies, with a side site) an element is fixed to
@@ -120,8 +150,17 @@ def prune_constant_paths(spec: mujoco.MjSpec, model: mujoco.MjModel) -> MappingP
     saved = []
     for t, ten in enumerate(tendons[first:], start=first):
         attrs = {k: _copy(getattr(ten, k)) for k in _TENDON_ATTRS if hasattr(ten, k)}
-        path = [(w.type, getattr(w.target, "name", None), getattr(w.sidesite, "name", None) or "", w.coef, w.divisor,
-                 {k: _copy(getattr(w, k)) for k in _WRAP_ATTRS if hasattr(w, k)}) for w in ten.path]
+        path = [
+            (
+                w.type,
+                getattr(w.target, "name", None),
+                getattr(w.sidesite, "name", None) or "",
+                w.coef,
+                w.divisor,
+                {k: _copy(getattr(w, k)) for k in _WRAP_ATTRS if hasattr(w, k)},
+            )
+            for w in ten.path
+        ]
         keep = [p for k, p in enumerate(path) if k not in set(drop.get(t, ()))]
         saved.append((ten.name, attrs, keep))
     for ten in tendons[first:]:

@@ -74,6 +74,7 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
     _add_spring(spec, "k1", "base_k1", "exo1_tail", k[0], exo.spring_damping)
     for i, seg in enumerate(SEGMENTS):
         _add_spring(spec, SPRINGS[i + 1], f"exo{i + 1}_tip", f"{seg}_strap", k[i + 1], exo.spring_damping)
+
     # Exotendons run over a pulley at each finger joint (a wrap cylinder centred on the joint axis, i.e. on
     # the exo pivot, carried by the distal exo link): flexion cables under the finger through palmar guide
     # rings (radius r + g, g = guide_offset_m = 3 mm), the extension cable over the dorsal bars (radius r + stand-off + g). Their
@@ -91,7 +92,9 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         if j == 0:
             t.wrap_site(add_site(hand, f"{name}_mcp_in", [-along * rc, 0, sg * depth * rc]))
         else:
-            t.wrap_site(add_site(links[j - 1], f"{name}_{JOINTS[j]}_in", exo_local(j - 1, L[j - 1] - along * rc, sg * depth * rc)))
+            t.wrap_site(
+                add_site(links[j - 1], f"{name}_{JOINTS[j]}_in", exo_local(j - 1, L[j - 1] - along * rc, sg * depth * rc))
+            )
         cyl = f"pulley_{tag}_{JOINTS[j]}"
         if spec.geom(cyl) is None:
             g = links[j].add_geom(name=cyl, type=mujoco.mjtGeom.mjGEOM_CYLINDER)
@@ -128,7 +131,6 @@ def _exo(spec: mujoco.MjSpec, bodies, p: ModelParams, exo: ExoParams) -> list[mu
         t.width = 0.0007
         t.rgba = [0.95, 0.5, 0.0, 1]
     return links
-
 
 
 class SerialBuild:

@@ -49,7 +49,7 @@ class Capture:
     _kernel: tuple | None = field(default=None, repr=False)
 
     @classmethod
-    def for_sim(cls, sim) -> "Capture":
+    def for_sim(cls, sim) -> Capture:
         m = sim.model
         import mujoco
 
@@ -91,8 +91,13 @@ class Capture:
 
     def _grow(self, size: int, n_points: int, n_tendons: int) -> None:
         nb = len(self.body_ids)
-        new = (np.zeros((size, nb, 3)), np.zeros((size, nb, 4)), np.zeros((size, n_points, 3), np.float32),
-               np.zeros((size, n_tendons), np.int64), np.zeros((size, n_tendons), np.int64))
+        new = (
+            np.zeros((size, nb, 3)),
+            np.zeros((size, nb, 4)),
+            np.zeros((size, n_points, 3), np.float32),
+            np.zeros((size, n_tendons), np.int64),
+            np.zeros((size, n_tendons), np.int64),
+        )
         if self._buf is not None:
             for a, b in zip(new, self._buf):
                 a[: self.n] = b[: self.n]
@@ -194,8 +199,10 @@ def _all_strips(cap: Capture, tids: list[int]) -> list:
     typ = pa.list_(pa.field("item", points.type, nullable=False))
     out = []
     for j in range(len(tids)):
-        o = offsets[j * T:(j + 1) * T + 1]
-        out.append(pa.ListArray.from_arrays(pa.array((o - o[0]).astype(np.int32)), points.slice(int(o[0]), int(o[-1] - o[0])), type=typ))
+        o = offsets[j * T : (j + 1) * T + 1]
+        out.append(
+            pa.ListArray.from_arrays(pa.array((o - o[0]).astype(np.int32)), points.slice(int(o[0]), int(o[-1] - o[0])), type=typ)
+        )
     return out
 
 
@@ -211,16 +218,27 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
     import rerun as rr
 
     if cap.n != ro.n:
-        raise ValueError(f"log_rollout: the capture holds {cap.n} steps and the rollout {ro.n}; capture each rollout with "
-                         "a Capture of its own (Capture.for_sim(sim), passed as rollout(..., on_step=capture))")
+        raise ValueError(
+            f"log_rollout: the capture holds {cap.n} steps and the rollout {ro.n}; capture each rollout with "
+            "a Capture of its own (Capture.for_sim(sim), passed as rollout(..., on_step=capture))"
+        )
     root = f"/{label}"
     rec.log(f"{root}/world", rr.Transform3D(translation=list(offset)), static=True)
     # 3-D: static capsules in each body frame (MuJoCo capsule axis = geom z; our fromto geoms lie along x)
     geo = _geometry(sim)
     q_z_to_x = [0.0, np.sin(np.pi / 4), 0.0, np.cos(np.pi / 4)]  # xyzw: +90 deg about y maps z to x
     for name, (length, radius, colour, centre) in geo.items():
-        rec.log(f"{root}/world/{name}/geom", rr.Capsules3D(lengths=[length], radii=[radius], colors=[colour],
-                translations=[centre - np.array([length / 2, 0, 0])], quaternions=[q_z_to_x]), static=True)
+        rec.log(
+            f"{root}/world/{name}/geom",
+            rr.Capsules3D(
+                lengths=[length],
+                radii=[radius],
+                colors=[colour],
+                translations=[centre - np.array([length / 2, 0, 0])],
+                quaternions=[q_z_to_x],
+            ),
+            static=True,
+        )
     for name, segs in _linkage_segments(sim).items():  # the linkage's bars, static in each body frame
         rec.log(f"{root}/world/{name}/geom", rr.LineStrips3D(segs, colors=[GREY], radii=[0.0012]), static=True)
     pos = cap.pos.astype(np.float32)
@@ -233,7 +251,9 @@ def log_rollout(rec, label: str, ro, cap: Capture, sim, offset: tuple[float, flo
     strips = _all_strips(cap, [sim.model.tendon(name).id for name in cap.tendon_names])
     style = _Columns(None)  # the tendons' colours and widths: static, one batch
     for name, strip in zip(cap.tendon_names, strips):
-        style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "colors", pa.array([_rgba(_tendon_colour(name))], type=pa.uint32()))
+        style.add(
+            f"{root}/world/tendons/{name}", "LineStrips3D", "colors", pa.array([_rgba(_tendon_colour(name))], type=pa.uint32())
+        )
         style.add(f"{root}/world/tendons/{name}", "LineStrips3D", "radii", pa.array([0.0005], type=pa.float32()))
         cols.add(f"{root}/world/tendons/{name}", "LineStrips3D", "strips", strip)
     # time series
@@ -269,8 +289,10 @@ def _fixed(x: np.ndarray, n: int):
     """Rows of ``n`` float32 (an (T, n) array) as an Arrow fixed-size list array."""
     import pyarrow as pa
 
-    return pa.FixedSizeListArray.from_arrays(pa.array(np.ascontiguousarray(x, dtype=np.float32).ravel(), type=pa.float32()),
-                                             type=pa.list_(pa.field("item", pa.float32(), nullable=False), n))
+    return pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(x, dtype=np.float32).ravel(), type=pa.float32()),
+        type=pa.list_(pa.field("item", pa.float32(), nullable=False), n),
+    )
 
 
 class _Columns:
@@ -281,8 +303,11 @@ class _Columns:
     chunks. ``t``: the rows' times [s] (``time`` timeline); None: static (one row)."""
 
     #: archetype -> field -> Rerun component type
-    TYPES = {"Scalars": {"scalars": "Scalar"}, "Transform3D": {"translation": "Translation3D", "quaternion": "RotationQuat"},
-             "LineStrips3D": {"strips": "LineStrip3D", "colors": "Color", "radii": "Radius"}}
+    TYPES = {
+        "Scalars": {"scalars": "Scalar"},
+        "Transform3D": {"translation": "Translation3D", "quaternion": "RotationQuat"},
+        "LineStrips3D": {"strips": "LineStrip3D", "colors": "Color", "radii": "Radius"},
+    }
 
     def __init__(self, t: np.ndarray | None):
         import pyarrow as pa
@@ -290,16 +315,21 @@ class _Columns:
         self.static = t is None
         self.fields, self.arrays = [], []
         if not self.static:
-            self.fields.append(pa.field("time", pa.duration("ns"), metadata={b"rerun:kind": b"index", b"rerun:index_name": b"time"}))
+            self.fields.append(
+                pa.field("time", pa.duration("ns"), metadata={b"rerun:kind": b"index", b"rerun:index_name": b"time"})
+            )
             # seconds -> ns as rr.TimeColumn(duration=...) converts them (truncated), so the times are the same
             self.arrays.append(pa.array((np.asarray(t, dtype=np.float64) * 1e9).astype(np.int64), type=pa.duration("ns")))
 
     def add(self, entity: str, archetype: str, field: str, array) -> None:
         import pyarrow as pa
 
-        meta = {b"rerun:entity_path": entity.encode(), b"rerun:archetype": f"rerun.archetypes.{archetype}".encode(),
-                b"rerun:component": f"{archetype}:{field}".encode(),
-                b"rerun:component_type": f"rerun.components.{self.TYPES[archetype][field]}".encode()}
+        meta = {
+            b"rerun:entity_path": entity.encode(),
+            b"rerun:archetype": f"rerun.archetypes.{archetype}".encode(),
+            b"rerun:component": f"{archetype}:{field}".encode(),
+            b"rerun:component_type": f"rerun.components.{self.TYPES[archetype][field]}".encode(),
+        }
         # one component batch of one instance per row (a list of length 1), as send_columns makes it; static:
         # one row holding the whole batch
         ends = np.array([0, len(array)]) if self.static else np.arange(len(array) + 1)
@@ -312,8 +342,11 @@ class _Columns:
         import rerun as rr
 
         if self.arrays:
-            rr.send_record_batch(pa.RecordBatch.from_arrays(self.arrays, schema=pa.schema(self.fields)), recording=rec,
-                                 index=None if self.static else "time")
+            rr.send_record_batch(
+                pa.RecordBatch.from_arrays(self.arrays, schema=pa.schema(self.fields)),
+                recording=rec,
+                index=None if self.static else "time",
+            )
 
 
 def blueprint(labels: list[str]):
@@ -326,8 +359,9 @@ def blueprint(labels: list[str]):
     joints = [ts(f"{jn.upper()} angle [deg]: actual vs reference", f"angles/{jn}") for jn in JOINTS]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="finger + exoskeleton (rollouts side by side)", origin="/",
-                              contents=[f"/{lab}/world/**" for lab in labels]),
+            rrb.Spatial3DView(
+                name="finger + exoskeleton (rollouts side by side)", origin="/", contents=[f"/{lab}/world/**" for lab in labels]
+            ),
             rrb.Vertical(*joints),
             rrb.Vertical(ts("joint reaction forces [N]", "jrf"), ts("tensions [N]", "tension"), ts("activations", "activation")),
             column_shares=[2, 2, 2],

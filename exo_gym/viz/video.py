@@ -60,7 +60,7 @@ def tile(frames: list[np.ndarray], labels: list[str]) -> np.ndarray:
     out = np.zeros((rows * h, cols * w, 3), dtype=np.uint8)
     for i, (f, lab) in enumerate(zip(frames, labels)):
         r, c = divmod(i, cols)
-        out[r * h:(r + 1) * h, c * w:(c + 1) * w] = _label(f, lab)
+        out[r * h : (r + 1) * h, c * w : (c + 1) * w] = _label(f, lab)
     return out
 
 
@@ -75,8 +75,7 @@ def write_video(path, runs: list[tuple[str, list[np.ndarray]]], fps: float) -> t
     n = max(len(fr) for _, fr in runs)
     p = Path(path)
     tmp = p.with_name(p.stem + ".tmp" + p.suffix)
-    with imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=16,
-                            ffmpeg_log_level="error") as w:
+    with imageio.get_writer(str(tmp), fps=fps, codec="libx264", quality=7, macro_block_size=16, ffmpeg_log_level="error") as w:
         for k in range(n):
             w.append_data(tile([fr[min(k, len(fr) - 1)] for _, fr in runs], [lab for lab, _ in runs]))
     tmp.replace(p)

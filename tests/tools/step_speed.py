@@ -1,11 +1,12 @@
 """Time env.step of three ids under two code trees, interleaved (3 rounds; best of 5 x 300 steps each).
 usage: python tests/tools/step_speed.py OLD_TREE NEW_TREE"""
+
 import json
 import os
 import subprocess
 import sys
 
-CODE = r'''
+CODE = r"""
 import time, json, numpy as np, gymnasium as gym, exo_gym
 out = {}
 for env_id in ("exo_gym/Sinusoid-v0", "exo_gym/SinusoidJoint-v0", "exo_gym/LinkageOpen-v0"):
@@ -20,13 +21,19 @@ for env_id in ("exo_gym/Sinusoid-v0", "exo_gym/SinusoidJoint-v0", "exo_gym/Linka
         best = min(best, (time.perf_counter() - t) / 300)
     out[env_id] = best * 1e6
 print(json.dumps(out))
-'''
+"""
 trees = {"old": sys.argv[1], "new": sys.argv[2]}
 res = {k: [] for k in trees}
 for _ in range(3):
     for tag, path in trees.items():
-        r = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, cwd=path, check=True,
-                           env={**os.environ, "PYTHONPATH": path})
+        r = subprocess.run(
+            [sys.executable, "-c", CODE],
+            capture_output=True,
+            text=True,
+            cwd=path,
+            check=True,
+            env={**os.environ, "PYTHONPATH": path},
+        )
         res[tag].append(json.loads(r.stdout.strip().splitlines()[-1]))
 for env_id in res["old"][0]:
     o, n = (min(r[env_id] for r in res[t]) for t in ("old", "new"))

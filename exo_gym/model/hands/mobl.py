@@ -56,12 +56,18 @@ import numpy as np
 from exo_gym.errors import ParameterError, check_choice, route_mujoco_warnings
 from exo_gym.model import diskcache
 from exo_gym.model.hands.parametric import (
-    MAX_ARM_STEP_MM_PER_DEG, SEGMENTS, add_sensors_and_view, limit_solref, rest_qpos, set_cylinder_inertia, set_options,
+    MAX_ARM_STEP_MM_PER_DEG,
+    SEGMENTS,
+    add_sensors_and_view,
+    limit_solref,
+    rest_qpos,
+    set_cylinder_inertia,
+    set_options,
     sweep_moment_arms,
 )
 from exo_gym.model.params import JOINTS, FingerParams
-from exo_gym.model.paths import PathOffsets
 from exo_gym.model.passive import add_passive_moments
+from exo_gym.model.paths import PathOffsets
 
 MUSCLE_SETS = ("all", "extrinsic")
 MYO_SIM_PIN = "myo-sim==0.2.3"
@@ -98,8 +104,6 @@ def finger_names(finger: str) -> FingerNames:
     )
 
 
-
-
 @dataclass(frozen=True)
 class MoblParams:
     """What the MoBL hand is built from. ``finger`` gives the subject's phalanx lengths and radii (scaling,
@@ -116,15 +120,17 @@ class MoblParams:
     def __post_init__(self) -> None:
         check_choice("muscles", self.muscles, MUSCLE_SETS)
         if self.paths is not None and (not isinstance(self.paths, PathOffsets) or self.paths.hand != "mobl"):
-            raise ParameterError(f"paths={self.paths!r} must be a hand='mobl' PathOffsets (`exo-gym optimize-moment-arms "
-                                 "--hand mobl` writes one) or None")
+            raise ParameterError(
+                f"paths={self.paths!r} must be a hand='mobl' PathOffsets (`exo-gym optimize-moment-arms "
+                "--hand mobl` writes one) or None"
+            )
 
 
 @contextlib.contextmanager
 def _quiet():
     """Silence myo_sim's warning about attaching with an empty prefix: a Python warning and, from MuJoCo's C
-    side, a line on the terminal (file descriptors 1 and 2), which does not belong in the CLI's output. Errors
-raised inside still propagate (as exceptions)."""
+        side, a line on the terminal (file descriptors 1 and 2), which does not belong in the CLI's output. Errors
+    raised inside still propagate (as exceptions)."""
     sys.stdout.flush()
     sys.stderr.flush()
     saved = [os.dup(1), os.dup(2)]
@@ -155,8 +161,10 @@ def _myohand() -> mujoco.MjSpec:
     try:
         import myo_sim
     except ImportError:
-        raise ParameterError(f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
-                             f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)") from None
+        raise ParameterError(
+            f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
+            f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)"
+        ) from None
 
     with _quiet():
         try:
@@ -185,10 +193,17 @@ def _cache_key(**parts) -> dict:
     try:
         import myo_sim
     except ImportError:
-        raise ParameterError(f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
-                             f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)") from None
-    return {"mujoco": mujoco.__version__, "myo_sim": importlib.metadata.version("myo-sim"),
-            "myo_sim_dir": os.path.dirname(myo_sim.__file__), "source": diskcache.source_digest(__file__), **parts}
+        raise ParameterError(
+            f"hand='mobl' needs the package {MYO_SIM_PIN} (MyoHand); install it with "
+            f"`pip install {MYO_SIM_PIN}` (0.2.4 pins mujoco<4)"
+        ) from None
+    return {
+        "mujoco": mujoco.__version__,
+        "myo_sim": importlib.metadata.version("myo-sim"),
+        "myo_sim_dir": os.path.dirname(myo_sim.__file__),
+        "source": diskcache.source_digest(__file__),
+        **parts,
+    }
 
 
 @functools.lru_cache(maxsize=8)
@@ -197,12 +212,12 @@ def _isolated(finger: str, muscles: str) -> mujoco.MjSpec:
     text is cached on disk (:mod:`exo_gym.model.diskcache`) with the values that the text rounds (``_EXACT``) at
     full precision. Every build, first or cached, goes through the same entry, so all builds are equal bit for
     bit, and equal to the in-memory isolation (``tests/test_diskcache.py``)."""
+
     def compute() -> str:
         spec = _isolate(finger, muscles)
         return json.dumps({"xml": spec.to_xml(), "exact": _exact_floats(spec)})
 
-    entry = json.loads(diskcache.cached_text("mobl-finger", _cache_key(finger=finger, muscles=muscles), compute,
-                                             suffix=".json"))
+    entry = json.loads(diskcache.cached_text("mobl-finger", _cache_key(finger=finger, muscles=muscles), compute, suffix=".json"))
     spec = mujoco.MjSpec.from_string(entry["xml"])
     _restore_floats(spec, entry["exact"])
     return spec
@@ -211,8 +226,13 @@ def _isolated(finger: str, muscles: str) -> mujoco.MjSpec:
 #: the element attributes that MJCF text rounds (to ~1e-7 relative) and that the isolation computes; stored beside
 #: the text at full precision (JSON writes a float's shortest exact repr) and written back after loading it, so a
 #: cached build equals the in-memory isolation bit for bit (tests/test_diskcache.py compares every model array)
-_EXACT = {"bodies": ("pos", "quat", "ipos", "iquat", "inertia", "fullinertia", "mass"), "geoms": ("pos", "quat", "size"),
-          "sites": ("pos", "quat", "size"), "joints": ("pos", "axis", "range", "ref"), "tendons": ("springlength", "range")}
+_EXACT = {
+    "bodies": ("pos", "quat", "ipos", "iquat", "inertia", "fullinertia", "mass"),
+    "geoms": ("pos", "quat", "size"),
+    "sites": ("pos", "quat", "size"),
+    "joints": ("pos", "axis", "range", "ref"),
+    "tendons": ("springlength", "range"),
+}
 #: attributes whose in-memory value is a sentinel that the text replaced by the computed one (-1: "from qpos0")
 _SENTINEL = {"springlength"}
 
@@ -224,11 +244,20 @@ _ALT_FIELDS = ("axisangle", "xyaxes", "zaxis", "euler")
 
 
 def _exact_floats(spec: mujoco.MjSpec) -> dict:
-    out = {kind: [[e.name] + [np.asarray(getattr(e, a), dtype=float).tolist() for a in attrs] for e in getattr(spec, kind)]
-           for kind, attrs in _EXACT.items()}
-    out["alt"] = {kind: [[[int(getattr(e, a).type)] + [np.asarray(getattr(getattr(e, a), f), dtype=float).tolist()
-                                                        for f in _ALT_FIELDS] for a in alts] for e in getattr(spec, kind)]
-                  for kind, alts in _ALT.items()}
+    out = {
+        kind: [[e.name] + [np.asarray(getattr(e, a), dtype=float).tolist() for a in attrs] for e in getattr(spec, kind)]
+        for kind, attrs in _EXACT.items()
+    }
+    out["alt"] = {
+        kind: [
+            [
+                [int(getattr(e, a).type)] + [np.asarray(getattr(getattr(e, a), f), dtype=float).tolist() for f in _ALT_FIELDS]
+                for a in alts
+            ]
+            for e in getattr(spec, kind)
+        ]
+        for kind, alts in _ALT.items()
+    }
     return out
 
 
@@ -236,8 +265,10 @@ def _restore_floats(spec: mujoco.MjSpec, exact: dict) -> None:
     for kind, attrs in _EXACT.items():
         elements = list(getattr(spec, kind))
         if len(elements) != len(exact[kind]):
-            raise RuntimeError(f"cached MoBL finger: {len(elements)} {kind} loaded, {len(exact[kind])} stored "
-                               f"(delete {diskcache.cache_dir()} and retry)")
+            raise RuntimeError(
+                f"cached MoBL finger: {len(elements)} {kind} loaded, {len(exact[kind])} stored "
+                f"(delete {diskcache.cache_dir()} and retry)"
+            )
         for e, row in zip(elements, exact[kind]):
             if e.name != row[0]:
                 raise RuntimeError(f"cached MoBL finger: {kind} {e.name!r} loaded where {row[0]!r} was stored")
@@ -284,6 +315,7 @@ def _isolate(finger: str, muscles: str) -> mujoco.MjSpec:
         while b > 0:
             keep_bodies.add(mf.body(int(b)).name)
             b = mf.body_parentid[b]
+
     # whole subtrees first (one delete each), then the elements left in the kept bodies (each delete costs ms)
     def prune_bodies(body) -> None:
         for child in list(body.bodies):
@@ -419,6 +451,7 @@ def _reference(finger: str, muscles: str) -> tuple[dict[str, float], dict[str, t
 def _myohand_facts(finger: str) -> dict:
     """What the build reads of the whole compiled MyoHand for one finger (its distal length, each muscle's movable
     path sites), cached on disk like the isolated finger, so a process with a warm cache never loads MyoHand."""
+
     def compute():
         mus = finger_names(finger).muscles("all").values()
         return {"distal_length_m": _distal_length_of(finger), "path_sites": {m: list(_path_sites_of(finger, m)) for m in mus}}
@@ -443,7 +476,7 @@ def _distal_length_of(finger: str) -> float:
     axis /= np.linalg.norm(axis)
     g = mf.geom(names.distal_mesh).id
     mesh = int(mf.geom_dataid[g])
-    v = mf.mesh_vert[mf.mesh_vertadr[mesh]: mf.mesh_vertadr[mesh] + mf.mesh_vertnum[mesh]]
+    v = mf.mesh_vert[mf.mesh_vertadr[mesh] : mf.mesh_vertadr[mesh] + mf.mesh_vertnum[mesh]]
     world = d.geom_xpos[g] + v @ d.geom_xmat[g].reshape(3, 3).T
     return float(np.max((world - d.xpos[dist]) @ axis))
 
@@ -457,12 +490,17 @@ class MoblHand:
     muscle_sets = MUSCLE_SETS
 
     @classmethod
-    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "MoblHand":
+    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> MoblHand:
         if paths is not None and paths.hand != "mobl":
-            raise ParameterError(f"muscle_paths is a hand={paths.hand!r} file; hand='mobl' needs one written for it "
-                                 "(`exo-gym optimize-moment-arms --hand mobl`), or pass hand='parametric'")
-        return cls(MoblParams(finger=FingerParams(subject=subject, finger=finger), muscles=muscles or "all", timestep=timestep,
-                              paths=paths))
+            raise ParameterError(
+                f"muscle_paths is a hand={paths.hand!r} file; hand='mobl' needs one written for it "
+                "(`exo-gym optimize-moment-arms --hand mobl`), or pass hand='parametric'"
+            )
+        return cls(
+            MoblParams(
+                finger=FingerParams(subject=subject, finger=finger), muscles=muscles or "all", timestep=timestep, paths=paths
+            )
+        )
 
     def __init__(self, params: MoblParams | None = None):
         self.params = params or MoblParams()
@@ -549,10 +587,14 @@ class MoblHand:
         allowed = self.path_sites()
         for mus, el, (dx, dz) in paths.entries:
             if mus not in allowed:
-                raise ParameterError(f"muscle_paths muscle={mus!r} is not on this finger; valid values are {', '.join(map(repr, allowed))}")
+                raise ParameterError(
+                    f"muscle_paths muscle={mus!r} is not on this finger; valid values are {', '.join(map(repr, allowed))}"
+                )
             if el not in allowed[mus]:
-                raise ParameterError(f"muscle_paths[{mus}][{el}]: element={el!r} is not a movable site of {mus}'s path; "
-                                     f"valid elements are {', '.join(map(repr, allowed[mus]))}")
+                raise ParameterError(
+                    f"muscle_paths[{mus}][{el}]: element={el!r} is not a movable site of {mus}'s path; "
+                    f"valid elements are {', '.join(map(repr, allowed[mus]))}"
+                )
             site = spec.site(el)
             site.pos = (np.asarray(site.pos, dtype=float) + 1e-3 * np.array([dx, 0.0, dz])).tolist()
 
@@ -595,7 +637,7 @@ def _path_sites_of(finger: str, mobl_muscle: str) -> tuple[str, ...]:
             side.append(int(mf.wrap_prm[w]))
     on_finger = [i for i, s in enumerate(via) if mf.site_bodyid[s] in finger_bodies]
     first = on_finger[0] if on_finger else len(via)
-    keep = via[max(first - 1, 0):]  # the last via point before the finger, then every one on it
+    keep = via[max(first - 1, 0) :]  # the last via point before the finger, then every one on it
     # only sites on the metacarpal and the phalanges: their body frames survive the isolation (a wrist body is
     # fused into the world, whose frame is not the body's, so an offset there would mean something else)
     own = {mf.body(b).id for b in names.bodies}

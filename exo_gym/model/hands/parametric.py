@@ -49,8 +49,8 @@ import numpy as np
 
 from exo_gym.errors import ParameterError, route_mujoco_warnings
 from exo_gym.model.params import JOINTS, MUSCLES, ModelParams, MuscleParams
-from exo_gym.model.paths import MIN_WRAP_RADIUS_M, PathOffsets
 from exo_gym.model.passive import add_passive_moments
+from exo_gym.model.paths import MIN_WRAP_RADIUS_M, PathOffsets
 
 SEGMENTS = ("proximal", "middle", "distal")
 #: The joints' hinge axis (+y; flexion to -z), shared with devices that add their own hinges.
@@ -166,8 +166,10 @@ def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -
         dx, dz, dr = off(f"wrap_{JOINTS[i]}", 3)
         radius = r0 + dr
         if radius < MIN_WRAP_RADIUS_M:
-            raise ParameterError(f"muscle_paths[{m.name}][wrap_{JOINTS[i]}].dr={dr / s * 1e3:g} mm leaves a radius of "
-                                 f"{radius * 1e3:.2f} mm; valid radius is >= {MIN_WRAP_RADIUS_M * 1e3:g} mm")
+            raise ParameterError(
+                f"muscle_paths[{m.name}][wrap_{JOINTS[i]}].dr={dr / s * 1e3:g} mm leaves a radius of "
+                f"{radius * 1e3:.2f} mm; valid radius is >= {MIN_WRAP_RADIUS_M * 1e3:g} mm"
+            )
         cyl = _wrap_cylinder(child, f"{m.name}_wrap_{JOINTS[i]}", e + dx, radius, fp.radii[i] * 0.5, z=dz)
         # side site: flexors on the parent, extensors on the child (each keeps the wrap on the right side
         # up to full flexion); in the child frame at 0 deg both sit at (side_x, 2 r0) from the joint
@@ -175,8 +177,10 @@ def _muscle_path(spec: mujoco.MjSpec, bodies, p: ModelParams, m: MuscleParams) -
         side = add_site(side_body, f"{m.name}_side_{JOINTS[i]}", [side_x, 0, sign * 2.0 * r0])
         gap = math.hypot((0.0 if m.flexor else e) - (e + dx), sign * 2.0 * r0 - dz) - radius
         if gap <= 0:
-            raise ParameterError(f"muscle_paths[{m.name}][wrap_{JOINTS[i]}] puts the cylinder over its side site: the "
-                                 f"site is {gap / s * 1e3:.2f} mm outside it, valid is > 0 mm; move it less")
+            raise ParameterError(
+                f"muscle_paths[{m.name}][wrap_{JOINTS[i]}] puts the cylinder over its side site: the "
+                f"site is {gap / s * 1e3:.2f} mm outside it, valid is > 0 mm; move it less"
+            )
         t.wrap_geom(cyl, side)
         name = "insertion" if i == m.insertion - 1 else f"{JOINTS[i]}_out"
         t.wrap_site(site(child, name, e + along * r0, sign * depth * r0))
@@ -224,8 +228,16 @@ def wrap_clearances(model: mujoco.MjModel, p: ModelParams, muscle: str) -> np.nd
         t = np.clip(np.sum((cc - p_in) * d, 1) / np.sum(d * d, 1), 0.0, 1.0)[:, None]
         seg = np.linalg.norm(p_in + t * d - cc, axis=1)
         sp = np.broadcast_to(side - (xj, 0.0), cc.shape) if mp.flexor else to_parent(side)  # flexors': on the parent
-        out.append(np.column_stack([r - seg, np.linalg.norm(p_in - cc, axis=1) - r,
-                                    np.linalg.norm(po - cc, axis=1) - r, np.linalg.norm(sp - cc, axis=1) - r]))
+        out.append(
+            np.column_stack(
+                [
+                    r - seg,
+                    np.linalg.norm(p_in - cc, axis=1) - r,
+                    np.linalg.norm(po - cc, axis=1) - r,
+                    np.linalg.norm(sp - cc, axis=1) - r,
+                ]
+            )
+        )
     return np.concatenate(out).ravel() / (1e-3 * fp.scale)
 
 
@@ -277,7 +289,8 @@ def check_paths(model: mujoco.MjModel, p: ModelParams) -> None:
             raise ParameterError(
                 f"muscle_paths[{mus}] breaks the wrap at the {JOINTS[ji].upper()} at {ang:.0f} deg: "
                 f"{CLEARANCE_KINDS[k]} by {c[ji, ai, k]:.3f} mm, valid is >= {lb[ji, ai, k]:.3f} mm; move the "
-                f"sites/cylinder less")
+                f"sites/cylinder less"
+            )
         role = "flexor" if mp.flexor else "extensor"
         for ji in range(mp.insertion):
             lo, hi = p.finger.rom_deg[ji]
@@ -286,15 +299,19 @@ def check_paths(model: mujoco.MjModel, p: ModelParams) -> None:
             wrong = np.flatnonzero(arms <= 0) if mp.flexor else np.flatnonzero(arms >= 0)
             if len(wrong):
                 i = wrong[0]
-                raise ParameterError(f"muscle_paths[{mus}] gives the {role} a moment arm of {arms[i]:+.2f} mm at the "
-                                     f"{JOINTS[ji].upper()} at {angles[i]:.0f} deg; valid is "
-                                     f"{'> 0 (flexion)' if mp.flexor else '< 0 (extension)'}")
+                raise ParameterError(
+                    f"muscle_paths[{mus}] gives the {role} a moment arm of {arms[i]:+.2f} mm at the "
+                    f"{JOINTS[ji].upper()} at {angles[i]:.0f} deg; valid is "
+                    f"{'> 0 (flexion)' if mp.flexor else '< 0 (extension)'}"
+                )
             step = np.abs(np.diff(arms))
             if step.max() > MAX_ARM_STEP_MM_PER_DEG:
                 i = int(np.argmax(step))
-                raise ParameterError(f"muscle_paths[{mus}] makes the {JOINTS[ji].upper()} moment arm jump by "
-                                     f"{step[i]:.2f} mm between {angles[i]:.0f} and {angles[i + 1]:.0f} deg (valid: <= "
-                                     f"{MAX_ARM_STEP_MM_PER_DEG:g} mm/deg): the tendon slips off its cylinder")
+                raise ParameterError(
+                    f"muscle_paths[{mus}] makes the {JOINTS[ji].upper()} moment arm jump by "
+                    f"{step[i]:.2f} mm between {angles[i]:.0f} and {angles[i + 1]:.0f} deg (valid: <= "
+                    f"{MAX_ARM_STEP_MM_PER_DEG:g} mm/deg): the tendon slips off its cylinder"
+                )
 
 
 def sweep_moment_arms(model: mujoco.MjModel, tendons, joint: str, angles_deg, data: mujoco.MjData | None = None) -> np.ndarray:
@@ -343,7 +360,6 @@ def _tendon_length_extremes(model: mujoco.MjModel, p: ModelParams, names) -> dic
     return {n: (lens[:, i].min(), lens[:, i].max(), rest[i]) for i, n in enumerate(names)}
 
 
-
 def set_options(spec: mujoco.MjSpec, p) -> None:
     """The simulation options every hand shares (``p``: its params with ``timestep`` and ``gravity``)."""
     spec.compiler.degree = False
@@ -382,7 +398,13 @@ def limit_solref(finger, m1: mujoco.MjModel, joint: str) -> tuple[list[float], l
     (dof_invweight0)."""
     iw = float(m1.dof_invweight0[m1.jnt_dofadr[m1.joint(joint).id]])
     fp = finger
-    return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [fp.limit_solimp[0], fp.limit_solimp[1], fp.limit_solimp[2], 0.5, 2.0]
+    return [-fp.limit_stiffness * iw, -fp.limit_damping * iw], [
+        fp.limit_solimp[0],
+        fp.limit_solimp[1],
+        fp.limit_solimp[2],
+        0.5,
+        2.0,
+    ]
 
 
 class ParametricHand:
@@ -403,16 +425,20 @@ class ParametricHand:
     muscle_sets = ("extrinsic",)  # the values of the env's ``muscles`` keyword this hand takes
 
     @classmethod
-    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> "ParametricHand":
+    def from_options(cls, subject: str, finger: str, timestep: float, paths=None, muscles: str | None = None) -> ParametricHand:
         """The hand from the environment's keywords."""
         from exo_gym.model.params import FingerParams
 
         if muscles not in (None, "extrinsic"):
-            raise ParameterError(f"muscles={muscles!r} is not available on hand='parametric' (it has the four extrinsic "
-                                 "muscles); valid: 'extrinsic' (or hand='mobl' for 'all')")
+            raise ParameterError(
+                f"muscles={muscles!r} is not available on hand='parametric' (it has the four extrinsic "
+                "muscles); valid: 'extrinsic' (or hand='mobl' for 'all')"
+            )
         if paths is not None and paths.hand != "parametric":
-            raise ParameterError(f"muscle_paths is a hand={paths.hand!r} file; hand='parametric' needs one written for it "
-                                 "(`exo-gym optimize-moment-arms --hand parametric`)")
+            raise ParameterError(
+                f"muscle_paths is a hand={paths.hand!r} file; hand='parametric' needs one written for it "
+                "(`exo-gym optimize-moment-arms --hand parametric`)"
+            )
         return cls(ModelParams(finger=FingerParams(subject=subject, finger=finger), timestep=timestep, paths=paths))
 
     def __init__(self, params: ModelParams | None = None):
@@ -448,8 +474,15 @@ class ParametricHand:
             lo = md.lnorm_at_rest + (lmin - lrest) / mp.optimal_fiber_length_m
             hi = md.lnorm_at_rest + (lmax - lrest) / mp.optimal_fiber_length_m
             a.set_to_muscle(
-                timeconst=list(md.timeconst_s), tausmooth=0.0, range=[lo, hi], force=mp.max_force_n,
-                lmin=0.5, lmax=1.6, vmax=md.vmax, fpmax=md.fpmax, fvmax=1.4,
+                timeconst=list(md.timeconst_s),
+                tausmooth=0.0,
+                range=[lo, hi],
+                force=mp.max_force_n,
+                lmin=0.5,
+                lmax=1.6,
+                vmax=md.vmax,
+                fpmax=md.fpmax,
+                fvmax=1.4,
             )
             a.lengthrange = [lmin, lmax]
             a.ctrlrange = [0.0, 1.0]
@@ -499,4 +532,3 @@ if __name__ == "__main__":  # pragma: no cover - documentation helper
     tab = moment_arm_table()
     for mus, row in tab.items():
         print(mus, "  ".join(f"{j}: " + " / ".join(f"{v:5.1f}" for v in vals) for j, vals in row.items()))
-
