@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 LOCK := requirements/lock.txt
 
-.PHONY: setup demo test test-all test-newest lint docs bench lock clean
+.PHONY: setup demo test test-slow test-all test-newest lint docs bench lock clean
 
 # The set-up installs the lock file (every package pinned, with hashes): a reproducible install. torch is the CPU
 # build 2.13.0+cpu; on the project's machines pip finds it in a local wheel folder, elsewhere add PyTorch's CPU
@@ -25,7 +25,11 @@ demo: setup
 test: setup
 	$(BIN)/python -m pytest -q -n 2 -m "not slow" --durations=20
 
-# Everything, the slow end-to-end tier included (CI runs it too).
+# The slow end-to-end tier alone (CI runs it after `make test`).
+test-slow: setup
+	$(BIN)/python -m pytest -q -n 2 -m slow --durations=20
+
+# Everything: both tiers in one run.
 test-all: setup
 	$(BIN)/python -m pytest -q -n 2 --durations=20
 
@@ -35,7 +39,8 @@ test-newest:
 	$(PY) -m venv .venv-newest
 	.venv-newest/bin/python -m pip install --quiet --upgrade pip
 	.venv-newest/bin/python -m pip install --quiet torch==2.13.0
-	.venv-newest/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -e ".[test]"
+	.venv-newest/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager -c requirements/torch-cpu.in -e ".[test]"
+	.venv-newest/bin/python -m pip list --format=freeze | grep -iE '^(mujoco|numpy|scipy|numba|gymnasium|stable.baselines3|torch|rerun.sdk|myo.sim)=='
 	.venv-newest/bin/python -m pytest -q -n 2 -m smoke -p no:cacheprovider
 
 lint: setup

@@ -5,7 +5,8 @@ device (:mod:`exo_gym.devices`) declares its actuators, observation blocks, acti
 and signals; the hand (:mod:`exo_gym.model.hands`) the finger. The env adds the task's reference, the
 patient, the reward and the instability guard, and asks the device for nothing by name.
 
-Observation (float32), blocks in this order (``env.observation_structure`` gives each block's slice; the
+Observation (float32), blocks in this order (``env.observation_slices`` gives each block's slice,
+``env.observation_structure`` its size; the
 ``Layout`` on ``env.layout`` their sizes and units):
 
 ==================  =====  =======================================================================
@@ -389,23 +390,26 @@ class ExoEnv(gym.Env):
         return vals
 
     def step(self, action):
-        used = self._begin_step(action)
-        self._advance()
-        return self._end_step(used)
+        """Gymnasium's step, in three public parts (the step protocol that :class:`exo_gym.vector.ExoVectorEnv`
+        drives, so that a vector of plants makes the same transitions as one env): :meth:`begin_step` (action,
+        patient, device commands), :meth:`advance` (the physics), :meth:`end_step` (observation, reward, guard)."""
+        used = self.begin_step(action)
+        self.advance()
+        return self.end_step(used)
 
-    def _advance(self) -> None:
+    def advance(self) -> None:
         """The physics of one control step (the device's ``advance``), its wall time added to
         ``physics_time_s``: :meth:`step` and :class:`exo_gym.vector.ExoVectorEnv`'s threads both call it."""
         t0 = perf_counter()
         self.device.advance(self, self.n_substeps)
         self.physics_time_s += perf_counter() - t0
 
-    def _begin_step(self, action) -> list[float] | float:
+    def begin_step(self, action) -> list[float] | float:
         """The part of ``step`` before the physics: the action checked, the patient's excitations and the
         device's commands written to ``ctrl``, the reserves applied. Returns the effort term's input: what the
         actuators were given, or the effort itself where one compiled call applied the action
         (:func:`exo_gym.kernels.apply_action`). :class:`exo_gym.vector.ExoVectorEnv` runs it, the physics of all
-        its plants in threads, then :meth:`_end_step`: the same code as ``step``, so the same transitions."""
+        its plants in threads, then :meth:`end_step`: the same code as ``step``, so the same transitions."""
         sim, dev = self.sim, self.device
         d = sim.data
         ctrl_at = self._compiled_apply
@@ -449,7 +453,7 @@ class ExoEnv(gym.Env):
             d.qfrc_applied[self._reserve_dofs] = self.last_reserve
         return used
 
-    def _end_step(self, used: list[float] | float):
+    def end_step(self, used: list[float] | float):
         """The part of ``step`` after the physics: reserves cleared, observation, reward, instability check."""
         self._clear_reserves()
         self._steps += 1

@@ -630,7 +630,7 @@ def apply_joint(a, D, ctrl_at, vel_at, L0, umax, spasticity, threshold):
     of MjData's buffer, every actuator in order): the muscles (the first ``L0.shape[0]``) get
     min(u_max (a + 1) / 2, u_max) plus the stretch reflex spasticity max(v / L0 - threshold, 0) (v their
     lengthening velocities, at ``vel_at``), clipped to [0, 1]; the device's actuators (a + 1) / 2, as
-    :meth:`exo_gym.env.ExoEnv._begin_step`'s Python path. Returns the mean square of what went to ``ctrl``
+    :meth:`exo_gym.env.ExoEnv.begin_step`'s Python path. Returns the mean square of what went to ``ctrl``
     (the effort term), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
     if not _finite(a):
         return -1.0

@@ -71,13 +71,13 @@ class _Pool:
                 f.result()
 
     def physics(self, envs: list, which: list[int]) -> None:
-        """The physics of one control step of ``envs[i]`` for each i in ``which`` (their ``_begin_step`` done),
+        """The physics of one control step of ``envs[i]`` for each i in ``which`` (their ``begin_step`` done),
         one chunk of plants per thread: a thread runs only MuJoCo's C code (which releases the GIL) between its
         hand-overs, while the Python of every plant runs before and after, in the calling thread."""
 
         def run(chunk):
             for i in chunk:
-                envs[i]._advance()
+                envs[i].advance()
 
         self.run_chunks(run, which)
 
@@ -147,10 +147,10 @@ class ExoVectorEnv(gym.vector.VectorEnv):
                 results[i] = (obs, 0.0, False, False, info)
         stepping = [i for i in range(self.num_envs) if not resetting[i]]
         for i in stepping:  # Python before the physics, in this thread
-            used[i] = envs[i]._begin_step(a[i])
+            used[i] = envs[i].begin_step(a[i])
         self._pool.physics(envs, stepping)  # every plant's physics, in parallel threads (mj_step releases the GIL)
         for i in stepping:  # Python after the physics
-            results[i] = envs[i]._end_step(used[i])
+            results[i] = envs[i].end_step(used[i])
         obs = np.stack([r[0] for r in results])
         rew = np.array([r[1] for r in results], dtype=np.float64)
         term = np.array([r[2] for r in results], dtype=bool)

@@ -16,6 +16,7 @@ METRIC_COLS = {"controller", "recovery", "joint", "rmse_deg", "max_error_deg", "
 ACT_COLS = {"controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean"}
 
 
+@pytest.mark.smoke
 def test_evaluate_writes_contract_csvs(tmp_path, capsys):
     rc = main(
         [

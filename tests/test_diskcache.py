@@ -32,6 +32,7 @@ def _clear_memo():
     mobl._myohand_facts.cache_clear()
 
 
+@pytest.mark.smoke
 def test_cached_build_is_the_first_build_bit_for_bit(tmp_path, monkeypatch):
     monkeypatch.setenv(diskcache.CACHE_ENV, str(tmp_path))
     _clear_memo()

@@ -15,6 +15,7 @@ from exo_gym.registry import ENV_SPECS
 ENV_IDS = list(ENV_SPECS)
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_gymnasium_env_checker(env_id):
     from gymnasium.utils.env_checker import check_env
@@ -45,6 +46,7 @@ def _run(env, seed, n=60):
     return np.array(out)
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("env_id", ["exo_gym/Sinusoid-v0", "exo_gym/StepHoldJoint-v0"])
 def test_same_seed_same_trajectory(env_id):
     a = _run(gym.make(env_id, recovery_range=(0.0, 1.0)), seed=7)
@@ -55,6 +57,7 @@ def test_same_seed_same_trajectory(env_id):
     assert np.all(np.isfinite(a))
 
 
+@pytest.mark.smoke
 def test_episode_length_and_info_terms():
     env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5)
     env.reset(seed=0)

@@ -18,6 +18,7 @@ from exo_gym.tasks import Reference
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not installed (the numpy path runs)")
 
 
+@pytest.mark.smoke
 @pytest.mark.parametrize("hand", ["mobl", "parametric"])
 def test_muscle_curves_equal_mujocos(hand):
     m = gym.make("exo_gym/Sinusoid-v0", hand=hand).unwrapped.sim.model
@@ -100,6 +101,7 @@ def test_box_qp_from_any_active_set_reaches_the_same_optimum_and_hands_back_its_
     ],
     ids=str,
 )
+@pytest.mark.smoke
 def test_compiled_patient_equals_the_numpy_path(kw):
     """Step by step on a recorded rollout (the same state for both): the kernel's excitations equal the numpy
     path's (MuJoCo's actuation stage, DAQP) to 1e-9."""

@@ -46,6 +46,7 @@ def native():
         ("little", ("FDS", "FDP", "EDC", "EDM", "RI", "LU", "UI")),
     ],
 )
+@pytest.mark.smoke
 def test_isolation_keeps_myohands_moment_arms(finger, muscles):
     """Isolated, welded, pruned, fused and re-framed: every kept muscle's moment arm at every finger joint
     equals MyoHand's own at the same joint angles (within MyoHand's 0-90 deg) to 1e-9 m, for every finger."""
