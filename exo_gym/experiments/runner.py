@@ -6,6 +6,9 @@ Both ``exo-gym sweep`` (:mod:`exo_gym.experiments.sweep`: its cells) and ``exo-g
 * ``backend="pool"``: a ``ProcessPoolExecutor`` with the ``spawn`` start method (a fresh interpreter per worker:
   no forked MuJoCo or thread state), ``workers`` processes (default: one per core, ``os.cpu_count()``); each
   worker is ended when the main process dies, however it dies (:func:`die_with_parent`).
+  With ``workers=1`` there is nothing to run in parallel: the calls run in this process, one at a time, each when
+  its result is first asked for (no interpreter to start, no model to rebuild in it; an exception or Ctrl-C comes
+  from the call itself), so whatever finished before an interruption has been handed back already.
 * ``backend="ray"``: Ray tasks of one CPU each, on a local Ray started here (sized to ``workers`` when given;
   shut down again by :meth:`Runner.close`) or on the cluster at ``address``; a Ray already initialised is used
   as it is.
@@ -14,10 +17,32 @@ Both ``exo-gym sweep`` (:mod:`exo_gym.experiments.sweep`: its cells) and ``exo-g
 from __future__ import annotations
 
 import os
+import pickle
 
 from exo_gym.errors import ParameterError
 
 BACKENDS = ("pool", "ray")
+
+
+class _Deferred:
+    """A call run in this process when its value is first asked for (:class:`Runner` with one worker)."""
+
+    __slots__ = ("fn", "args", "state", "value")
+
+    def __init__(self, fn, args):
+        self.fn, self.args, self.state, self.value = fn, args, "pending", None
+
+    def get(self):
+        if self.state == "cancelled":
+            raise RuntimeError("the call was cancelled before it ran")
+        if self.state == "pending":
+            try:  # the arguments through pickle, as a pool's worker gets them: a call cannot change the caller's objects
+                self.value, self.state = self.fn(*pickle.loads(pickle.dumps(self.args))), "done"
+            except Exception as e:  # kept, and raised to whoever asks (as a pool's future does)
+                self.value, self.state = e, "failed"
+        if self.state == "failed":
+            raise self.value
+        return self.value
 
 
 def die_with_parent(parent: int) -> None:
@@ -48,7 +73,11 @@ class Runner:
         #: the pool's size (Ray's local size only when ``workers`` is given)
         self.workers = workers or os.cpu_count() or 1
         self._ray_started = False
-        if backend == "pool":
+        #: one worker, pool backend: the calls run here, in order (:class:`_Deferred`)
+        self.inline = backend == "pool" and self.workers == 1
+        if self.inline:
+            self.ex = None
+        elif backend == "pool":
             self.ex = self._make_pool()
         else:
             try:
@@ -77,6 +106,8 @@ class Runner:
     def submit(self, *args):
         """``fn(*args)`` queued. A pool broken by a worker that died (its future reports it) is replaced by a
         fresh one for this and later calls."""
+        if self.inline:
+            return _Deferred(self.fn, args)
         if self.backend == "pool":
             from concurrent.futures.process import BrokenProcessPool
 
@@ -90,6 +121,8 @@ class Runner:
 
     def result(self, fut):
         """The value of a finished ``fut``; raises what the call raised (or why its worker died)."""
+        if self.inline:
+            return fut.get()
         if self.backend == "pool":
             return fut.result()
         import ray
@@ -98,6 +131,13 @@ class Runner:
 
     def first_done(self, futs: list):
         """The first of ``futs`` to finish (waits for one)."""
+        if self.inline:  # the first in line, run now
+            fut = futs[0]
+            try:
+                fut.get()
+            except Exception:  # noqa: S110 - result() raises it again to the caller
+                pass
+            return fut
         if self.backend == "pool":
             from concurrent.futures import FIRST_COMPLETED, wait
 
@@ -110,6 +150,11 @@ class Runner:
 
     def as_completed(self, futs: list):
         """``futs`` in the order they finish."""
+        if self.inline:
+            for f in futs:
+                if f.state != "cancelled":
+                    yield self.first_done([f])
+            return
         if self.backend == "pool":
             from concurrent.futures import as_completed
 
@@ -124,6 +169,11 @@ class Runner:
 
     def cancel(self, futs: list) -> None:
         """Cancel those of ``futs`` that have not started (pool; Ray's tasks end with :meth:`close`)."""
+        if self.inline:
+            for f in futs:
+                if f.state == "pending":
+                    f.state = "cancelled"
+            return
         if self.backend == "pool":
             for f in futs:
                 f.cancel()
@@ -131,6 +181,8 @@ class Runner:
     def close(self, wait: bool = False) -> None:
         """The pool shut down: with ``wait``, after the calls submitted have run (a ``with`` block's exit);
         without, at once, cancelling those not started. A Ray started here is shut down."""
+        if self.inline:
+            return
         if self.backend == "pool":
             self.ex.shutdown(wait=wait, cancel_futures=not wait)
         elif self._ray_started:
