@@ -149,6 +149,9 @@ nav:
           - exo_gym.experiments.moment_arms: api/experiments.moment_arms.md
           - exo_gym.experiments.compare_devices: api/experiments.compare_devices.md
           - exo_gym.experiments.optimize_design: api/experiments.optimize_design.md
+          - exo_gym.experiments.design_config: api/experiments.design_config.md
+          - exo_gym.experiments.design_scoring: api/experiments.design_scoring.md
+          - exo_gym.experiments.design_report: api/experiments.design_report.md
           - exo_gym.experiments.hand_check: api/experiments.hand_check.md
       - Visualisation:
           - exo_gym.viz.rerun_log: api/viz.rerun_log.md
