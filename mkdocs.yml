@@ -127,6 +127,8 @@ nav:
           - exo_gym.linkage.kinematics: api/linkage.kinematics.md
           - exo_gym.linkage.mechanism: api/linkage.mechanism.md
           - exo_gym.linkage.synthesis: api/linkage.synthesis.md
+          - exo_gym.linkage.synthesis_run: api/linkage.synthesis_run.md
+          - exo_gym.linkage.shipped: api/linkage.shipped.md
           - exo_gym.linkage.build: api/linkage.build.md
           - exo_gym.linkage.check: api/linkage.check.md
           - exo_gym.linkage.control: api/linkage.control.md

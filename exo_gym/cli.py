@@ -786,7 +786,7 @@ def cmd_experiment(args) -> int:
 
 def cmd_synthesize(args) -> int:
     from exo_gym.errors import check_range
-    from exo_gym.linkage.synthesis import run_synthesis
+    from exo_gym.linkage.synthesis_run import run_synthesis
 
     c = check_range("max_error_mm", args.max_error_mm, 0.01, 100.0)
     r = None if args.pulley_radius_mm is None else check_range("pulley_radius_mm", args.pulley_radius_mm, 2.0, 50.0) * 1e-3

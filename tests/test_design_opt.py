@@ -101,7 +101,7 @@ def test_pulley_radius_sets_the_tension_limit():
 
 def test_a_synthesised_linkage_json_runs_as_a_design():
     """design= the JSON `exo-gym synthesize` writes builds the same mechanism as the shipped default."""
-    from exo_gym.linkage.synthesis import DESIGN_DIR
+    from exo_gym.linkage.shipped import DESIGN_DIR
 
     path = DESIGN_DIR / "linkage_TH1_index.json"
     a = make_env("exo_gym/LinkageOpen-v0", design=str(path)).unwrapped

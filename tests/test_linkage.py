@@ -93,7 +93,7 @@ def _rot(a, v):
 
 @pytest.fixture(scope="module")
 def table_th1():
-    from exo_gym.linkage.synthesis import table_linkage
+    from exo_gym.linkage.shipped import table_linkage
 
     return table_linkage("TH1", "index")
 
@@ -131,7 +131,8 @@ def test_table_mapping_uses_the_printed_lengths():
 
 @pytest.mark.parametrize("subject", ["TH1", "TH2"])
 def test_table_designs_assemble_and_open_the_finger(subject):
-    from exo_gym.linkage.synthesis import desired_from_gesture, table_linkage
+    from exo_gym.linkage.shipped import table_linkage
+    from exo_gym.linkage.synthesis import desired_from_gesture
 
     lk = table_linkage(subject, "index")
     st = lk.solve(lk.grid(81))  # raises if it cannot assemble anywhere in the range
@@ -184,11 +185,13 @@ def test_cable_length_derivative_and_sense(table_th1):
 
 
 # ------------------------------------------------------------------------------------------ synthesis
+from exo_gym.linkage import shipped as SH  # noqa: E402
 from exo_gym.linkage import synthesis as S  # noqa: E402
+from exo_gym.linkage import synthesis_run as SR  # noqa: E402
 
 
 def _known_problem(n=21):
-    lk = S.designed_linkage("TH1", "index")
+    lk = SH.designed_linkage("TH1", "index")
     a2 = lk.grid(n)
     st = lk.solve(a2)
     des = S.Desired(inter=st.points["E"], dist=st.points["F"], alpha2=a2)
@@ -233,7 +236,7 @@ def test_endpoint_weights_pull_the_end_samples_in():
 
 def test_max_error_constraint_C_holds_when_it_binds():
     """C set 10 % below the unconstrained optimum's worst component must hold (eq. 16 per sample)."""
-    start = S.table_linkage("TH1", "index", n=15)
+    start = SH.table_linkage("TH1", "index", n=15)
     des = S.desired_from_gesture("TH1", "index", mount_m=start.mount_m, n=15)
     free = S.synthesize(des, start, max_error_m=0.05, maxiter=300)
     C_mm = 0.9 * free.max_abs_component_mm  # measured: 5.34 -> C = 4.80 mm
@@ -256,8 +259,8 @@ def test_encumbrance_constraint_holds_after_synthesis():
 def test_shipped_designs_are_what_synthesize_produces(subject):
     import json
 
-    shipped = S.designed_linkage(subject, "index")
-    lk, res, rep = S.run_synthesis(subject, "index")
+    shipped = SH.designed_linkage(subject, "index")
+    lk, res, rep = SR.run_synthesis(subject, "index")
     a = shipped.grid(31)
     p1, p2 = shipped.solve(a).points, lk.solve(a).points
     # trust-constr stops at its evaluation cap (600), short of convergence, so the last digits of the design follow
@@ -267,7 +270,7 @@ def test_shipped_designs_are_what_synthesize_produces(subject):
     # millimetres), and the fit's quality must match to 0.01 mm.
     for k in "BCDEF":
         assert np.abs(p1[k] - p2[k]).max() < 3e-4, k
-    saved = json.loads((S.DESIGN_DIR / f"synthesis_{subject}_index.json").read_text())
+    saved = json.loads((SH.DESIGN_DIR / f"synthesis_{subject}_index.json").read_text())
     for q in ("mean_error_mm", "max_error_mm"):
         assert saved["synthesised"][q] == pytest.approx(rep["synthesised"][q], abs=0.01), q
     assert rep["synthesised"]["feasible"] and rep["synthesised"]["max_error_mm"] < 10.0
@@ -285,7 +288,7 @@ def test_synthesize_cli_writes_design_report_and_plot(tmp_path, capsys):
     assert "synthesised: mean" in out
     import json
 
-    lk = S.linkage_from_dict(json.loads((tmp_path / "linkage_TH2_index.json").read_text()))
+    lk = SH.linkage_from_dict(json.loads((tmp_path / "linkage_TH2_index.json").read_text()))
     lk.solve(lk.grid(21))
     assert (tmp_path / "synthesis_TH2_index.png").stat().st_size > 10000
     assert "| synthesised" in (tmp_path / "synthesis_TH2_index.md").read_text()
@@ -337,7 +340,7 @@ def test_segment_distance_and_clearance():
     assert K.segment_distance(a, b, np.array([[2.0, 1.0]]), np.array([[3.0, 1.0]]))[0] == pytest.approx(math.hypot(1, 1))
     import dataclasses
 
-    lk = S.designed_linkage("TH1", "index")
-    assert S.clearance_mm(lk, "TH1", "index") < 0  # the straight links cross the finger (README)
+    lk = SH.designed_linkage("TH1", "index")
+    assert SH.clearance_mm(lk, "TH1", "index") < 0  # the straight links cross the finger (README)
     lifted = dataclasses.replace(lk, mount_m=(lk.mount_m[0], lk.mount_m[1] + 0.15))  # the whole device 15 cm up
-    assert S.clearance_mm(lifted, "TH1", "index") > 50.0
+    assert SH.clearance_mm(lifted, "TH1", "index") > 50.0

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from exo_gym.linkage.build import LinkageParams, build_linkage_model, mechanism_points, set_mechanism_state
-from exo_gym.linkage.synthesis import designed_linkage
+from exo_gym.linkage.shipped import designed_linkage
 from exo_gym.model.params import FingerParams
 
 
@@ -58,7 +58,7 @@ def test_simulated_chain_follows_the_closed_form_within_0p1_mm(built):
 def test_the_chain_check_sees_each_guide(guide):
     """With either guide's constraint switched off the check must fail (guide 2 is seen only through F)."""
     from exo_gym.linkage.check import chain_deviation
-    from exo_gym.linkage.synthesis import designed_linkage
+    from exo_gym.linkage.shipped import designed_linkage
 
     res = chain_deviation(designed_linkage("TH1", "index"), None, n_steps=600, disable=(guide,))
     assert res["deviation"].max() > 1e-3  # > 1 mm (measured: 24-71 mm), against < 0.1 mm when intact

@@ -41,7 +41,8 @@ from exo_gym.linkage.build import (
     ServoParams,
     set_mechanism_state,
 )
-from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG, designed_linkage, linkage_from_dict
+from exo_gym.linkage.shipped import designed_linkage, linkage_from_dict
+from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG
 from exo_gym.sim import DeviceState, ObsBlock
 
 #: Cable slack at the start of the closing gesture [m] [OWN]: the slack the follower keeps (``LinkagePID``);
@@ -170,7 +171,7 @@ class Linkage(Device):
 
     @classmethod
     def design_values(cls, params: dict, env_kwargs: dict) -> dict:
-        from exo_gym.linkage.synthesis import linkage_to_dict
+        from exo_gym.linkage.shipped import linkage_to_dict
 
         params = dict(params)
         out: dict = {}
@@ -185,7 +186,7 @@ class Linkage(Device):
 
     def design_measures(self, env) -> dict[str, float]:
         """``clearance_mm``: the straight links' least distance from the finger's skin over the gesture."""
-        from exo_gym.linkage.synthesis import clearance_mm
+        from exo_gym.linkage.shipped import clearance_mm
 
         fp = env.sim.built.params.finger
         return {"clearance_mm": float(clearance_mm(self._geometry(fp).lp.linkage, fp.subject, fp.finger))}

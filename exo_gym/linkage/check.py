@@ -68,7 +68,7 @@ def chain_deviation(
 def run_check(subject: str = "TH1", finger: str = "index", out=None) -> dict:
     """Both checks (chain alone, chain on the passive finger) for the shipped design; writes
     ``linkage_check_<S>_<F>.png`` and ``.csv`` to ``out`` if given. Returns max deviations [mm]."""
-    from exo_gym.linkage.synthesis import designed_linkage
+    from exo_gym.linkage.shipped import designed_linkage
 
     lk = designed_linkage(subject, finger)
     res = {"chain": chain_deviation(lk, None), "on finger": chain_deviation(lk, FingerParams(subject=subject, finger=finger))}

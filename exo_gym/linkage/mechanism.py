@@ -352,7 +352,7 @@ def table_R(subject: str = "TH1", finger: str = "index") -> np.ndarray:
     * **pl2 (body 4)** [p11..p18]: guide 2 is at p15 (82 deg) to body 4's x axis; F = (p18, -p16) in <4>
       (p18 = 26.4 mm is about the distance between the intermediate- and distal-phalanx midpoints,
       (l2 + l3) / 2 = 24 mm). Guide 2's offset c2 is *not* taken from the table (read as a line through
-      (p11, p12), the mechanism misses the gesture by up to 32 mm): :func:`exo_gym.linkage.synthesis.table_linkage`
+      (p11, p12), the mechanism misses the gesture by up to 32 mm): :func:`exo_gym.linkage.shipped.table_linkage`
       fits c2 and the alpha_2 range with every other entry held at the table's value. Here it is initialised
       through (p11, p12). p17 is the plate's lateral width.
     * **III f** [p19..p22]: the thimble's outline; not part of R (F is on body 4 in eq. 14).
