@@ -100,6 +100,7 @@ nav:
           - exo_gym.provenance: api/provenance.md
           - exo_gym.export: api/export.md
           - exo_gym.cli: api/cli.md
+          - exo_gym.commands: api/commands.md
       - Controllers:
           - exo_gym.controllers.base: api/controllers.base.md
           - exo_gym.controllers.registry: api/controllers.registry.md

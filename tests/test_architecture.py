@@ -38,7 +38,7 @@ LAYERS = (
     ("devices", ("exo_gym.devices",)),
     ("env", ("exo_gym", "exo_gym.model_cache", "exo_gym.settings", "exo_gym.env", "exo_gym.vector", "exo_gym.registry")),
     ("tools", ("exo_gym.viz", "exo_gym.experiments", "exo_gym.export")),
-    ("cli", ("exo_gym.cli", "exo_gym.__main__")),
+    ("cli", ("exo_gym.cli", "exo_gym.commands", "exo_gym.__main__")),
 )
 
 #: Upward edges that exist today, each with a one-line reason (docs/architecture.md). None are left; an entry

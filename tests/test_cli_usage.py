@@ -14,9 +14,9 @@ def no_build(monkeypatch):
     def refuse(*a, **k):
         raise AssertionError("a model was built before the usage error was reported")
 
-    monkeypatch.setattr(build, "build_model", refuse)
-    import exo_gym.model_cache as model_cache
+    import exo_gym.model_cache as model_cache  # imported before the patch: it binds build_model at import
 
+    monkeypatch.setattr(build, "build_model", refuse)
     monkeypatch.setattr(model_cache, "build_model", refuse)
 
 

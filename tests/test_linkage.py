@@ -255,7 +255,8 @@ def test_encumbrance_constraint_holds_after_synthesis():
     assert res.mean_error_mm > 0.01  # ... at the price of some tracking error
 
 
-@pytest.mark.parametrize("subject", ["TH1", pytest.param("TH2", marks=pytest.mark.slow)])
+@pytest.mark.slow  # 20-35 s each: the synthesis itself (its method is tested faster above)
+@pytest.mark.parametrize("subject", ["TH1", "TH2"])
 def test_shipped_designs_are_what_synthesize_produces(subject):
     import json
 

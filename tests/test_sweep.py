@@ -49,6 +49,7 @@ def test_interrupted_sweep_resumes_to_the_same_results(tiny, tmp_path):
     assert a == b
 
 
+@pytest.mark.slow  # starts a local Ray (15-55 s); the process pool is tested in the fast tier
 def test_ray_backend_gives_the_pool_results(tiny, tmp_path):
     pytest.importorskip("ray")
     pool = run_sweep(tiny, out=tmp_path / "pool", workers=2, progress=False)

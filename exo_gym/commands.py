@@ -1,0 +1,593 @@
+"""What each ``exo-gym`` subcommand does, given its parsed arguments (:mod:`exo_gym.cli` parses them and
+dispatches): one ``cmd_<name>(args) -> exit status`` per subcommand, and the helpers they share (the
+``--env-kwargs`` syntax, the shipped agents that can drive an env, the default controllers). Heavy imports stay
+inside the functions, so parsing the command line loads no physics."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from exo_gym.fileio import package_dir as _package_dir
+
+
+def parse_env_kwargs(pairs) -> dict:
+    """``KEY=VALUE`` strings -> a dict, each value read as YAML (numbers, lists, dicts, booleans; else a string)."""
+    import yaml
+
+    from exo_gym.errors import ParameterError
+
+    out: dict = {}
+    for p in pairs or ():
+        key, eq, raw = p.partition("=")
+        if not eq or not key.isidentifier():
+            raise ParameterError(f"--env-kwargs {p!r} must be KEY=VALUE with KEY an env keyword (see `exo-gym envs`)")
+        try:
+            out[key] = yaml.safe_load(raw) if raw.strip() else raw
+        except yaml.YAMLError as e:
+            raise ParameterError(f"--env-kwargs {key}={raw!r} is not a YAML value: {str(e).splitlines()[0]}") from None
+    return out
+
+
+def env_kwargs_of(args) -> dict:
+    kw: dict = dict(parse_env_kwargs(getattr(args, "env_kwargs", None)))
+    named = {
+        k: getattr(args, k)
+        for k in ("device", "hand", "muscles", "stiffness", "subject", "finger", "muscle_paths")
+        if getattr(args, k, None) is not None
+    }
+    both = sorted(set(named) & set(kw))
+    if both:
+        from exo_gym.errors import ParameterError
+
+        raise ParameterError(f"{both[0]} is given twice (--{both[0].replace('_', '-')} and --env-kwargs); give it once")
+    for key in ("device", "hand", "muscles"):
+        if getattr(args, key, None) is not None:
+            kw[key] = getattr(args, key)
+    if args.stiffness is not None:
+        s = args.stiffness
+        if "," in s:
+            try:
+                kw["stiffness"] = tuple(float(x) for x in s.split(","))
+            except ValueError:
+                from exo_gym.errors import ParameterError
+
+                raise ParameterError(f"stiffness={s!r} must be 'high', 'low' or four numbers k1,k2,k3,k4 in N/m") from None
+        else:
+            kw["stiffness"] = s
+    if args.subject is not None:
+        kw["subject"] = args.subject
+    if args.finger is not None:
+        kw["finger"] = args.finger
+    if getattr(args, "muscle_paths", None) is not None:
+        kw["muscle_paths"] = args.muscle_paths
+    return kw
+
+
+def cmd_envs() -> int:
+    from exo_gym.devices import DEVICES
+    from exo_gym.registry import DESCRIPTIONS, ENV_SPECS, env_kwargs
+    from exo_gym.tasks import TASKS
+
+    print("Registered environments (gymnasium.make(id, **kwargs) after `import exo_gym`; one file each in envs/):")
+    for env_id, spec in ENV_SPECS.items():
+        print(f"  {env_id:<28} {DESCRIPTIONS[env_id]}  [{', '.join(f'{k}={v!r}' for k, v in spec.items())}]")
+    print("\nKeyword arguments of every environment (defaults):")
+    notes = {"timestep": "  (the device's largest stable step dividing control_dt: 2 ms for serial and none, 1 ms for linkage)"}
+    for k, v in env_kwargs().items():
+        print(f"  {k} = {v!r}{notes.get(k, '')}")
+    from exo_gym.model.hands import HANDS
+
+    print(f"\ntask: {', '.join(TASKS)}")
+    print("hand: " + ", ".join(f"{n} (muscles: {', '.join(c.muscle_sets)})" for n, c in HANDS.items()))
+    print("\nDevices (device=...), their control modes and their own keyword arguments (defaults):")
+    for name, cls in DEVICES.items():
+        opts = ", ".join(f"{k}={v!r}" for k, v in cls.options.items()) or "-"
+        print(f"  {name:<8} {cls.description}; control: {', '.join(cls.controls)}; options: {opts}")
+    return 0
+
+
+AGENTS_DIR = _package_dir("exo_gym.agents")  # agents/ in the source tree, the package data in a wheel install
+
+
+def shipped_agents(env_id: str, env) -> list[str]:
+    """The agents in ``agents/`` trained on ``env_id`` that can drive ``env`` as configured now (same spaces,
+    same hand: a config without a hand predates the MoBL default, the parametric hand)."""
+    import yaml
+
+    from exo_gym.controllers.policy import agent_spaces
+
+    out = []
+    for cfg in sorted(AGENTS_DIR.glob("*/config.yaml")):
+        agent_cfg = yaml.safe_load(cfg.read_text()) or {}
+        if agent_cfg.get("env") != env_id or not any(cfg.parent.glob("*.zip")):
+            continue
+        trained_hand = (agent_cfg.get("env_kwargs") or {}).get("hand", "parametric")
+        obs = env.observation_space.shape
+        if agent_cfg.get("residual"):  # it also observes its base's action
+            obs = (obs[0] + env.action_space.shape[0],)
+        if agent_spaces(cfg.parent) == (obs, env.action_space.shape) and trained_hand == env.sim.built.hand.name:
+            out.append(str(cfg.parent))
+    return out
+
+
+def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[str, ...]:
+    """pid and cmc where the env's device can take them (asked, not looked up: the linkage's servo takes its
+    own pid but no CMC), the shipped agents trained on ``env_id`` and the passive device."""
+    from exo_gym.controllers import make_controller
+    from exo_gym.errors import ParameterError
+    from exo_gym.registry import make_env
+
+    env = make_env(env_id, **(env_kwargs or {})).unwrapped
+    out = []
+    for name in ("pid", "cmc"):
+        try:
+            make_controller(name, env).reset(env)
+            out.append(name)
+        except ParameterError:
+            pass
+    out += shipped_agents(env_id, env)
+    env.close()
+    return tuple(out + ["none"])
+
+
+def cmd_evaluate(args) -> int:
+    from exo_gym.controllers.factory import check_controller_spec
+    from exo_gym.errors import check_int, check_range
+    from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
+    from exo_gym.registry import check_env_id
+
+    check_env_id(args.env)
+    check_int("episodes", args.episodes, 1), check_int("seed", args.seed, 0)
+    recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or (0.0, 0.15, 0.5, 0.85)))
+    for c in args.controller or ():  # usage errors first: nothing is built before they are refused
+        check_controller_spec(c)
+    controllers = tuple(args.controller or default_controllers(args.env, env_kwargs_of(args)))
+    from exo_gym.experiments.evaluate import evaluation_kwargs
+
+    kw = evaluation_kwargs(args.env, env_kwargs_of(args), args.episodes, args.nominal)
+    from exo_gym.experiments.report import evaluate_report, setup_line
+    from exo_gym.fileio import output_lock
+
+    with output_lock(args.out):  # CSVs, summary and plots of one run: a second run into it is refused (nothing is created)
+        res = evaluate(
+            env_id=args.env,
+            controllers=controllers,
+            recoveries=recoveries,
+            episodes=args.episodes,
+            seed=args.seed,
+            out=args.out,
+            env_kwargs=kw,
+            progress=not args.no_progress,
+        )
+        from exo_gym.provenance import provenance_md
+
+        seeds = f"{args.seed}" if args.episodes == 1 else f"{args.seed}..{args.seed + args.episodes - 1}"
+        pngs = evaluate_report(
+            res,
+            args.out,
+            setup=setup_line(args.env, kw),
+            provenance=provenance_md(
+                env=args.env,
+                controllers=", ".join(controllers),
+                recoveries=", ".join(f"{r:g}" for r in recoveries),
+                episodes=f"{args.episodes} per cell",
+                seeds=seeds,
+                env_kwargs=kw or "none",
+            ),
+        )
+        if args.export_sto:
+            import re
+
+            from exo_gym.motion import export_rollout_sto
+
+            sto = Path(args.out) / "sto"
+            sto.mkdir(exist_ok=True)
+            n = 0
+            for (c, r), ro in res.rollouts.items():
+                stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{c}_r{r:g}").strip("_")
+                n += len(export_rollout_sto(sto, stem, ro))
+    print(format_table(res.metrics))
+    print(setup_line(args.env, kw))
+    bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})
+    if bad:
+        sys.stderr.write(
+            "exo-gym: warning: episodes went unstable (metrics cover the part before the blow-up) in "
+            + ", ".join(f"{c} @ recovery {r:g}" for c, r in bad)
+            + "\n"
+        )
+    far = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r.get("outside_envelope")})
+    if far:
+        sys.stderr.write(
+            "exo-gym: warning: a finger left the physiological envelope (faster than 7,800 deg/s or > 10 deg past "
+            "its range of motion) in " + ", ".join(f"{c} @ recovery {r:g}" for c, r in far) + "\n"
+        )
+    print()
+    print(format_actuators(res.actuators))
+    out = Path(args.out)
+    if res.device:  # the device's own metrics (the linkage's: linkage.csv)
+        print("\n" + res.device_text)
+        print(f"wrote {out / res.device_file}")
+    print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'}, {out / 'summary.md'} and {', '.join(p.name for p in pngs)}")
+    if args.export_sto:
+        print(f"wrote {n} OpenSim storage files in {out / 'sto'}")
+    return 0
+
+
+def cmd_view(args) -> int:
+    if args.video and "mujoco" not in sys.modules:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; MuJoCo reads it on import
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.errors import ParameterError, check_range
+    from exo_gym.registry import make_env
+    from exo_gym.rollout import rollout
+    from exo_gym.viz.rerun_log import Capture, record
+
+    if args.open:
+        import shutil
+        import subprocess
+
+        if not Path(args.open).is_file():
+            raise ParameterError(f"open={args.open!r} does not exist")
+        with open(args.open, "rb") as fh:
+            magic = fh.read(4)
+        if magic != b"RRF2":  # the .rrd container's header
+            raise ParameterError(f"open={args.open!r} is not a Rerun recording (.rrd; write one with `exo-gym view --save`)")
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+        return subprocess.call([exe, "--bind", "127.0.0.1", args.open])  # its server listens on this machine only
+    if not (args.save or args.spawn or args.serve or args.video):
+        raise ParameterError("view needs an output: --save FILE.rrd, --spawn, --serve or --video OUT.mp4 (or --open FILE.rrd)")
+    stride = None
+    if args.video:
+        if not str(args.video).lower().endswith(".mp4"):
+            raise ParameterError(f"video={args.video!r} must be an .mp4 file name")
+        if Path(args.video).is_dir() or not os.access(Path(args.video).parent if str(Path(args.video).parent) else ".", os.W_OK):
+            raise ParameterError(f"video={args.video!r} cannot be written (a folder, or its folder is missing or not writable)")
+    controllers = args.controller or ["pid"]
+    recoveries = [check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or [0.15])]
+    kw = env_kwargs_of(args)
+    if "recovery" in kw or "recovery_range" in kw:
+        raise ParameterError("--env-kwargs must not set the recovery: view runs each --recovery level (repeat --recovery)")
+    probe = make_env(args.env, recovery=recoveries[0], **kw)
+    ctrls = [make_controller(c, probe) for c in controllers]
+    from exo_gym.controllers.base import check_actions
+
+    for c in ctrls:
+        check_actions(c, probe)
+    if args.save:  # after validation, before any rollout: a directory or an unmakeable folder is refused
+        from exo_gym.fileio import out_dir
+
+        if Path(args.save).is_dir():
+            raise ParameterError(
+                f"save={args.save!r} is a directory; give a file name, e.g. {str(Path(args.save) / 'view.rrd')!r}"
+            )
+        try:
+            out_dir(Path(args.save).parent or ".")
+        except ParameterError as e:
+            raise ParameterError(f"save={args.save!r} cannot be written: {str(e).split(': ', 1)[-1]}") from None
+        if not os.access(Path(args.save).parent or ".", os.W_OK):
+            raise ParameterError(f"save={args.save!r} cannot be written (its folder is not writable)")
+    if args.video:
+        dt = probe.unwrapped.control_dt
+        stride = round(1.0 / (args.fps * dt)) if args.fps > 0 else 0
+        if stride < 1 or abs(stride * dt * args.fps - 1.0) > 1e-6:
+            raise ParameterError(
+                f"fps={args.fps!r} must divide the control rate {1 / dt:g} Hz: valid "
+                f"{', '.join(str(round(1 / (k * dt))) for k in (1, 2, 4, 5, 10))}"
+            )
+    runs, clips = [], []
+    for ctrl in ctrls:
+        for r in recoveries:
+            env = make_env(args.env, recovery=r, **kw)
+            cap = Capture.for_sim(env.unwrapped.sim)
+            grab = None
+            if args.video:
+                from exo_gym.viz.video import FrameGrabber
+
+                grab = FrameGrabber(env.unwrapped.sim, stride=stride)
+
+            def on_step(sim, cap=cap, grab=grab):
+                cap(sim)
+                if grab is not None:
+                    grab(sim)
+
+            ro = rollout(env, ctrl, seed=args.seed, on_step=on_step)
+            runs.append((f"{ctrl.name}_r{r:g}".replace(".", "p"), ro, cap, env.unwrapped.sim))
+            if grab is not None:
+                clips.append((f"{ctrl.name}, recovery {r:g}", grab.frames))
+                grab.close()
+    if args.video:
+        from exo_gym.viz.video import write_video
+
+        n, dur = write_video(args.video, clips, fps=args.fps)
+        print(f"wrote {args.video} ({len(clips)} rollouts side by side, {n} frames, {dur:.2f} s at {args.fps} fps)")
+        if not (args.save or args.spawn or args.serve):
+            return 0
+    save = args.save
+    if args.serve and not save:
+        save = "runs/view/latest.rrd"
+    record(runs, save=save, spawn=args.spawn)
+    if save:
+        print(f"wrote {save} ({len(runs)} rollouts: {', '.join(r[0] for r in runs)}); open it with: exo-gym view --open {save}")
+    if args.serve:
+        # the bundled viewer serves the recording over HTTP + gRPC, bound to the loopback interface only
+        # (the SDK's serve_grpc / serve_web_viewer listen on 0.0.0.0)
+        import shutil
+        import subprocess
+
+        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+        print("serving the web viewer on 127.0.0.1 (Ctrl-C to stop)")
+        return subprocess.call([exe, "--serve-web", "--bind", "127.0.0.1", save])
+    return 0
+
+
+def cmd_export(args) -> int:
+    from exo_gym.export import export_onnx
+
+    out = export_onnx(args.run, args.onnx)
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from exo_gym.experiments.tune import tune
+
+    folder = tune(
+        algo=args.algo,
+        env_id=args.env,
+        trials=args.trials,
+        timesteps=args.timesteps,
+        n_evaluations=args.n_evaluations,
+        eval_episodes=args.eval_episodes,
+        out=args.out,
+        backend=args.backend,
+        jobs=args.jobs,
+        seed=args.seed,
+        progress=not args.no_progress,
+    )
+    best = folder / "best.yaml"
+    print(
+        f"study: {folder / 'study.db'}"
+        + (f"; best hyper-parameters: {best} (train with --config {best})" if best.is_file() else "")
+    )
+    return 0
+
+
+def cmd_train(args) -> int:
+    from exo_gym.experiments.train import train, train_seeds
+
+    if args.n_seeds != 1:
+        if args.resume:
+            from exo_gym.errors import ParameterError
+
+            raise ParameterError("--n-seeds cannot be combined with --resume (resume each seed's run folder)")
+        folder, png = train_seeds(
+            n_seeds=args.n_seeds,
+            algo=args.algo,
+            env_id=args.env,
+            timesteps=args.timesteps,
+            n_envs=args.n_envs,
+            seed=args.seed,
+            recovery=args.recovery,
+            recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
+            config=args.config,
+            out=args.out,
+            eval_freq=args.eval_freq,
+            checkpoint_freq=args.checkpoint_freq,
+            progress=not args.no_progress,
+            command="exo-gym " + " ".join(sys.argv[1:]),
+            muscle_paths=args.muscle_paths,
+            device=args.device,
+            hand=args.hand,
+            env_kwargs=parse_env_kwargs(args.env_kwargs),
+            residual=args.residual,
+        )
+        print(f"runs: {folder}/seed_*  learning curves: {png}")
+        return 0
+    run = train(
+        algo=args.algo,
+        env_id=args.env,
+        timesteps=args.timesteps,
+        n_envs=args.n_envs,
+        seed=args.seed,
+        recovery=args.recovery,
+        recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
+        config=args.config,
+        out=args.out,
+        resume=args.resume,
+        eval_freq=args.eval_freq,
+        checkpoint_freq=args.checkpoint_freq,
+        progress=not args.no_progress,
+        command="exo-gym " + " ".join(sys.argv[1:]),
+        muscle_paths=args.muscle_paths,
+        device=args.device,
+        hand=args.hand,
+        env_kwargs=parse_env_kwargs(args.env_kwargs),
+        residual=args.residual,
+    )
+    print(f"run folder: {run}  (evaluate it with: exo-gym evaluate --controller {run})")
+    return 0
+
+
+def cmd_optimize_design(args) -> int:
+    from exo_gym.experiments.optimize_design import optimize_design
+
+    folder = optimize_design(
+        args.config,
+        out=args.out,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        trials=args.trials,
+        progress=not args.no_progress,
+    )
+    best = folder / "best_design.yaml"
+    print(
+        f"study: {folder / 'study.db'}; {folder / 'summary.md'}, {folder / 'trials.csv'}"
+        + (f"; best design: {best} (run it with --env-kwargs design={best})" if best.is_file() else "; no feasible design yet")
+    )
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    import time as _time
+
+    from exo_gym.experiments.report import sweep_report
+    from exo_gym.experiments.sweep import load_sweep, run_sweep
+
+    t0 = _time.perf_counter()
+    res = run_sweep(
+        args.config,
+        out=args.out,
+        backend=args.backend,
+        workers=args.workers,
+        address=args.address,
+        progress=not args.no_progress,
+        env_kwargs=parse_env_kwargs(args.env_kwargs),
+    )
+    cfg = load_sweep(args.config)
+    from exo_gym.provenance import provenance_md
+
+    pngs = sweep_report(res, res.parent, sorted(cfg["grid"]), provenance=provenance_md(config=args.config))
+    print(f"wrote {res} ({_time.perf_counter() - t0:.1f} s), {res.parent / 'summary.md'} and {', '.join(p.name for p in pngs)}")
+    return 0
+
+
+def cmd_experiment(args) -> int:
+    from exo_gym.experiments.experiment import run_experiment
+
+    res = run_experiment(args.config, out=args.out, progress=not args.no_progress)
+    print(res["summary"])
+    out = res["out"]
+    print(f"\nwrote {out / 'metrics.csv'}, {out / 'actuators.csv'} and {out / 'summary.md'}")
+    return 0
+
+
+def cmd_synthesize(args) -> int:
+    from exo_gym.errors import check_range
+    from exo_gym.linkage.synthesis_run import run_synthesis
+
+    c = check_range("max_error_mm", args.max_error_mm, 0.01, 100.0)
+    r = None if args.pulley_radius_mm is None else check_range("pulley_radius_mm", args.pulley_radius_mm, 2.0, 50.0) * 1e-3
+    _, res, rep = run_synthesis(
+        args.subject,
+        args.finger,
+        out=args.out,
+        n=args.samples,
+        max_error_m=c * 1e-3,
+        maxiter=args.maxiter,
+        endpoint_weight=args.endpoint_weight,
+        bounds_scale=args.bounds_scale,
+        pulley_radius_m=r,
+    )
+    t, s = rep["table_design"], rep["synthesised"]
+    print(f"{args.subject} {args.finger}: {rep['gesture']}, {rep['samples']} samples")
+    print(
+        f"  table design (Tables 3-4, c2 and alpha_2 range fitted): mean {t['mean_error_mm']:.2f} mm, max {t['max_error_mm']:.2f} mm"
+    )
+    print(
+        f"  synthesised: mean {s['mean_error_mm']:.2f} mm, max {s['max_error_mm']:.2f} mm (C = {s['max_error_constraint_C_mm']:.1f} mm), "
+        f"encumbrance margin {s['encumbrance_margin_mm']:.2f} mm, feasible {s['feasible']}"
+    )
+    if s["at_bounds"]:
+        print(f"  on a bound (x {args.bounds_scale:g}): {', '.join(s['at_bounds'])}")
+    if not s["feasible"]:
+        sys.stderr.write(
+            f"exo-gym: synthesis did not meet its constraints (C = {s['max_error_constraint_C_mm']:.1f} mm, "
+            f"encumbrance, assembly); see {Path(args.out) / f'synthesis_{args.subject}_{args.finger}.md'}\n"
+        )
+    tag = f"{args.subject}_{args.finger}"
+    out = Path(args.out)
+    print(
+        f"wrote {out / f'linkage_{tag}.json'}, {out / f'synthesis_{tag}.md'}, {out / f'synthesis_{tag}.json'} and {out / f'synthesis_{tag}.png'}"
+    )
+    return 0 if s["feasible"] else 1
+
+
+def cmd_linkage_check(args) -> int:
+    from exo_gym.linkage.check import run_check
+
+    res = run_check(args.subject, args.finger, out=args.out)
+    for k, v in res.items():
+        print(
+            f"{args.subject} {args.finger}, {k}: max |MuJoCo - closed form| over {'F' if '(F)' in k else 'A-E'} and the alpha_2 range = {v:.3g} mm"
+        )
+    tag = f"{args.subject}_{args.finger}"
+    print(f"wrote {Path(args.out) / f'linkage_check_{tag}.csv'} and {Path(args.out) / f'linkage_check_{tag}.png'}")
+    return 0 if max(res.values()) < 0.1 else 1
+
+
+def cmd_compare_devices(args) -> int:
+    from exo_gym.experiments.compare_devices import compare_devices, format_markdown
+
+    rows = compare_devices(args.subject, args.finger, seed=args.seed, out=args.out)
+    print(format_markdown(rows))
+    print(f"\nwrote {Path(args.out) / 'compare_devices.csv'} and {Path(args.out) / 'compare_devices.md'}")
+    return 0
+
+
+def cmd_hand_check(args) -> int:
+    from exo_gym.experiments.hand_check import format_report, run
+    from exo_gym.model.hands import hand_from_options
+
+    hand_from_options(args.hand, "TH1", "index", 0.001, None, args.muscles)  # bad --hand/--muscles: one line, nothing written
+    res = run(args.hand, args.muscles, out=args.out)
+    print(format_report(res))
+    out = Path(args.out)
+    print(f"wrote {out / 'passive.csv'}, {out / 'passive.png'}, {out / 'single_muscle.csv'} and {out / 'patient_alone.csv'}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from exo_gym.errors import ParameterError
+    from exo_gym.experiments.bench import format_report, run_bench
+
+    if not 1 <= args.steps <= 10**6:
+        raise ParameterError(f"steps={args.steps!r} is out of range; valid range is [1, 1000000]")
+    mp = args.myosuite_python
+    if mp is not None:
+        import shutil
+
+        if shutil.which(mp) is None:  # which() finds only executable files
+            raise ParameterError(f"myosuite_python={mp!r} is not an executable interpreter")
+    rep = run_bench(steps=args.steps, myosuite_python=mp)
+    if args.json:
+        import json
+
+        print(json.dumps(rep, indent=2))
+    else:
+        print(format_report(rep))
+    return 0
+
+
+def cmd_fit_moment_arms(args) -> int:
+    from exo_gym.experiments.moment_arms import fit, print_fit_summary
+
+    print_fit_summary(fit(args.data, args.out, args.subject, args.finger, args.degree))
+    return 0
+
+
+def cmd_optimize_moment_arms(args) -> int:
+    from exo_gym.errors import ParameterError
+    from exo_gym.experiments.moment_arms import optimize, print_optimize_summary
+
+    if not 3 <= args.grid <= 500:
+        raise ParameterError(f"--grid={args.grid!r} is out of range; valid range is [3, 500]")
+    res = optimize(
+        args.out,
+        args.data,
+        args.fits,
+        args.subject,
+        args.finger,
+        args.epsilon_mm,
+        args.muscle,
+        args.grid,
+        not args.free_unfitted,
+        progress=not args.no_progress,
+        init_paths=args.init_paths,
+        hand=args.hand,
+    )
+    print_optimize_summary(res)
+    return 0
