@@ -145,6 +145,8 @@ nav:
           - exo_gym.experiments.bench: api/experiments.bench.md
           - exo_gym.experiments.experiment: api/experiments.experiment.md
           - exo_gym.experiments.train: api/experiments.train.md
+          - exo_gym.experiments.train_config: api/experiments.train_config.md
+          - exo_gym.experiments.train_runs: api/experiments.train_runs.md
           - exo_gym.experiments.tune: api/experiments.tune.md
           - exo_gym.experiments.sweep: api/experiments.sweep.md
           - exo_gym.experiments.report: api/experiments.report.md

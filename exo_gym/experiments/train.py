@@ -17,7 +17,6 @@ loses at most what happened since the last checkpoint if killed harder.
 
 from __future__ import annotations
 
-import re
 import shlex
 import sys
 import time
@@ -26,47 +25,26 @@ from pathlib import Path
 import yaml
 
 from exo_gym.errors import ParameterError, check_range
-from exo_gym.fileio import out_dir, output_lock, package_dir, read_yaml
+from exo_gym.experiments.train_config import (  # noqa: F401  (ALGOS, CONFIG_DIR: re-exported, the trainer's names in one place)
+    ALGOS,
+    CONFIG_DIR,
+    algo_class,
+    check_hyperparams,
+    load_hyperparams,
+    whole_number,
+)
+from exo_gym.experiments.train_runs import (  # noqa: F401  (latest_checkpoint: re-exported)
+    latest_checkpoint,
+    next_run_dir,
+    restore_rng,
+    resume_point,
+    rng_file,
+    run_finished,
+    save_rng,
+)
+from exo_gym.fileio import out_dir, output_lock
 
-ALGOS = ("ppo", "sac", "td3")
-CONFIG_DIR = package_dir("exo_gym.configs") / "train"  # configs/train in the source tree, package data in a wheel
 INFO_KEYWORDS = ("tracking_error_deg", "jrf_mean_n", "recovery")
-
-
-def algo_class(algo: str):
-    """The Stable-Baselines3 class of ``algo`` (one of :data:`ALGOS`)."""
-    import stable_baselines3 as sb3
-
-    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[algo]
-
-
-def load_hyperparams(algo: str, env_id: str, config: str | Path | None = None) -> dict:
-    """Defaults for ``algo`` from configs/train/<algo>.yaml (or ``config``), env-specific block on top."""
-    if algo not in ALGOS:
-        raise ParameterError(f"algo={algo!r} is unknown; valid values are {', '.join(map(repr, ALGOS))}")
-    path = Path(config) if config else CONFIG_DIR / f"{algo}.yaml"
-    data = read_yaml(path, "config")
-    if data is None and config:  # an empty file given on purpose is a mistake, not "all defaults"
-        raise ParameterError(
-            f"config={str(path)!r} is empty; give a 'default' block of hyper-parameters "
-            f"(e.g. configs/train/{algo}.yaml) or leave --config out"
-        )
-    data = data or {}
-    if not isinstance(data, dict):
-        raise ParameterError(f"config={str(path)!r} must map 'default' and env ids to hyper-parameters")
-    hp = dict(data.get("default") or {})
-    hp.update(data.get(env_id) or {})
-    return hp
-
-
-def next_run_dir(root: Path, algo: str, env_id: str) -> Path:
-    base = root / algo
-    name = env_id.split("/")[-1]
-    n = 1
-    if base.is_dir():
-        nums = [int(m.group(1)) for p in base.iterdir() if (m := re.fullmatch(re.escape(name) + r"_(\d+)", p.name))]
-        n = max(nums, default=0) + 1
-    return base / f"{name}_{n}"
 
 
 def make_vec(
@@ -104,155 +82,6 @@ def make_vec(
         **wrap,
         monitor_kwargs={"info_keywords": INFO_KEYWORDS, "override_existing": not append},
     )
-
-
-def _rng_file(run: Path, steps: int | None) -> Path:
-    """Where the training envs' random streams are saved: with the checkpoint of ``steps``, or (None) with the
-    final ``model.zip``."""
-    return run / "rng.json" if steps is None else run / "checkpoints" / f"rl_model_rng_{steps}_steps.json"
-
-
-def save_rng(venv, path: Path) -> None:
-    """Save every training env's random-number stream (patients, postures: what reset draws)."""
-    import json
-
-    states = [g.bit_generator.state for g in venv.get_attr("np_random")]
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(states))
-    tmp.replace(path)
-
-
-def restore_rng(venv, path: Path) -> bool:
-    """Continue the envs' random streams saved by :func:`save_rng` (False if there is no usable file)."""
-    import json
-
-    import numpy as np
-
-    try:
-        states = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False
-    if not isinstance(states, list) or len(states) != venv.num_envs:
-        return False
-    gens = []
-    try:
-        for st in states:
-            g = np.random.Generator(getattr(np.random, st["bit_generator"])())
-            g.bit_generator.state = st
-            gens.append(g)
-    except (TypeError, KeyError, AttributeError, ValueError):  # a damaged or foreign file: not usable
-        return False
-    for i, g in enumerate(gens):
-        venv.set_attr("np_random", g, indices=[i])
-    return True
-
-
-def latest_checkpoint(run: Path) -> tuple[Path, Path, int]:
-    """(model zip, vecnormalize pkl, steps) of the newest checkpoint in ``run/checkpoints``."""
-    ck = run / "checkpoints"
-    found = []
-    for p in ck.glob("rl_model_*_steps.zip") if ck.is_dir() else []:
-        m = re.fullmatch(r"rl_model_(\d+)_steps\.zip", p.name)
-        vn = ck / f"rl_model_vecnormalize_{m.group(1)}_steps.pkl" if m else None
-        if m and vn.is_file():
-            found.append((int(m.group(1)), p, vn))
-    if not found:
-        raise ParameterError(
-            f"resume={str(run)!r} has no checkpoint (checkpoints/rl_model_<steps>_steps.zip with its vecnormalize)"
-        )
-    for steps, p, vn in sorted(found, reverse=True):  # the newest intact one (a kill can cut the newest short)
-        why = _damaged(p, vn)
-        if why is None:
-            return p, vn, steps
-        sys.stderr.write(f"exo-gym: warning: checkpoint {p.name} is damaged ({why}); trying the one before it\n")
-    raise ParameterError(f"resume={str(run)!r}: every checkpoint is damaged; start a new run")
-
-
-def _damaged(zip_path: Path, vn_path: Path | None) -> str | None:
-    """Why a checkpoint cannot be loaded (None if it can): its zip and its statistics pickle are read."""
-    import pickle
-    import zipfile
-
-    try:
-        with zipfile.ZipFile(zip_path) as z:
-            bad = z.testzip()
-            if bad is not None or "data" not in z.namelist():
-                return f"zip entry {bad or 'data'} is missing or corrupt"
-    except (zipfile.BadZipFile, OSError) as e:
-        return str(e)
-    if vn_path is not None:
-        try:
-            with open(vn_path, "rb") as f:
-                pickle.load(f)
-        except Exception as e:  # noqa: BLE001 - any failure to unpickle means the file is unusable
-            return f"{vn_path.name}: {type(e).__name__}"
-    return None
-
-
-def _resume_point(run: Path, algo_cls) -> tuple[Path, Path | None, int]:
-    """The newest of the last checkpoint and the final/interrupted ``model.zip`` (with its statistics)."""
-    zip_path, vn_path, steps = latest_checkpoint(run)
-    final = run / "model.zip"
-    if final.is_file():
-        try:
-            n = int(algo_cls.load(str(final), device="cpu").num_timesteps)
-        except Exception:  # pragma: no cover - a broken final save: fall back to the checkpoint
-            n = -1
-        if n > steps:
-            vn = run / "vecnormalize.pkl"
-            return final, (vn if vn.is_file() else None), n
-    return zip_path, vn_path, steps
-
-
-#: Numeric hyper-parameters checked before anything is written: (kind, lo, hi) [OWN]: sanity ranges that hold
-#: every value SB3 accepts in practice (rates and coefficients in [0, 1] or [0, 10], counts >= 1).
-_HP_RANGES = {
-    "learning_rate": (float, 0.0, 1.0),
-    "n_steps": (int, 1, 10**7),
-    "batch_size": (int, 1, 10**7),
-    "n_epochs": (int, 1, 10**4),
-    "gamma": (float, 0.0, 1.0),
-    "gae_lambda": (float, 0.0, 1.0),
-    "clip_range": (float, 0.0, 10.0),
-    "ent_coef": (float, 0.0, 10.0),
-    "vf_coef": (float, 0.0, 10.0),
-    "max_grad_norm": (float, 0.0, 1e6),
-    "buffer_size": (int, 1, 10**9),
-    "learning_starts": (int, 0, 10**9),
-    "tau": (float, 0.0, 1.0),
-    "train_freq": (int, 1, 10**7),
-    "gradient_steps": (int, -1, 10**6),
-}
-
-
-def check_hyperparams(algo_cls, hp: dict) -> None:
-    """Refuse, by name, hyper-parameters the algorithm does not take, values of the wrong type or range, and an
-    unknown policy; before any folder or file is made."""
-    import inspect
-
-    params = inspect.signature(algo_cls.__init__).parameters
-    valid = sorted(
-        k
-        for k in params
-        if k not in ("self", "env", "policy", "seed", "device", "tensorboard_log", "verbose", "_init_setup_model")
-    )
-    for k, v in hp.items():
-        if k == "policy":
-            if v not in getattr(algo_cls, "policy_aliases", {}):
-                raise ParameterError(
-                    f"policy={v!r} is unknown to {algo_cls.__name__}; valid values are "
-                    + ", ".join(map(repr, getattr(algo_cls, "policy_aliases", {})))
-                )
-            continue
-        if k not in params:
-            raise ParameterError(f"hyper-parameter {k}={v!r} is not one {algo_cls.__name__} takes; valid: {', '.join(valid)}")
-        if k in _HP_RANGES:
-            kind, lo, hi = _HP_RANGES[k]
-            if kind is int and (isinstance(v, bool) or not isinstance(v, int)):
-                raise ParameterError(f"{k}={v!r} must be an integer in [{lo}, {hi}]")
-            check_range(k, v, lo, hi)
-        if k == "policy_kwargs" and not isinstance(v, dict):
-            raise ParameterError(f"policy_kwargs={v!r} must be a mapping")
 
 
 def _domain_eval_callback_cls():
@@ -309,12 +138,6 @@ def _domain_eval_callback_cls():
                 self._acc = None
 
     return DomainEvalCallback
-
-
-def _whole(name: str, v) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not float(v).is_integer():
-        raise ParameterError(f"{name}={v!r} must be a whole number")
-    return int(v)
 
 
 def train(
@@ -395,7 +218,7 @@ def train(
                 f"{k} cannot change on resume (the run keeps its settings; only --timesteps, the steps to add, can be given)"
             )
         if timesteps is not None:
-            add = _whole("timesteps", timesteps)
+            add = whole_number("timesteps", timesteps)
             if add < 1:
                 raise ParameterError(f"timesteps={timesteps} must be >= 1 (on resume: the steps to train beyond the checkpoint)")
             resume_add = add
@@ -440,9 +263,9 @@ def train(
         env_kwargs["hand"] = hand if hand is not None else env_kwargs.get("hand", registry_env_kwargs()["hand"])
         if device is not None:  # another device than the env id's (evaluate the agent with the same --device)
             env_kwargs["device"] = device
-        ts = _whole("timesteps", timesteps if timesteps is not None else hp.pop("n_timesteps", 100_000))
+        ts = whole_number("timesteps", timesteps if timesteps is not None else hp.pop("n_timesteps", 100_000))
         hp.pop("n_timesteps", None)
-        ne = _whole("n_envs", n_envs if n_envs is not None else hp.pop("n_envs", 1))
+        ne = whole_number("n_envs", n_envs if n_envs is not None else hp.pop("n_envs", 1))
         hp.pop("n_envs", None)
         if not isinstance(hp.get("normalize", True), bool):
             raise ParameterError(f"normalize={hp['normalize']!r} must be true or false")
@@ -486,7 +309,7 @@ def train(
         check_hyperparams(algo_cls, cfg["hyperparams"])
     ne = cfg["n_envs"]
     if resume is not None:
-        zip_path, vn_path, steps = _resume_point(run, algo_cls)
+        zip_path, vn_path, steps = resume_point(run, algo_cls)
         if resume_add is not None:  # RL Zoo: the steps to add
             cfg["timesteps"] = steps + resume_add
         elif cfg["timesteps"] <= steps:
@@ -499,7 +322,7 @@ def train(
         if resume is None:
             venv = make_vec(cfg["env"], ne, cfg["seed"], cfg["env_kwargs"], run / "monitor", residual=cfg.get("residual"))
         else:  # continue the envs' random streams where the checkpoint left them (new patients, not a replay)
-            rng_path = _rng_file(run, None if zip_path.name == "model.zip" else steps)
+            rng_path = rng_file(run, None if zip_path.name == "model.zip" else steps)
             venv = make_vec(cfg["env"], ne, None, cfg["env_kwargs"], run / "monitor", append=True, residual=cfg.get("residual"))
         eval_env = make_vec(cfg["env"], 1, cfg["seed"] + 10_000, cfg["env_kwargs"], None, residual=cfg.get("residual"))
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False) if cfg["normalize"] else eval_env
@@ -549,7 +372,7 @@ def train(
         class _SaveRng(BaseCallback):  # next to each checkpoint (same schedule as CheckpointCallback)
             def _on_step(self) -> bool:
                 if self.n_calls % ck_every == 0:
-                    save_rng(venv, _rng_file(run, self.num_timesteps))
+                    save_rng(venv, rng_file(run, self.num_timesteps))
                 return True
 
         evcb = DomainEvalCallback(
@@ -599,7 +422,7 @@ def train(
             interrupted = True
         finally:
             model.save(str(run / "model.zip"))
-            save_rng(venv, _rng_file(run, None))
+            save_rng(venv, rng_file(run, None))
             if cfg["normalize"]:
                 venv.save(str(run / "vecnormalize.pkl"))
             with open(run / "train_log.txt", "a") as f:
@@ -609,16 +432,6 @@ def train(
         if interrupted:  # saved: now let the caller know (the CLI exits 130, as evaluate and sweep do)
             raise KeyboardInterrupt
         return run
-
-
-def _finished(run: Path) -> bool:
-    """Whether ``run`` trained its whole budget (its log's last step count reaches config.yaml's)."""
-    try:
-        want = int(yaml.safe_load((run / "config.yaml").read_text())["timesteps"])
-        last = (run / "train_log.txt").read_text().strip().splitlines()[-1]
-        return int(last.split()[0].split("=")[1]) >= want
-    except (OSError, ValueError, KeyError, IndexError, TypeError, yaml.YAMLError):
-        return False
 
 
 def train_seeds(
@@ -637,7 +450,7 @@ def train_seeds(
     runs = []
     for s in range(int(seed), int(seed) + n_seeds):
         run = folder / f"seed_{s}"
-        if not _finished(run):
+        if not run_finished(run):
             if (run / "config.yaml").is_file():
                 train(resume=run, progress=kw.get("progress", True), command=kw.get("command"))
             else:
