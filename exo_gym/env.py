@@ -50,6 +50,7 @@ import numpy as np
 from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
 from exo_gym.errors import ParameterError, check_choice, report_mujoco_warnings
+from exo_gym.kernels import finite, jit
 from exo_gym.model.paths import PathOffsets
 from exo_gym.model_cache import built_model
 from exo_gym.patient import PATIENTS, movement_plan
@@ -408,7 +409,7 @@ class ExoEnv(gym.Env):
         """The part of ``step`` before the physics: the action checked, the patient's excitations and the
         device's commands written to ``ctrl``, the reserves applied. Returns the effort term's input: what the
         actuators were given, or the effort itself where one compiled call applied the action
-        (:func:`exo_gym.kernels.apply_action`). :class:`exo_gym.vector.ExoVectorEnv` runs it, the physics of all
+        (:func:`exo_gym.env.apply_action`). :class:`exo_gym.vector.ExoVectorEnv` runs it, the physics of all
         its plants in threads, then :meth:`end_step`: the same code as ``step``, so the same transitions."""
         sim, dev = self.sim, self.device
         d = sim.data
@@ -421,10 +422,10 @@ class ExoEnv(gym.Env):
             and self._steps < self._n_steps
         ):
             if self._is_device:  # the effort, or -1 (nothing written)
-                used = kernels.apply_action(action, self._compiled[0], *ctrl_at)
+                used = apply_action(action, self._compiled[0], *ctrl_at)
             else:
                 imp = self.impairment
-                used = kernels.apply_joint(action, self._compiled[0], *ctrl_at, imp.u_max, imp.spasticity, imp.reflex_threshold)
+                used = apply_joint(action, self._compiled[0], *ctrl_at, imp.u_max, imp.spasticity, imp.reflex_threshold)
             if used < 0.0:
                 self._check_action(action)  # raises, naming the non-finite values
             vals = None
@@ -508,7 +509,7 @@ class ExoEnv(gym.Env):
         return self._observe_and_reward([0.0])[0]
 
     def _compiled_observation(self) -> tuple | None:
-        """The inputs of :func:`exo_gym.kernels.observe_reward` (a view of MjData's buffer, the offsets and
+        """The inputs of :func:`exo_gym.env.observe_reward` (a view of MjData's buffer, the offsets and
         constants, the output row), or None where the Python path runs: Numba off, or a device whose
         ``observe`` is its own code (:meth:`Device.observe_spec`, checked against its observation blocks)."""
         spec = self.device.observe_spec(self) if self._arena is not None else None
@@ -521,7 +522,7 @@ class ExoEnv(gym.Env):
         ints = [len(at), len(act), off["sensordata"] + self._jrf_adr, off["qvel"], m.nv]
         I = np.array(ints + at + [off["actuator_force"] + a for a, _ in act], dtype=np.int64)
         F = np.array([x for lo_hi in self._envelope for x in lo_hi] + [ENVELOPE_SPEED_RAD_S] + [k for _, k in act])
-        assert len(ints) == kernels.OBS_HEADER and len(F) == kernels.OBS_FLOATS + len(act)
+        assert len(ints) == OBS_HEADER and len(F) == OBS_FLOATS + len(act)
         return D, I, F, np.zeros(7)
 
     def _checked_observe_spec(self, spec) -> tuple[list[int], list[tuple[int, float]]]:
@@ -553,8 +554,8 @@ class ExoEnv(gym.Env):
 
     def _compiled_action(self) -> tuple | None:
         """The arguments after the action of the compiled action: device control, the offsets of the device
-        actuators' ``ctrl`` that ``Device.apply`` writes (:func:`exo_gym.kernels.apply_action`); joint control,
-        every actuator's ``ctrl``, the muscles' velocities and optimal lengths (:func:`exo_gym.kernels.apply_joint`).
+        actuators' ``ctrl`` that ``Device.apply`` writes (:func:`exo_gym.env.apply_action`); joint control,
+        every actuator's ``ctrl``, the muscles' velocities and optimal lengths (:func:`exo_gym.env.apply_joint`).
         None where the Python path runs: Numba off, a device whose ``apply`` or ``effort`` is its own code,
         actuators out of the action's order."""
         if self._compiled is None:
@@ -574,12 +575,12 @@ class ExoEnv(gym.Env):
         )
 
     def _observe_and_reward(self, used: list[float]) -> tuple[np.ndarray, float, dict]:
-        """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.kernels.observe_reward`)
+        """Observation, reward and its terms: the state's part in one compiled call (:func:`exo_gym.env.observe_reward`)
         or, without it, in one pass over Python floats (cheaper than numpy for the handful of numbers involved);
         both give the same values (``tests/test_kernels.py``). This is most of the env's overhead over physics."""
         if self._compiled is not None:
             D, I, F, S = self._compiled
-            obs = kernels.observe_reward(D, self._ref_arr, self._steps, I, F, self.impairment.recovery, S)
+            obs = observe_reward(D, self._ref_arr, self._steps, I, F, self.impairment.recovery, S)
             e0, e1, e2_, e2, jrf_mean, self._vmax, outside = S.tolist()
             self._outside = outside != 0.0
         else:
@@ -723,3 +724,102 @@ def make_env(**kwargs) -> ExoEnv:
     """The registry's entry point (``envs/*.yaml``): :class:`ExoEnv` with these keywords. A function, so that
     ``gymnasium.make`` passes ``render_mode`` on untouched and the env refuses a bad one by name."""
     return ExoEnv(**kwargs)
+
+
+# ----------------------------------------------------------------------------------------------------
+# The env's compiled kernels: the action written to ``ctrl``, the observation and the reward's state terms, at the
+# offsets ExoEnv packs (``_compiled_observation``, ``_compiled_action``)
+
+#: the layout of :func:`observe_reward`'s integer parameters: (state count, actuator-block count, offset of the
+#: joint reaction force sensors, offset of qvel, nv), then the state's offsets, then the actuator forces' offsets
+OBS_HEADER = 5
+
+
+#: :func:`observe_reward`'s float parameters: the envelope's bounds (q lo, hi per finger joint), its speed
+#: bound, then the actuator blocks' scales
+OBS_FLOATS = 7
+
+
+@jit
+def observe_reward(D, R, k, I, F, recovery, S):
+    """The environment's observation at control step ``k`` (:meth:`exo_gym.env.ExoEnv._observe_and_reward`'s
+    Python path, the same float32 values) from ``D``, a view of MjData's buffer (:func:`arena`): the finger and
+    device state, row k of the reference block ``R``, the device's actuator blocks (force x scale), ``recovery``.
+    Into ``S``: the finger's errors q - q_ref (3), their mean square, the mean joint reaction force [N] (norm of
+    each of the three force sensors), max |qvel| and 1.0 if the finger is outside its envelope (else 0.0)."""
+    ns, na, jrf, qv, nv = I[0], I[1], I[2], I[3], I[4]
+    nref = R.shape[1]
+    obs = np.empty(ns + nref + na + 1, dtype=np.float32)
+    for i in range(ns):
+        obs[i] = D[I[OBS_HEADER + i]]
+    for j in range(nref):
+        obs[ns + j] = R[k, j]
+    for j in range(na):
+        obs[ns + nref + j] = D[I[OBS_HEADER + ns + j]] * F[OBS_FLOATS + j]
+    obs[ns + nref + na] = recovery
+    e2 = 0.0
+    outside = 0.0
+    for i in range(3):
+        q = D[I[OBS_HEADER + i]]
+        e = q - R[k, i]
+        S[i] = e
+        e2 += e * e
+        qd = D[I[OBS_HEADER + 3 + i]]
+        if not (F[2 * i] <= q <= F[2 * i + 1] and -F[6] <= qd <= F[6]):
+            outside = 1.0
+    S[3] = e2 / 3.0
+    f = 0.0
+    for j in range(3):
+        a = jrf + 3 * j
+        f += np.sqrt(D[a] * D[a] + D[a + 1] * D[a + 1] + D[a + 2] * D[a + 2])
+    S[4] = f / 3.0
+    vmax = 0.0
+    for i in range(nv):
+        v = abs(D[qv + i])
+        if v > vmax or v != v:  # a NaN counts as infinitely fast (the env's instability check)
+            vmax = v if v == v else np.inf
+    S[5] = vmax
+    S[6] = outside
+    return obs
+
+
+@jit
+def apply_action(a, D, ctrl_at):
+    """Device control's action ``a`` (clipped to [-1, 1]) as excitations (a + 1) / 2 into ``D`` (a view of
+    MjData's buffer, :func:`arena`) at the offsets ``ctrl_at`` of the device's actuators in ``ctrl``
+    (:meth:`exo_gym.devices.Device.apply`); returns their mean square (the effort term,
+    :func:`exo_gym.devices.mean_square`), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
+    if not finite(a):
+        return -1.0
+    s = 0.0
+    n = ctrl_at.shape[0]
+    for i in range(n):
+        u = 0.5 * min(max(float(a[i]), -1.0), 1.0) + 0.5
+        D[ctrl_at[i]] = u
+        s += u * u
+    return s / n if n else 0.0
+
+
+@jit
+def apply_joint(a, D, ctrl_at, vel_at, L0, umax, spasticity, threshold):
+    """Joint control's action ``a`` (clipped to [-1, 1]) into ``ctrl`` (offsets ``ctrl_at`` in ``D``, a view
+    of MjData's buffer, every actuator in order): the muscles (the first ``L0.shape[0]``) get
+    min(u_max (a + 1) / 2, u_max) plus the stretch reflex spasticity max(v / L0 - threshold, 0) (v their
+    lengthening velocities, at ``vel_at``), clipped to [0, 1]; the device's actuators (a + 1) / 2, as
+    :meth:`exo_gym.env.ExoEnv.begin_step`'s Python path. Returns the mean square of what went to ``ctrl``
+    (the effort term), or -1.0, having written nothing, if ``a`` holds a NaN or an infinity."""
+    if not finite(a):
+        return -1.0
+    nm = L0.shape[0]
+    n = ctrl_at.shape[0]
+    s = 0.0
+    for i in range(n):
+        x = min(max(float(a[i]), -1.0), 1.0)
+        if i < nm:
+            r = spasticity * max(D[vel_at[i]] / L0[i] - threshold, 0.0) if spasticity != 0.0 else 0.0
+            u = min(max(min(umax * 0.5 * (x + 1.0), umax) + r, 0.0), 1.0)
+        else:
+            u = 0.5 * (x + 1.0)
+        D[ctrl_at[i]] = u
+        s += u * u
+    return s / n if n else 0.0

@@ -29,6 +29,7 @@ import numpy as np
 
 from exo_gym import kernels
 from exo_gym.impairment import Impairment
+from exo_gym.kernels import box_qp, jit, muscle_tension, normal_equations
 from exo_gym.sim import Sim, fast_index
 from exo_gym.static_opt import WarmBoxLsq, box_qp_daqp
 from exo_gym.tasks import Reference
@@ -88,7 +89,7 @@ class VoluntaryPatient:
     (:func:`movement_plan`: the reference, with every jump made a minimum-jerk movement).
 
     Speed: what depends only on the plan (b q'_ref - tau_passive(q_ref), per step) is computed once per
-    episode at ``reset``. The rest is one call of the compiled kernel :func:`exo_gym.kernels.patient_excitation`
+    episode at ``reset``. The rest is one call of the compiled kernel :func:`exo_gym.patient.patient_excitation`
     (torque demand, MuJoCo's muscle curves, an exact active-set QP) after ``mj_fullM``: ~10x cheaper than
     the numpy path, which runs where Numba is missing (muscle gains and passive forces from MuJoCo's actuation
     stage run at activation 0 and 1, :meth:`Sim.muscle_gain_bias`; DAQP cold-started, :func:`box_qp_daqp`).
@@ -163,7 +164,7 @@ class VoluntaryPatient:
             + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
             + [m.nq, m.nv, d.ten_J.size, m.nu, m.actuator_gainprm.shape[1], len(dof_i), self._nm]
         )
-        assert len(head) == kernels.DRIVE_HEADER
+        assert len(head) == DRIVE_HEADER
         self._drive_idx = np.concatenate([np.array(head, dtype=np.int64), dof_i, qadr_i, act_i, jmap.ravel()])
 
     def reset(self, plan: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
@@ -178,7 +179,7 @@ class VoluntaryPatient:
 
     def drive(self, k: int) -> bool:
         """Write the excitations of control step ``k`` of the plan straight into ``ctrl`` (the muscles'
-        actuators) in one compiled call, :func:`exo_gym.kernels.patient_drive`: the same values as
+        actuators) in one compiled call, :func:`exo_gym.patient.patient_drive`: the same values as
         :meth:`excitation` gives. Returns False, having written nothing, where that call does not apply (Numba
         off, no plan or ``k`` outside it, u_max = 0, spasticity, whose reflex is added in Python, an
         ``excitation`` overridden by a subclass or patched on the instance): then use :meth:`excitation`."""
@@ -187,10 +188,10 @@ class VoluntaryPatient:
             return False
         mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
         M, D, Mo, P, idx, prm, out = args
-        return kernels.patient_drive(M, D, Mo, P, k, idx, prm, out) >= 0
+        return patient_drive(M, D, Mo, P, k, idx, prm, out) >= 0
 
     def drive_args(self, k: int) -> tuple | None:
-        """:func:`exo_gym.kernels.patient_drive`'s arguments but ``k`` (the mass matrix ``M`` is filled by the
+        """:func:`exo_gym.patient.patient_drive`'s arguments but ``k`` (the mass matrix ``M`` is filled by the
         caller, MuJoCo's ``mj_fullM``), with this step's u_max set; None where :meth:`drive` does not apply."""
         P = self._packed_plan
         imp = self.imp
@@ -230,7 +231,7 @@ class VoluntaryPatient:
         return u
 
     def _voluntary_compiled(self, ref: Reference, k: int | None, umax: float) -> np.ndarray | None:
-        """The voluntary excitations by :func:`exo_gym.kernels.patient_excitation` (None if its QP did not
+        """The voluntary excitations by :func:`exo_gym.patient.patient_excitation` (None if its QP did not
         terminate). With ``k`` it reads row k of the plan and its feed-forward, not ``ref``."""
         mujoco.mj_fullM(self.sim.model, self.sim.data, self._M)
         if k is not None:
@@ -239,7 +240,7 @@ class VoluntaryPatient:
             pq, pqd, pqdd = (np.ascontiguousarray(x, dtype=np.float64).reshape(1, -1) for x in (ref.q, ref.qd, ref.qdd))
             ff, row = np.ascontiguousarray(self._feedforward(ref.q, ref.qd), dtype=np.float64).reshape(1, -1), 0
         self._prm[3] = umax
-        if kernels.patient_excitation(self._M, *self._views, pq, pqd, pqdd, ff, row, *self._k_idx, self._prm, self._out) < 0:
+        if patient_excitation(self._M, *self._views, pq, pqd, pqdd, ff, row, *self._k_idx, self._prm, self._out) < 0:
             return None  # pragma: no cover - not seen
         return self._out.copy()
 
@@ -308,3 +309,135 @@ class PassivePatient:
 
 
 PATIENTS = {"voluntary": VoluntaryPatient, "passive": PassivePatient}
+
+
+# ----------------------------------------------------------------------------------------------------
+# The patient's compiled kernels: its torque demand, muscle gains and bounded least squares in one call, reading
+# MuJoCo's buffers at the offsets the patient packs (``drive_args``)
+
+
+@jit
+def patient_excitation(
+    M,
+    qpos,
+    qvel,
+    qfrc_bias,
+    ten_J,
+    act_length,
+    act_velocity,
+    lengthrange,
+    acc0,
+    gainprm,
+    biasprm,
+    plan_q,
+    plan_qd,
+    plan_qdd,
+    ff,
+    k,
+    dof,
+    qadr,
+    act_ids,
+    jmap,
+    prm,
+    out,
+):
+    """The voluntary patient's excitations (:meth:`exo_gym.patient.VoluntaryPatient.excitation`) at control
+    step ``k`` of its plan (rows of ``plan_q``, ``plan_qd``, ``plan_qdd`` and of the feed-forward ``ff``) into
+    ``out``; ``prm`` = (kp, kd, lam, u_max):
+
+        tau* = M q''_ref + ff + c(q, q') + kp (q_ref - q) + kd (q'_ref - q'),
+        min_u ||A u - (tau* + J' bias)||^2 + lam mean(A^2) ||u||^2,  0 <= u <= u_max,  A = -J' diag(gain),
+
+    with M the full mass matrix (``mj_fullM``), J the muscle tendons' Jacobian rows at the finger dofs (MuJoCo's
+    sparse ``ten_J``, entries located by :func:`jacobian_map`) and (gain, bias) :func:`muscle_tension` at the
+    current lengths and velocities. Returns the QP's iteration count."""
+    kp, kd, lam, umax = prm[0], prm[1], prm[2], prm[3]
+    nj = dof.shape[0]
+    nm = act_ids.shape[0]
+    tau = np.empty(nj)
+    for i in range(nj):
+        s = 0.0
+        for j in range(nj):
+            s += M[dof[i], dof[j]] * plan_qdd[k, j]
+        tau[i] = s + ff[k, i] + qfrc_bias[dof[i]] + kp * (plan_q[k, i] - qpos[qadr[i]]) + kd * (plan_qd[k, i] - qvel[dof[i]])
+    A = np.empty((nj, nm))
+    rhs = tau.copy()
+    ss = 0.0
+    for m in range(nm):
+        a = act_ids[m]
+        gain, bias = muscle_tension(act_length[a], act_velocity[a], lengthrange[a], acc0[a], gainprm[a], biasprm[a])
+        for i in range(nj):
+            p = jmap[m, i]
+            jt = ten_J[p] if p >= 0 else 0.0
+            A[i, m] = -jt * gain
+            rhs[i] += jt * bias
+            ss += A[i, m] * A[i, m]
+    ridge = lam * (ss / (nj * nm) + 1e-12)
+    H = np.empty((nm, nm))
+    f = np.empty(nm)
+    normal_equations(A, np.ones(nj), -rhs, 1.0, H, f)
+    lo = np.zeros(nm)
+    hi = np.full(nm, umax)
+    for r in range(nm):
+        H[r, r] += ridge
+    return box_qp(H, f, lo, hi, out)
+
+
+#: :func:`patient_drive`'s integer header: MjData offsets (qpos, qvel, qfrc_bias, ten_J, actuator_length,
+#: actuator_velocity, ctrl), MjModel offsets (actuator_lengthrange, actuator_acc0, actuator_gainprm,
+#: actuator_biasprm), then nq, nv, nJ (ten_J's size), nu, the parameter row's length, finger dofs nj and
+#: muscles nm; then dof (nj), qpos addresses (nj), the muscles' actuator ids (nm) and the Jacobian map (nm x nj,
+#: :func:`jacobian_map`)
+DRIVE_HEADER = 18
+
+
+@jit
+def patient_drive(M, D, Mo, P, k, I, prm, out):
+    """:func:`patient_excitation` with MuJoCo's arrays as two buffer views (``D`` of MjData, ``Mo`` of MjModel,
+    :func:`arena`) and the plan packed as ``P`` = (q, q', q'', feed-forward) x steps x joints: eight arguments
+    instead of twenty-two; the excitations go into ``out`` and straight into ``ctrl`` at the muscles' actuators.
+    Returns the QP's iteration count (< 0: it did not terminate, and ``ctrl`` is left as it was)."""
+    h = DRIVE_HEADER
+    nq, nv, nJ, nu, npr, nj, nm = I[11], I[12], I[13], I[14], I[15], I[16], I[17]
+    qpos = D[I[0] : I[0] + nq]
+    qvel = D[I[1] : I[1] + nv]
+    qfrc_bias = D[I[2] : I[2] + nv]
+    ten_J = D[I[3] : I[3] + nJ]
+    act_length = D[I[4] : I[4] + nu]
+    act_velocity = D[I[5] : I[5] + nu]
+    lengthrange = Mo[I[7] : I[7] + 2 * nu].reshape((nu, 2))
+    acc0 = Mo[I[8] : I[8] + nu]
+    gainprm = Mo[I[9] : I[9] + npr * nu].reshape((nu, npr))
+    biasprm = Mo[I[10] : I[10] + npr * nu].reshape((nu, npr))
+    dof = I[h : h + nj]
+    qadr = I[h + nj : h + 2 * nj]
+    act_ids = I[h + 2 * nj : h + 2 * nj + nm]
+    jmap = I[h + 2 * nj + nm : h + 2 * nj + nm + nm * nj].reshape((nm, nj))
+    it = patient_excitation(
+        M,
+        qpos,
+        qvel,
+        qfrc_bias,
+        ten_J,
+        act_length,
+        act_velocity,
+        lengthrange,
+        acc0,
+        gainprm,
+        biasprm,
+        P[0],
+        P[1],
+        P[2],
+        P[3],
+        k,
+        dof,
+        qadr,
+        act_ids,
+        jmap,
+        prm,
+        out,
+    )
+    if it >= 0:
+        for m in range(nm):
+            D[I[6] + act_ids[m]] = out[m]
+    return it

@@ -9,6 +9,7 @@ import numpy as np
 
 from exo_gym import kernels
 from exo_gym.controllers.base import Controller
+from exo_gym.kernels import jit
 from exo_gym.model.params import ACTUATORS, JOINTS
 
 
@@ -51,7 +52,7 @@ class Rollout:
 
 
 def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
-    """The inputs of :func:`exo_gym.kernels.record_row` for this env, or None where the Python accessors run
+    """The inputs of :func:`exo_gym.rollout.record_row` for this env, or None where the Python accessors run
     (Numba off, or a device with its own tension or excitation accessors, e.g. the linkage's servo)."""
     sim = base.sim
     dev_acts = sim.dev.plain_actuators() if kernels.enabled() else None
@@ -65,7 +66,7 @@ def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
         + [off[n] for n in ("qpos", "qvel", "ctrl", "act", "sensordata", "site_xmat", "actuator_force")]
         + [sim.model.na]
     )
-    assert len(head) == kernels.RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
+    assert len(head) == RECORD_HEADER and len(i.jrf_sensor_adr) == len(i.qpos_fin) == len(i.jc_site)
     if len(i.qpos_exo) != len(base.layout.link_joints) or len(acts) != len(sim.actuator_names):  # pragma: no cover
         return None  # the record's widths are the layout's: a device that differs records through its accessors
     I = np.concatenate([head, i.qpos_fin, i.dof_fin, i.qpos_exo, i.jrf_sensor_adr, i.jc_site, acts]).astype(np.int64)
@@ -113,7 +114,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         QR[k] = base.ref_q[k + 1]
         RES[k] = base.last_reserve
         if rec is not None:  # the rest of the row in one compiled call: the same values
-            kernels.record_row(rec[0], rec[1], k, Q, QD, QE, F, TEN, U, ACT)
+            record_row(rec[0], rec[1], k, Q, QD, QE, F, TEN, U, ACT)
         else:
             Q[k] = sim.joint_angles()
             QD[k] = sim.joint_velocities()
@@ -155,3 +156,46 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         dt=base.control_dt,
         actuators=tuple(sim.actuator_names),
     )
+
+
+# ----------------------------------------------------------------------------------------------------
+# The rollout's compiled kernel: one step's record row from MuJoCo's buffers
+
+#: :func:`record_row`'s integer header: counts (finger joints, device link joints, actuators), MjData offsets
+#: (qpos, qvel, ctrl, act, sensordata, site_xmat, actuator_force), na; then the finger's qpos addresses and
+#: dofs, the links' qpos addresses, the joint reaction force sensors' addresses and their joint-centre sites,
+#: the actuators (muscles, then the device's)
+RECORD_HEADER = 11
+
+
+@jit
+def record_row(D, I, k, Q, QD, QE, F, TEN, U, ACT):
+    """Row ``k`` of a rollout's time series (:func:`exo_gym.rollout.rollout`) from ``D``, a view of MjData's
+    buffer (:func:`arena`), for a device whose actuators MuJoCo models in full (:class:`exo_gym.sim.DeviceState`):
+    finger angles and velocities, link angles, the joint reaction forces in the world frame (each sensor's
+    local force rotated by its joint-centre site's frame), actuator tensions (-force) and excitations (ctrl),
+    activations."""
+    nf, nl, nu = I[0], I[1], I[2]
+    o_qpos, o_qvel, o_ctrl, o_act, o_sens, o_xmat, o_force, na = I[3], I[4], I[5], I[6], I[7], I[8], I[9], I[10]
+    p = RECORD_HEADER
+    for i in range(nf):
+        Q[k, i] = D[o_qpos + I[p + i]]
+        QD[k, i] = D[o_qvel + I[p + nf + i]]
+    p += 2 * nf
+    for i in range(nl):
+        QE[k, i] = D[o_qpos + I[p + i]]
+    p += nl
+    for j in range(nf):
+        a = o_sens + I[p + j]
+        x = o_xmat + 9 * I[p + nf + j]
+        for r in range(3):
+            s = 0.0
+            for c in range(3):
+                s += D[x + 3 * r + c] * D[a + c]
+            F[k, j, r] = s
+    p += 2 * nf
+    for i in range(nu):
+        TEN[k, i] = -D[o_force + I[p + i]]
+        U[k, i] = D[o_ctrl + I[p + i]]
+    for i in range(na):
+        ACT[k, i] = D[o_act + i]

@@ -17,6 +17,11 @@ from dataclasses import dataclass
 
 import pytest
 
+# MuJoCo picks its OpenGL backend when it is first imported, and test modules import mujoco before exo_gym (whose
+# import sets EGL on a machine without a display): choose it here, before any test module is imported.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
 
 @dataclass
 class CliResult:

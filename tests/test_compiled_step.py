@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from exo_gym import kernels
-from exo_gym.env import ExoEnv
+from exo_gym.env import ExoEnv, observe_reward
 from exo_gym.errors import ParameterError
 
 pytestmark = pytest.mark.skipif(not kernels.HAVE_NUMBA, reason="Numba is not installed (the Python path runs)")
@@ -121,7 +121,7 @@ def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
     env.reset(seed=0)
     D, I, F, S = env._compiled
     env.sim.data.qvel[2] = np.nan
-    kernels.observe_reward(D, env._ref_arr, 0, I, F, 0.5, S)
+    observe_reward(D, env._ref_arr, 0, I, F, 0.5, S)
     assert S[5] == np.inf
 
 

@@ -378,3 +378,26 @@ def test_weakness_weakens_the_motion():
         return env.sim.actuator_tensions()[k]
 
     assert flexion(0.5) == pytest.approx(0.5 * flexion(0.0), rel=0.15)
+
+
+def test_import_exo_gym_picks_a_headless_renderer_by_itself():
+    """In a fresh process with no display and no MUJOCO_GL, ``import exo_gym`` before mujoco is enough to render
+    (it chooses EGL); a user's own MUJOCO_GL is kept."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY", "PYOPENGL_PLATFORM")}
+    code = (
+        "import exo_gym, os, gymnasium as gym; e = gym.make('exo_gym/Sinusoid-v0', render_mode='rgb_array', width=64, height=48);"
+        "e.reset(seed=0); print(os.environ['MUJOCO_GL'], e.render().shape)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert r.returncode == 0 and r.stdout.split() == ["egl", "(48,", "64,", "3)"], r.stdout + r.stderr
+    kept = subprocess.run(
+        [sys.executable, "-c", "import exo_gym, os; print(os.environ['MUJOCO_GL'])"],
+        capture_output=True,
+        text=True,
+        env={**env, "MUJOCO_GL": "osmesa"},
+    )
+    assert kept.stdout.strip() == "osmesa", kept.stderr

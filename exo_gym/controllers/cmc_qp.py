@@ -71,6 +71,7 @@ import numpy as np
 from exo_gym import kernels
 from exo_gym.controllers.base import require_tendon_actuation
 from exo_gym.errors import ParameterError, check_range
+from exo_gym.kernels import box_qp_from, jit, muscle_tension, normal_equations
 from exo_gym.static_opt import solve_box_qp
 
 _QUADRATIC = int(mujoco.mjtConstraintState.mjCNSTRSTATE_QUADRATIC)
@@ -154,7 +155,7 @@ class CMCController:
         self._ierr = np.zeros(len(self.dof_fin))
         self.solve_times_s = []
         self.saturated_steps = 0  # steps where an actuator sat at the most it could reach
-        #: the compiled allocation (:func:`exo_gym.kernels.cmc_allocate`) or, where Numba is missing or
+        #: the compiled allocation (:func:`exo_gym.controllers.cmc_qp.cmc_allocate`) or, where Numba is missing or
         #: EXO_GYM_NO_NUMBA is set, numpy and DAQP: the same solution to 1e-9 (``tests/test_kernels.py``)
         self.compiled = kernels.enabled()
         self._k_arrays = (
@@ -169,7 +170,7 @@ class CMCController:
         self._fast = self._fast_inputs(env) if self.compiled and np.all(self.actadr >= 0) else None
 
     def _fast_inputs(self, env) -> tuple:
-        """The inputs of the compiled step (:func:`exo_gym.kernels.cmc_rhs`, :func:`exo_gym.kernels.cmc_control`):
+        """The inputs of the compiled step (:func:`exo_gym.controllers.cmc_qp.cmc_rhs`, :func:`exo_gym.controllers.cmc_qp.cmc_control`):
         views of MjData's and MjModel's buffers, every index in one integer array, every constant in one float
         array, the output row. The gains, weights, bounds and look-ahead are read here, at ``reset``: change
         them between episodes (the numpy path reads them at every step)."""
@@ -181,9 +182,7 @@ class CMCController:
             + [om[n] for n in ("actuator_lengthrange", "actuator_acc0", "actuator_gainprm", "actuator_biasprm")]
             + [m.nu, m.actuator_gainprm.shape[1], 0 if self.device else 1, self.na, self.nr, m.nv]
         )
-        assert (
-            len(head) == kernels.CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
-        )
+        assert len(head) == CMC_HEADER and len(self.dof_fin) == 3 and len(self.dof_exo) == len(self.qpos_exo) == self.nr - 3
         I = np.concatenate(
             [
                 head,
@@ -237,7 +236,7 @@ class CMCController:
             return None
         D, Mo, I, P, mom_views = self._fast
         mujoco.mju_sparse2dense(self._mom, *mom_views)
-        kernels.cmc_rhs(D, Mo, I, self._mom, self._rhs)
+        cmc_rhs(D, Mo, I, self._mom, self._rhs)
         mujoco.mj_solveM(m, d, self._cols, self._rhs)
         if env.ref_q is not self._ref_src:  # the env drew a new reference at its reset
             self._ref_src = env.ref_q
@@ -252,7 +251,7 @@ class CMCController:
         self._ierr_saved[:] = ierr
         O = self._O
         t0 = perf_counter()
-        it = kernels.cmc_control(D, I, P, self._cols, self._R, env.control_step, ierr, self._k_state, O, self._action, imp)
+        it = cmc_control(D, I, P, self._cols, self._R, env.control_step, ierr, self._k_state, O, self._action, imp)
         self.solve_times_s.append(perf_counter() - t0)  # desired accelerations, bounds, QP set-up and solve, the clip
         if it <= 0:  # pragma: no cover - not seen: the numpy path and DAQP decide, from the same integral term
             ierr[:] = self._ierr_saved
@@ -318,7 +317,7 @@ class CMCController:
         if self.compiled:
             x, a_lo, a_hi, u, qacc_pred = self._k_out
             t0 = perf_counter()
-            it = kernels.cmc_allocate(
+            it = cmc_allocate(
                 qacc0,
                 np.ascontiguousarray(B),
                 a_now,
@@ -400,3 +399,173 @@ def critical_gains(wn: float) -> tuple[float, float]:
 
 
 __all__ = ["CMCController", "critical_gains"]
+
+
+# ----------------------------------------------------------------------------------------------------
+# CMC's compiled kernels: its allocation QP, the actuator columns of its affine map, a whole control step
+
+
+@jit
+def cmc_allocate(
+    qacc0, B, a_now, target, W, D, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi, x, a_lo, a_hi, u, qacc_pred, state
+):
+    """The CMC controller's step 3-4 (:mod:`exo_gym.controllers.cmc_qp`) after its affine map: the activations
+    reachable within the look-ahead ``T`` (capped at ``umax``), the QP
+
+        min  sum_i D_i x_i^2 + sum_k W_k (q''_k(x) - target_k)^2,  q''(x) = qacc0 + B (x - [a_now, 0]),
+        s.t. [a_lo, r_lo] <= x <= [a_hi, r_hi]
+
+    (x: activations, then reserves) by :func:`box_qp_from` the active set ``state`` (the last step's: the
+    bounds that held then mostly hold now), the excitations ``u`` that drive each activation to its optimum in
+    ``T`` (before the reflex correction and the clip) and the predicted accelerations. Writes x, a_lo, a_hi, u,
+    qacc_pred and state; returns the QP's iteration count."""
+    nv, nx = B.shape
+    na = a_now.shape[0]
+    e_up = np.empty(na)
+    e_dn = np.empty(na)
+    lo = np.empty(nx)
+    hi = np.empty(nx)
+    for i in range(na):
+        scale = 0.5 + 1.5 * min(max(a_now[i], 0.0), 1.0) if is_muscle[i] else 1.0
+        e_up[i] = np.exp(-T / (tau_act[i] * scale))
+        e_dn[i] = np.exp(-T * scale / tau_deact[i])
+        h = max(umax[i] - (umax[i] - a_now[i]) * e_up[i], 0.0)
+        if a_now[i] > umax[i]:
+            h = max(a_now[i] * e_dn[i], umax[i])
+        a_hi[i] = h
+        a_lo[i] = min(a_now[i] * e_dn[i], h)
+        lo[i], hi[i] = a_lo[i], h
+    for j in range(nx - na):
+        lo[na + j], hi[na + j] = r_lo[j], r_hi[j]
+    c = np.empty(nv)  # residual at x = 0
+    for k in range(nv):
+        s = qacc0[k] - target[k]
+        for i in range(na):
+            s -= B[k, i] * a_now[i]
+        c[k] = s
+    H = np.empty((nx, nx))
+    f = np.empty(nx)
+    normal_equations(B, W, c, 2.0, H, f)
+    for r in range(nx):
+        H[r, r] += 2.0 * D[r]
+    it = box_qp_from(H, f, lo, hi, x, state)
+    for i in range(na):
+        e = e_up[i] if x[i] > a_now[i] else e_dn[i]
+        u[i] = (x[i] - a_now[i] * e) / (1.0 - e)
+    for k in range(nv):
+        s = qacc0[k]
+        for r in range(nx):
+            s += B[k, r] * (x[r] - (a_now[r] if r < na else 0.0))
+        qacc_pred[k] = s
+    return it
+
+
+#: :func:`cmc_rhs` / :func:`cmc_control`'s integer header: MjData offsets (qpos, qvel, qacc, act,
+#: actuator_length, actuator_velocity), MjModel offsets (actuator_lengthrange, actuator_acc0, actuator_gainprm,
+#: actuator_biasprm), nu, the parameter row's length, joint control (1) or not (0), na, nr, nv; then the
+#: controlled actuators (na), whether each is a muscle (na), their activation addresses (na), the finger's
+#: qpos addresses and dofs (3 each), the device links' qpos addresses and dofs (L each, L = (nr - 3))
+CMC_HEADER = 16
+
+
+@jit
+def cmc_rhs(D, Mo, I, mom, rhs):
+    """The CMC controller's actuator columns of its affine map before M^-1 (:meth:`exo_gym.controllers.cmc_qp.
+    CMCController.affine_map`): row r of ``rhs`` = the moment row of controlled actuator r (``mom``, dense, from
+    ``mju_sparse2dense``) x its force per unit activation: the tension limit ``gainprm[:, 0]`` of an exotendon, in
+    joint control minus each muscle's F0 FL FV (:func:`muscle_tension` at the current state)."""
+    npr, joint, na = I[11], I[12], I[13]
+    h = CMC_HEADER
+    for r in range(na):
+        a = I[h + r]
+        g = Mo[I[8] + a * npr]
+        if joint == 1 and I[h + na + r] == 1:
+            lr = Mo[I[6] + 2 * a : I[6] + 2 * a + 2]
+            gp = Mo[I[8] + a * npr : I[8] + (a + 1) * npr]
+            bp = Mo[I[9] + a * npr : I[9] + (a + 1) * npr]
+            g = -muscle_tension(D[I[4] + a], D[I[5] + a], lr, Mo[I[7] + a], gp, bp)[0]
+        for c in range(mom.shape[1]):
+            rhs[r, c] = mom[a, c] * g
+    return 0
+
+
+@jit
+def cmc_control(D, I, P, cols, R, k, ierr, state, O, action, imp):
+    """The rest of the CMC controller's step after ``mj_solveM`` turned ``rhs`` into ``cols`` (= (M^-1 rhs')',
+    no joint limit engaged): the desired accelerations at reference row ``k`` of ``R`` = (q, q', q'') x steps x
+    joints with the integral term ``ierr`` (in/out), the allocation (:func:`cmc_allocate`, warm-started from the
+    active set ``state``), the reflex correction and the clip of the excitations, and the env's action for them
+    (``action``, float32: :meth:`exo_gym.env.ExoEnv.action_from_excitations`). ``P`` = (kp, kv, ki, i_max, dt, T,
+    then W (nv), D (nx), u_max (na), tau_act, tau_deact (na), r_lo, r_hi (nr), the muscles' optimal
+    lengths (nm)); ``imp`` = (u_max, spasticity, reflex threshold, reflex-aware) now. Into ``O``: x (nx), a_lo, a_hi, u (na),
+    qacc_pred, target (nv), saturated (1). Returns the QP's iteration count (<= 0: not terminated, nothing
+    decided)."""
+    h = CMC_HEADER
+    joint, na, nr, nv = I[12], I[13], I[14], I[15]
+    nx = na + nr
+    nl = nr - 3
+    act_ids = I[h : h + na]
+    is_muscle = I[h + na : h + 2 * na]
+    actadr = I[h + 2 * na : h + 3 * na]
+    p = h + 3 * na
+    qpos_fin, dof_fin = I[p : p + 3], I[p + 3 : p + 6]
+    qpos_exo, dof_exo = I[p + 6 : p + 6 + nl], I[p + 6 + nl : p + 6 + 2 * nl]
+    kp, kv, ki, i_max, dt, T, aware = P[0], P[1], P[2], P[3], P[4], P[5], imp[3]
+    q = 6
+    W = P[q : q + nv]
+    Dw = P[q + nv : q + nv + nx]
+    umax = P[q + nv + nx : q + nv + nx + na]
+    tau_act = P[q + nv + nx + na : q + nv + nx + 2 * na]
+    tau_deact = P[q + nv + nx + 2 * na : q + nv + nx + 3 * na]
+    r_lo = P[q + nv + nx + 3 * na : q + nv + nx + 3 * na + nr]
+    r_hi = P[q + nv + nx + 3 * na + nr : q + nv + nx + 3 * na + 2 * nr]
+    L0 = P[q + nv + nx + 3 * na + 2 * nr :]
+    x, a_lo, a_hi, u = O[0:nx], O[nx : nx + na], O[nx + na : nx + 2 * na], O[nx + 2 * na : nx + 3 * na]
+    qacc_pred = O[nx + 3 * na : nx + 3 * na + nv]
+    target = O[nx + 3 * na + nv : nx + 3 * na + 2 * nv]
+    # desired accelerations (CMC's PD law, the integral term in device control)
+    for i in range(nv):
+        target[i] = 0.0
+    for j in range(3):
+        e = R[0, k, j] - D[I[0] + qpos_fin[j]]
+        if ki != 0.0:
+            ierr[j] = min(max(ierr[j] + e * dt, -i_max), i_max)
+        target[dof_fin[j]] = R[2, k, j] + kv * (R[1, k, j] - D[I[1] + dof_fin[j]]) + kp * e + ki * ierr[j]
+    for j in range(nl):
+        target[dof_exo[j]] = -kv * D[I[1] + dof_exo[j]] - kp * D[I[0] + qpos_exo[j]]
+    qacc0 = D[I[2] : I[2] + nv]
+    a_now = np.empty(na)
+    for r in range(na):
+        a_now[r] = D[I[3] + actadr[r]]
+    B = np.empty((nv, nx))
+    for r in range(nx):
+        for c in range(nv):
+            B[c, r] = cols[r, c]
+    it = cmc_allocate(
+        qacc0, B, a_now, target, W, Dw, umax, tau_act, tau_deact, is_muscle, T, r_lo, r_hi, x, a_lo, a_hi, u, qacc_pred, state
+    )
+    if it <= 0:
+        return it
+    spas, thr = imp[1], imp[2]
+    m = 0
+    sat = 0.0
+    for r in range(na):
+        if joint == 1 and aware != 0.0 and is_muscle[r] == 1:  # the stretch reflex the env will add
+            if spas != 0.0:
+                u[r] -= spas * max(D[I[5] + act_ids[r]] / L0[m] - thr, 0.0)
+            m += 1
+        u[r] = min(max(u[r], 0.0), umax[r])
+        if x[r] >= a_hi[r] - 1e-9 and a_hi[r] > a_lo[r] + 1e-9:
+            sat = 1.0
+    O[nx + 3 * na + 2 * nv] = sat
+    # the action (device control: 2u - 1; joint control: the muscles' 2u / u_max - 1, all clipped to [-1, 1])
+    for r in range(na):
+        if joint == 1:
+            if is_muscle[r] == 1:
+                a = 2.0 * u[r] / imp[0] - 1.0 if imp[0] > 0 else -1.0
+            else:
+                a = 2.0 * u[r] - 1.0
+            action[r] = min(max(a, -1.0), 1.0)
+        else:
+            action[r] = 2.0 * u[r] - 1.0
+    return it

@@ -200,7 +200,7 @@ class Device:
 
     def observe_spec(self, env) -> tuple[list[int], list[tuple[int, float]]] | None:
         """What :meth:`observe` gathers, so that the env can compute its observation in one compiled call
-        (:func:`exo_gym.kernels.observe_reward`): the state block's indices into qpos + qvel and, for each entry
+        (:func:`exo_gym.env.observe_reward`): the state block's indices into qpos + qvel and, for each entry
         of the actuator blocks, (actuator index, scale) of ``actuator_force`` x scale. None where ``observe`` is
         a device's own code: the env then calls it every step."""
         return ([], []) if type(self).observe is Device.observe else None

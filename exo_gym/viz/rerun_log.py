@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from exo_gym import kernels
+from exo_gym.kernels import jit
 from exo_gym.model.hands.parametric import SEGMENTS
 from exo_gym.model.params import JOINTS
 
@@ -68,9 +69,9 @@ class Capture:
             self._grow(max(512, 2 * self.n), len(wrap_xpos), len(adr))
         k = self.n
         pos, quat, pts, adrs, nums = self._buf
-        if self._kernel is not None:  # one compiled call (exo_gym.kernels.capture_row): the same values
+        if self._kernel is not None:  # one compiled call (exo_gym.viz.rerun_log.capture_row): the same values
             D, Di, I = self._kernel
-            kernels.capture_row(D, Di, I, k, pos, quat, pts, adrs, nums)
+            capture_row(D, Di, I, k, pos, quat, pts, adrs, nums)
         else:
             np.take(xpos, self.body_ids, axis=0, out=pos[k])
             np.take(xquat, self.body_ids, axis=0, out=quat[k])
@@ -80,7 +81,7 @@ class Capture:
         self.n = k + 1
 
     def _kernel_inputs(self, d) -> tuple | None:
-        """Views of MjData's buffer and the offsets :func:`exo_gym.kernels.capture_row` reads, or None where the
+        """Views of MjData's buffer and the offsets :func:`exo_gym.viz.rerun_log.capture_row` reads, or None where the
         numpy copies run (Numba off, or a model without tendon paths)."""
         if not kernels.enabled() or not d.wrap_xpos.size or not d.ten_wrapadr.size or not len(self.body_ids):
             return None
@@ -385,3 +386,30 @@ def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | N
         log_rollout(rec, label, ro, cap, sim, offset=(0.0, OFFSET_M * k, 0.0))
     rec.flush()
     return rec
+
+
+# ----------------------------------------------------------------------------------------------------
+# Rerun's compiled kernel: one step's 3-D capture (poses, tendon points) from MuJoCo's buffers
+
+
+@jit
+def capture_row(D, Di, I, k, pos, quat, pts, adrs, nums):
+    """Row ``k`` of a Rerun capture (:class:`exo_gym.viz.rerun_log.Capture`): the bodies' positions and
+    quaternions, every tendon path point (float32) and each tendon's start and count in them, from views of
+    MjData's buffer (``D`` float64: xpos, xquat, wrap_xpos; ``Di`` int32: ten_wrapadr, ten_wrapnum, :func:`arena`).
+    ``I`` = their offsets (5), then the body ids."""
+    nb = pos.shape[1]
+    npt = pts.shape[1]
+    nt = adrs.shape[1]
+    for j in range(nb):
+        b = I[5 + j]
+        for c in range(3):
+            pos[k, j, c] = D[I[0] + 3 * b + c]
+        for c in range(4):
+            quat[k, j, c] = D[I[1] + 4 * b + c]
+    for p in range(npt):
+        for c in range(3):
+            pts[k, p, c] = D[I[2] + 3 * p + c]
+    for t in range(nt):
+        adrs[k, t] = Di[I[3] + t]
+        nums[k, t] = Di[I[4] + t]
