@@ -271,7 +271,7 @@ class Linkage(Device):
 
     def alpha2_reference(self, env, k: int | None = None) -> tuple[float, float]:
         """alpha_2 and alpha_2' [rad, rad/s] the synthesised design assigns to the reference at step k."""
-        k = env._steps if k is None else k
+        k = env.control_step if k is None else k
         s = float((env.ref_q[k] - self._qo) @ self._dq / (self._dq @ self._dq))
         sd = float(env.ref_qd[k] @ self._dq / (self._dq @ self._dq))
         a_open, a_closed = self.linkage.alpha2_range_rad
