@@ -357,6 +357,9 @@ def cmd_tune(args) -> int:
 
 def cmd_train(args) -> int:
     from exo_gym.experiments.train import train, train_seeds
+    from exo_gym.registry import check_env_id
+
+    check_env_id(args.env)  # before torch and SB3 are imported (a usage error prints at once)
 
     if args.n_seeds != 1:
         if args.resume:
