@@ -359,7 +359,8 @@ def cmd_train(args) -> int:
     from exo_gym.experiments.train import train, train_seeds
     from exo_gym.registry import check_env_id
 
-    check_env_id(args.env)  # before torch and SB3 are imported (a usage error prints at once)
+    if args.env is not None:  # (None: the config or the resumed run names it)
+        check_env_id(args.env)  # before torch and SB3 are imported (a usage error prints at once)
 
     if args.n_seeds != 1:
         if args.resume:
