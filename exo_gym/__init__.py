@@ -7,7 +7,8 @@ import os
 import sys
 
 # Headless use: MuJoCo picks its OpenGL backend when it is first imported. On Linux without a display, EGL
-# (GPU or Mesa's llvmpipe) is the one that works; a user's own MUJOCO_GL (osmesa, glfw) is kept.
+# (GPU or Mesa's llvmpipe) is the one that works, where its library is installed; a user's own MUJOCO_GL (osmesa,
+# glfw) is kept. (Where neither is possible, rendering says which variable to set: ExoEnv.render.)
 if (
     sys.platform.startswith("linux")
     and not os.environ.get("MUJOCO_GL")
@@ -15,7 +16,10 @@ if (
     and not os.environ.get("WAYLAND_DISPLAY")
     and "mujoco" not in sys.modules
 ):
-    os.environ["MUJOCO_GL"] = "egl"
+    import ctypes.util
+
+    if ctypes.util.find_library("EGL"):  # ~6 ms
+        os.environ["MUJOCO_GL"] = "egl"
 
 from exo_gym.registry import ENV_SPECS, register_all  # noqa: E402
 
