@@ -362,35 +362,7 @@ def cmd_train(args) -> int:
     if args.env is not None:  # (None: the config or the resumed run names it)
         check_env_id(args.env)  # before torch and SB3 are imported (a usage error prints at once)
 
-    if args.n_seeds != 1:
-        if args.resume:
-            from exo_gym.errors import ParameterError
-
-            raise ParameterError("--n-seeds cannot be combined with --resume (resume each seed's run folder)")
-        folder, png = train_seeds(
-            n_seeds=args.n_seeds,
-            algo=args.algo,
-            env_id=args.env,
-            timesteps=args.timesteps,
-            n_envs=args.n_envs,
-            seed=args.seed,
-            recovery=args.recovery,
-            recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
-            config=args.config,
-            out=args.out,
-            eval_freq=args.eval_freq,
-            checkpoint_freq=args.checkpoint_freq,
-            progress=not args.no_progress,
-            command="exo-gym " + " ".join(sys.argv[1:]),
-            muscle_paths=args.muscle_paths,
-            device=args.device,
-            hand=args.hand,
-            env_kwargs=parse_env_kwargs(args.env_kwargs),
-            residual=args.residual,
-        )
-        print(f"runs: {folder}/seed_*  learning curves: {png}")
-        return 0
-    run = train(
+    kw = dict(  # what one run and a multi-seed run share
         algo=args.algo,
         env_id=args.env,
         timesteps=args.timesteps,
@@ -400,7 +372,6 @@ def cmd_train(args) -> int:
         recovery_range=tuple(args.recovery_range) if args.recovery_range else None,
         config=args.config,
         out=args.out,
-        resume=args.resume,
         eval_freq=args.eval_freq,
         checkpoint_freq=args.checkpoint_freq,
         progress=not args.no_progress,
@@ -411,6 +382,15 @@ def cmd_train(args) -> int:
         env_kwargs=parse_env_kwargs(args.env_kwargs),
         residual=args.residual,
     )
+    if args.n_seeds != 1:
+        if args.resume:
+            from exo_gym.errors import ParameterError
+
+            raise ParameterError("--n-seeds cannot be combined with --resume (resume each seed's run folder)")
+        folder, png = train_seeds(n_seeds=args.n_seeds, **kw)
+        print(f"runs: {folder}/seed_*  learning curves: {png}")
+        return 0
+    run = train(resume=args.resume, **kw)
     print(f"run folder: {run}  (evaluate it with: exo-gym evaluate --controller {run})")
     return 0
 
