@@ -55,10 +55,11 @@ docs: setup
 	$(BIN)/python -m mkdocs build --strict --site-dir site
 
 # Re-resolve the lock from pyproject's ranges (newest allowed versions; torch pinned to the CPU build).
-lock:
-	$(PY) -m pip install --quiet pip-tools
-	$(PY) -m piptools compile --quiet --allow-unsafe --extra=test --extra=docs --generate-hashes --no-emit-index-url \
+lock:  # in a venv of its own: a broken lock must not stop its own repair
+	$(PY) -m venv .venv-lock
+	.venv-lock/bin/python -m pip install --quiet pip-tools
+	.venv-lock/bin/python -m piptools compile --quiet --allow-unsafe --extra=test --extra=docs --generate-hashes --no-emit-index-url \
 	  --no-emit-find-links --strip-extras -o $(LOCK) pyproject.toml requirements/torch-cpu.in
 
 clean:
-	rm -rf $(VENV) .venv-newest *.egg-info
+	rm -rf $(VENV) .venv-newest .venv-lock *.egg-info

@@ -9,8 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from exo_gym.commands import (  # noqa: F401  (AGENTS_DIR, default_controllers, shipped_agents: re-exported)
-    AGENTS_DIR,
+from exo_gym.commands import (
     cmd_bench,
     cmd_compare_devices,
     cmd_envs,
@@ -27,13 +26,7 @@ from exo_gym.commands import (  # noqa: F401  (AGENTS_DIR, default_controllers, 
     cmd_train,
     cmd_tune,
     cmd_view,
-    default_controllers,
-    env_kwargs_of,
-    parse_env_kwargs,
-    shipped_agents,
 )
-
-_env_kwargs = env_kwargs_of  # the name the tests know
 
 
 class _Parser(argparse.ArgumentParser):

@@ -255,13 +255,12 @@ class ExoEnv(gym.Env):
         self._views = (d.qpos, d.qvel, d.sensordata)
         self._steps = 0
         self._warnings_seen: tuple[int, ...] | None = None  # MuJoCo's warning counters at the last report
-        # MuJoCo's divergence counters (bad qpos, qvel, qacc: it then resets the state itself), live views read after
-        # every step (0.5 us; data.warning builds all 7 anew, ~100 us)
+        # MuJoCo's warning counters as live views, fetched once (data.warning builds all of them anew, ~100 us); the
+        # divergence ones (bad qpos, qvel, qacc: MuJoCo then resets the state itself) are read after every step (0.5 us)
         ws = self.sim.data.warning
-        self._divergence = tuple(
-            ws[int(w)]
-            for w in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)
-        )
+        self._warning_stats = tuple(ws[i] for i in range(len(ws)))
+        W = mujoco.mjtWarning
+        self._divergence = tuple(self._warning_stats[int(w)] for w in (W.mjWARN_BADQPOS, W.mjWARN_BADQVEL, W.mjWARN_BADQACC))
         self._n_steps = int(round(self.task.duration_s / control_dt))
         self._precompute_reference()
         dev.attach(self)
@@ -480,21 +479,16 @@ class ExoEnv(gym.Env):
         blow-up, the truncation."""
         sim, dev = self.sim, self.device
         d = sim.data
-        # MuJoCo resets the state itself on NaN/huge values (its divergence counters count it, and the time goes back to
-        # 0 unless that happened in the step's first substep); a finger faster than MAX_SPEED_RAD_S is unphysical too.
-        # Either terminates the episode (Gymnasium's MujocoEnv: divergence is ``terminated``), from a sane (rest)
-        # state, so the observation holds no NaN.
+        # MuJoCo resets the state itself on NaN/huge values, and counts it (a reset in a step's first substep leaves the
+        # time as if nothing happened, so the counters, not the time, tell); a finger faster than MAX_SPEED_RAD_S is
+        # unphysical too. Either terminates the episode (Gymnasium's MujocoEnv: divergence is ``terminated``), from a
+        # sane (rest) state, so the observation holds no NaN.
         c = self._divergence
-        unstable = (
-            c[0].number
-            or c[1].number
-            or c[2].number
-            or self._vmax > MAX_SPEED_RAD_S
-            or abs(d.time - self._steps * self.control_dt) > 0.5 * self.control_dt
-        )
+        unstable = bool(c[0].number or c[1].number or c[2].number) or self._vmax > MAX_SPEED_RAD_S
         done = self._steps >= self._n_steps
         if unstable or done:  # MuJoCo's warnings, read from its counters after the step (never raised inside MuJoCo)
-            self._warnings_seen = report_mujoco_warnings(d, self._warnings_seen, f"t={self._steps * self.control_dt:g} s")
+            where = f"t={self._steps * self.control_dt:g} s"
+            self._warnings_seen = report_mujoco_warnings(self._warning_stats, self._warnings_seen, where)
         if unstable:
             sim.reset()  # mj_resetData: the counters back to 0
             self._warnings_seen = None
@@ -504,9 +498,6 @@ class ExoEnv(gym.Env):
         info["unstable"] = unstable
         info["outside_envelope"] = not unstable and self._outside
         return obs, reward, unstable, done and not unstable, info
-
-    def _observation(self) -> np.ndarray:
-        return self._observe_and_reward([0.0])[0]
 
     def _compiled_observation(self) -> tuple | None:
         """The inputs of :func:`exo_gym.env.observe_reward` (a view of MjData's buffer, the offsets and

@@ -40,18 +40,19 @@ def route_mujoco_warnings() -> None:
         mujoco.set_mju_user_warning(_keep_message)
 
 
-def report_mujoco_warnings(data, seen: tuple[int, ...] | None, where: str = "") -> tuple[int, ...]:
-    """Python :class:`MuJoCoWarning` for each kind of MuJoCo warning whose counter in ``data.warning`` grew since
-    ``seen`` (the counts this returned last time; None: zeros), with MuJoCo's last text; returns the counts now.
-    Called outside MuJoCo (after a step), like MuJoCo's own ``rollout`` module reads the counters, so
-    ``python -W error`` makes it an exception instead of an abort."""
+def report_mujoco_warnings(stats, seen: tuple[int, ...] | None, where: str = "") -> tuple[int, ...]:
+    """Python :class:`MuJoCoWarning` for each kind of MuJoCo warning whose counter grew since ``seen`` (the counts
+    this returned last time; None: zeros, as after ``mj_resetData``), with MuJoCo's last text; returns the counts
+    now. ``stats``: ``data.warning``'s entries, one per ``mjtWarning`` (live views: a caller that keeps them reads
+    the counters without rebuilding ``data.warning``, ~100 us). Called outside MuJoCo (after a step), as MuJoCo's
+    own ``rollout`` module reads the counters, so ``python -W error`` makes it an exception instead of an abort."""
     import warnings
 
     import mujoco
 
-    counts = tuple(int(w.number) for w in data.warning)
+    counts = tuple(int(w.number) for w in stats)
     seen = seen or (0,) * len(counts)
-    grew = [(i, c - s if c >= s else c) for i, (c, s) in enumerate(zip(counts, seen)) if c != s and c > 0]
+    grew = [(i, c - s) for i, (c, s) in enumerate(zip(counts, seen)) if c > s]
     if grew:
         kinds = ", ".join(f"{mujoco.mjtWarning(i).name} x{n}" for i, n in grew)
         last = f": {MUJOCO_MESSAGES[-1]}" if MUJOCO_MESSAGES else ""

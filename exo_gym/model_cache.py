@@ -1,7 +1,8 @@
 """The compiled model of a hand wearing a device, built once per process and configuration.
 
 Building composes the hand (:mod:`exo_gym.model.hands`) and the device (:mod:`exo_gym.devices`) with
-:func:`exo_gym.model.build.build_model` and compiles it (~0.1-0.3 s with the finger cached on disk,
+:func:`exo_gym.model.build.build_model` and compiles it (0.06-0.2 s with the finger cached on disk, measured on the
+2-core VM for the default, TH2 and linkage models;
 :mod:`exo_gym.model.diskcache`); every env of the same configuration then takes a copy of the compiled model.
 """
 

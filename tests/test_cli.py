@@ -111,13 +111,13 @@ def test_unwritable_out_is_a_clear_error(tmp_path):
 def _agents_for(env_id):
     import yaml
 
-    from exo_gym.cli import AGENTS_DIR
+    from exo_gym.commands import AGENTS_DIR
 
     return [str(c.parent) for c in sorted(AGENTS_DIR.glob("*/config.yaml")) if yaml.safe_load(c.read_text()).get("env") == env_id]
 
 
 def test_default_controllers_include_cmc_and_the_shipped_agent():
-    from exo_gym.cli import default_controllers
+    from exo_gym.commands import default_controllers
 
     d = default_controllers("exo_gym/Sinusoid-v0")
     assert d[:2] == ("pid", "cmc") and d[-1] == "none"

@@ -378,7 +378,7 @@ def test_device_build_key_holds_its_options_and_names_are_unique():
 
 
 def test_default_controllers_ask_the_env():
-    from exo_gym.cli import default_controllers, shipped_agents
+    from exo_gym.commands import default_controllers, shipped_agents
     from exo_gym.registry import make_env
 
     lk = default_controllers("exo_gym/LinkageOpen-v0")

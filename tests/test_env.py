@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -206,7 +207,7 @@ def test_unstable_simulation_terminates_with_flag():
         assert np.all(np.isfinite(obs)) and np.isfinite(r)
         if term or trunc:
             break
-    assert term and not trunc and info["unstable"]
+    assert term is True and not trunc and info["unstable"] is True
 
 
 @pytest.mark.parametrize(
@@ -341,7 +342,7 @@ def test_a_built_wheel_ships_the_env_files(tmp_path):
     )
     code = (
         "import exo_gym, gymnasium as gym; print(exo_gym.__file__); print(sorted(k for k in gym.registry if k.startswith('exo_gym/')));"
-        "from exo_gym.cli import AGENTS_DIR; from exo_gym.experiments.train import CONFIG_DIR;"
+        "from exo_gym.commands import AGENTS_DIR; from exo_gym.experiments.train import CONFIG_DIR;"
         "print(AGENTS_DIR); print(sorted(p.name for p in AGENTS_DIR.glob('*/best_model.zip'))); print(sorted(p.name for p in CONFIG_DIR.glob('*.yaml')))"
     )
     out = subprocess.run(
@@ -401,3 +402,28 @@ def test_import_exo_gym_picks_a_headless_renderer_by_itself():
         env={**env, "MUJOCO_GL": "osmesa"},
     )
     assert kept.stdout.strip() == "osmesa", kept.stderr
+
+
+def test_gymnasium_conventions_dt_metadata_structure_reset_options_and_info_keys():
+    """As Gymnasium's MujocoEnv: ``render_fps`` = 1 / dt (class metadata, an env of another control period its own),
+    ``observation_structure`` of sizes that tile the observation, the same info keys at reset and step, and
+    ``reset(options=...)`` taking impairment parameters (checked by name) and refusing anything else."""
+    env = gym.make("exo_gym/Sinusoid-v0").unwrapped
+    assert env.dt == env.control_dt == 0.01 and type(env).metadata["render_fps"] == env.metadata["render_fps"] == 100
+    fast = gym.make("exo_gym/Sinusoid-v0", control_dt=0.005).unwrapped
+    assert fast.metadata["render_fps"] == pytest.approx(200.0) and type(fast).metadata["render_fps"] == 100
+    sizes = env.observation_structure
+    assert all(isinstance(v, int) for v in sizes.values()) and sum(sizes.values()) == env.observation_space.shape[0]
+    obs, info0 = env.reset(seed=0, options={"recovery": 0.5, "weakness": 0.2})
+    assert env.impairment.recovery == 0.5 and env.impairment.weakness == 0.2 and info0["recovery"] == 0.5
+    _, _, term, trunc, info1 = env.step(env.action_space.sample())
+    assert set(info0) == set(info1) and not term and not trunc and type(term) is bool
+    assert info0["time"] == 0.0 and info1["time"] == pytest.approx(0.01)
+    for bad, needle in (
+        ({"bogus": 1}, "options key 'bogus'"),
+        ([("recovery", 0.5)], "must be a dict"),
+        ({"recovery": 2}, "recovery=2 is out of range"),
+        ({"spasticity": "x"}, "spasticity='x'"),
+    ):
+        with pytest.raises(ParameterError, match=re.escape(needle)):
+            env.reset(options=bad)

@@ -416,11 +416,12 @@ def test_experiment_config_finds_its_path_file_from_any_folder(tmp_path, monkeyp
 
 
 def test_cli_passes_muscle_paths_to_evaluate_view_and_train():
-    from exo_gym.cli import _env_kwargs, _parser
+    from exo_gym.cli import _parser
+    from exo_gym.commands import env_kwargs_of
 
     for cmd in ("evaluate", "view"):
         args = _parser().parse_args([cmd, "--muscle-paths", "p.yaml"])
-        assert _env_kwargs(args)["muscle_paths"] == "p.yaml"
+        assert env_kwargs_of(args)["muscle_paths"] == "p.yaml"
     assert _parser().parse_args(["train", "--muscle-paths", "p.yaml"]).muscle_paths == "p.yaml"
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import yaml
 
-from exo_gym.errors import ParameterError, check_range
+from exo_gym.errors import ParameterError, check_int, check_range
 from exo_gym.experiments.train_config import (  # noqa: F401  (ALGOS, CONFIG_DIR: re-exported, the trainer's names in one place)
     ALGOS,
     CONFIG_DIR,
@@ -273,8 +273,7 @@ def train(
             raise ParameterError(f"timesteps={ts} must be >= 1")
         if not 1 <= ne <= 64:
             raise ParameterError(f"n_envs={ne} is out of range; valid range is [1, 64]")
-        if int(seed) != seed or seed < 0:
-            raise ParameterError(f"seed={seed!r} must be an integer >= 0")
+        check_int("seed", seed, 0)
         for name, v in (("eval_freq", eval_freq), ("checkpoint_freq", checkpoint_freq)):
             if v is not None and v < 1:
                 raise ParameterError(f"{name}={v} must be >= 1 environment steps")

@@ -618,8 +618,7 @@ class MoblHand:
 
 def _path_sites(finger: str, mobl_muscle: str) -> tuple[str, ...]:
     """MyoHand's movable sites of one muscle of ``finger`` (:func:`_path_sites_of`), cached."""
-    facts = _myohand_facts(finger)["path_sites"]
-    return tuple(facts[mobl_muscle]) if mobl_muscle in facts else _path_sites_of(finger, mobl_muscle)
+    return tuple(_myohand_facts(finger)["path_sites"][mobl_muscle])
 
 
 def _path_sites_of(finger: str, mobl_muscle: str) -> tuple[str, ...]:
