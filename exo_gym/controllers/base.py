@@ -22,6 +22,29 @@ from exo_gym.errors import ParameterError
 from exo_gym.fileio import load_object
 
 
+#: the two tiers of controller (README "Two tiers"): a *deployable* controller sees only the device's view
+#: (:class:`exo_gym.view.DeviceView`: sensor readings, the reference, the time, the device's nominal parameters and
+#: a nominal model); an *analysis* controller (an oracle: seed 000's CMC with reserves) gets the env itself, the
+#: plant's true state included, and every table, CSV row and plot marks it as such.
+TIERS = ("deployable", "analysis")
+
+
+def tier_of(ctrl) -> str:
+    """A controller's tier: its ``tier`` attribute, ``"deployable"`` when it declares none (a user's class is
+    deployable unless it says ``tier = "analysis"``). Anything else is refused by name."""
+    t = getattr(ctrl, "tier", "deployable")
+    if t not in TIERS:
+        raise ParameterError(f"controller {getattr(ctrl, 'name', ctrl)!r} has tier={t!r}; valid: {', '.join(map(repr, TIERS))}")
+    return t
+
+
+def controller_input(ctrl, env):
+    """What ``ctrl.reset`` and ``ctrl.act`` get: the env's :class:`~exo_gym.view.DeviceView` for a deployable
+    controller, the (unwrapped) env itself for an analysis one."""
+    base = env.unwrapped
+    return base if tier_of(ctrl) == "analysis" else base.device_view
+
+
 @runtime_checkable
 class Controller(Protocol):
     name: str
@@ -36,6 +59,7 @@ class ZeroController:
     tension on every exotendon; the linkage slackens its cable, then holds the servo)."""
 
     name = "none"
+    tier = "deployable"
 
     def reset(self, env) -> None:
         del env

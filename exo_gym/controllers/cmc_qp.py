@@ -81,7 +81,10 @@ DEVICE_KI = 5000.0
 
 
 class CMCController:
-    name = "cmc"
+    """Seed 000's CMC with ideal reserve torques, on the plant itself: an analysis (oracle) controller."""
+
+    name = "cmc_oracle"
+    tier = "analysis"
 
     def __init__(
         self,

@@ -22,7 +22,7 @@ def _cmc(**kw):
     return CMCController(**kw)
 
 
-CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw)}
+CONTROLLERS = {"pid": _pid, "cmc": _cmc, "cmc_oracle": _cmc, "none": lambda **kw: ZeroController(**kw)}
 
 
 def named_factory(name: str, env=None):

@@ -227,6 +227,12 @@ class Device:
         """The forces the device exerts on the phalanges now, one per attachment [N] (empty: none)."""
         return np.zeros(0)
 
+    def kinematic_finger_angles(self, env) -> np.ndarray:
+        """The finger joint angles MCP, PIP, DIP [rad] that this device's own kinematics makes of its link state
+        now, noise-free (what a controller estimates from perfect link sensors, assuming the cuffs hold the
+        phalanges rigidly); minus the true angles it is the device-finger misalignment. NaN without links."""
+        return np.full(3, np.nan)
+
     def episode_metrics(self, env, ro, bare_ro) -> dict[str, float]:  # pragma: no cover - devices with metrics_file
         raise NotImplementedError
 

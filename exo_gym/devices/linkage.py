@@ -277,6 +277,17 @@ class Linkage(Device):
         a_open, a_closed = self.linkage.alpha2_range_rad
         return a_open + (a_closed - a_open) * s, (a_closed - a_open) * sd
 
+    def finger_from_alpha2(self, alpha2: float) -> np.ndarray:
+        """The finger posture [rad] the synthesised design assigns to hinge angle ``alpha2`` [rad]: the inverse of
+        :meth:`alpha2_reference` (alpha_2 is linear in the gesture's progress s, the posture too)."""
+        a_open, a_closed = self.linkage.alpha2_range_rad
+        s = (float(alpha2) - a_open) / (a_closed - a_open)
+        return self._qo + s * self._dq
+
+    def kinematic_finger_angles(self, env) -> np.ndarray:
+        """The posture the design's 1-DOF kinematics assigns to the measured alpha_2 (hinge A)."""
+        return self.finger_from_alpha2(env.sim.data.qpos[self._obs_idx[0]])
+
     def _servo_force(self, omega_cmd: float, dt: float) -> float:
         """One step of the servo's speed PID (seed 001 sec. 4.3): spool force [N] within the torque-speed
         limits, with anti-windup (the integral stops while the output saturates)."""

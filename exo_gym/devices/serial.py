@@ -114,6 +114,15 @@ class SerialDevice(Device):
         a strap shorter than its rest length pushes)."""
         return sim.tendon_tensions()[self._straps]
 
+    def kinematic_finger_angles(self, env) -> np.ndarray:
+        """The link encoders' angles: exo link i pivots coaxially with finger joint i on phalanx i (its angle
+        q_exo,i relative to that phalanx), so the encoder between link i - 1 (the hand's base plate for i = 0) and
+        link i reads q_i + q_exo,i - q_exo,i-1; with rigid cuffs (q_exo = 0) that is the finger angle."""
+        qpos = env.sim.data.qpos
+        q = qpos[env.sim.idx.qpos_fin]
+        e = qpos[env.sim.idx.qpos_exo]
+        return q + e - np.concatenate([[0.0], e[:-1]])
+
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         fa = self._force.tolist()
         return [s[i] for i in self._state], [fa[i] * k for i, k in self._tension_scale]
