@@ -51,10 +51,12 @@ from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
 from exo_gym.errors import ParameterError, check_choice, report_mujoco_warnings
 from exo_gym.kernels import finite, jit
+from exo_gym.model.params import SUBJECTS
 from exo_gym.model.paths import PathOffsets
 from exo_gym.model_cache import built_model
 from exo_gym.patient import PATIENTS, movement_plan
 from exo_gym.reward import ENV_TERMS, check_weights, reward_terms
+from exo_gym.sensors import SensorSuite, configure, emg_spec
 from exo_gym.settings import CONTROL_MODES, common_settings
 from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import ROM_DEG, Reference, make_task
@@ -70,6 +72,9 @@ MAX_SPEED_RAD_S = 1000.0
 #: blow-up, but no finger does it: its numbers describe the model, not a patient.
 ENVELOPE_SPEED_RAD_S = math.radians(7800.0)
 ENVELOPE_MARGIN_DEG = 10.0
+#: the env's observations: "device" (the deployable tier's: the device's sensor readings and the reference) and
+#: "state" (the analysis tier's: the plant's full state, the true recovery level included)
+OBSERVATIONS = ("device", "state")
 
 
 #: the action dtypes the compiled step takes (native byte order); any other goes through ``_check_action``
@@ -123,6 +128,10 @@ class ExoEnv(gym.Env):
         init_noise_deg: float = 0.0,
         sensor_noise_deg: float = 0.0,
         sensor_noise_deg_s: float = 0.0,
+        observation: str = "device",
+        sensors: dict | None = None,
+        emg_muscles: tuple[str, ...] | list[str] = (),
+        nominal_subject: str | None = None,
         render_mode: str | None = None,
         width: int = 480,
         height: int = 360,
@@ -215,16 +224,32 @@ class ExoEnv(gym.Env):
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(n_act,), dtype=np.float32)
         self._act_shape = (n_act,)
         P = len(self.preview_s)
-        blocks = (
-            ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"),
-            ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
-            *dev.state_blocks,
+        ref_blocks = (
             ObsBlock("q_ref", 3, "rad", "reference angles now"),
             ObsBlock("qd_ref", 3, "rad/s", "reference velocities now"),
             ObsBlock("q_ref_preview", 3 * P, "rad", "reference angles at t + preview_s"),
-            *dev.actuator_blocks,
-            ObsBlock("recovery", 1, "1", "recovery level"),
         )
+        self.observation_kind = check_choice("observation", observation, OBSERVATIONS)
+        self.nominal_subject = subject if nominal_subject is None else check_choice("nominal_subject", nominal_subject, SUBJECTS)
+        self._build_args = (finger, timestep, muscle_paths, hand, muscles)
+        self.sensor_suite = SensorSuite(self._sensor_specs(sensors, emg_muscles, lay), control_dt)
+        self._sensing = self.observation_kind == "device"
+        self._device_view = None
+        self._sensed_at = -1  # the control step the sensors last read
+        if self.observation_kind == "device":  # the device's view: its sensors' readings and the reference
+            blocks = (
+                *(ObsBlock(sp.name, sp.size, sp.unit, sp.description) for sp in self.sensor_suite.specs),
+                *ref_blocks,
+            )
+        else:  # the full state (an analysis observation: it reads the plant)
+            blocks = (
+                ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"),
+                ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
+                *dev.state_blocks,
+                *ref_blocks,
+                *dev.actuator_blocks,
+                ObsBlock("recovery", 1, "1", "recovery level"),
+            )
         self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
         #: each observation block's slice in the observation vector
         self.observation_slices = lay.obs_slices()
@@ -318,6 +343,10 @@ class ExoEnv(gym.Env):
         self.sim.set_excitations(self._u)
         self.last_reserve[:] = 0.0
         self._reserve_pending = self._reserve_used = False
+        self.sensor_suite.seed(seed)
+        self._sensed_at = -1
+        if self._sensing:
+            self._sense()
         obs, _, info = self._observe_and_reward([0.0])
         info["unstable"] = False
         info["outside_envelope"] = self._outside
@@ -457,6 +486,8 @@ class ExoEnv(gym.Env):
         """The part of ``step`` after the physics: reserves cleared, observation, reward, instability check."""
         self._clear_reserves()
         self._steps += 1
+        if self._sensing:
+            self._sense()
         return self._close_step(*self._observe_and_reward(used), used)
 
     def _excitation_into_ctrl(self, k: int) -> None:
@@ -599,7 +630,9 @@ class ExoEnv(gym.Env):
     def _reward_and_info(self, obs, e0, e1, e2_, e2, jrf_mean, used):
         """The sensor noise on the observation, the reward and its info dict from the state's terms (the finger's
         errors, their mean square, the mean joint reaction force) and the effort term's input."""
-        if self._sensor_noise:
+        if self._sensing and self.observation_kind == "device":
+            obs = np.concatenate([self.sensor_suite.readings, self._ref_arr[self._steps]]).astype(np.float32)
+        elif self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
         if used.__class__ is float:  # the compiled action's effort
             effort = used
@@ -639,6 +672,70 @@ class ExoEnv(gym.Env):
             and -v <= state[4] <= v
             and -v <= state[5] <= v
         )
+
+    # ---------------------------------------------------------------- sensors and the device's view
+    def _sensor_specs(self, overrides, emg_muscles, lay) -> tuple:
+        """The device's sensors, EMG of ``emg_muscles`` (patient muscles, by name) where asked, with the env
+        keyword ``sensors``' changes (:func:`exo_gym.sensors.configure`)."""
+        specs = tuple(self.device.sensors())
+        if isinstance(emg_muscles, str) or not isinstance(emg_muscles, (tuple, list)):
+            raise ParameterError(f"emg_muscles={emg_muscles!r} must be a list of muscle names among {list(lay.muscles)}")
+        emg = tuple(emg_muscles)
+        bad = [m for m in emg if m not in lay.muscles]
+        if bad or len(set(emg)) != len(emg):
+            raise ParameterError(
+                f"emg_muscles={list(emg)!r}: {bad[0] if bad else 'a repeated name'!r} is not one of this hand's muscles "
+                f"({', '.join(lay.muscles)}), each at most once"
+            )
+        self._emg_act = np.array(
+            [self.sim.model.actuator_actadr[self.sim.idx.act_muscle[lay.muscles.index(m)]] for m in emg], dtype=int
+        )
+        if emg:
+            specs += (emg_spec(emg),)
+        return configure(specs, overrides)
+
+    def _sensor_true(self) -> np.ndarray:
+        """The sensors' true values now: the device's, then the EMG envelopes (the muscles' activations)."""
+        x = self.device.sensor_values(self)
+        if len(self._emg_act):
+            x = np.concatenate([x, self.sim.data.act[self._emg_act]])
+        return x
+
+    def _sense(self) -> None:
+        """The sensors read once per control step (at reset: their first sample fills the latency buffer)."""
+        if self._sensed_at == self._steps:
+            return
+        if self._sensed_at < 0 or self._steps == 0:
+            self.sensor_suite.reset(self._sensor_true())
+        else:
+            self.sensor_suite.update(self._sensor_true())
+        self._sensed_at = self._steps
+
+    def sensor_readings(self) -> dict[str, np.ndarray]:
+        """The sensors' latest readings by name (sensing starts now if it was off: a controller asked for them)."""
+        if not self._sensing:
+            self._sensing = True
+            self._sense()
+        return self.sensor_suite.as_dict()
+
+    @property
+    def device_view(self):
+        """The device's view (:class:`exo_gym.view.DeviceView`) a deployable controller gets; asking for it turns
+        the sensors on (they cost nothing while no one reads them)."""
+        if self._device_view is None:
+            from exo_gym.view import DeviceView
+
+            self._device_view = DeviceView(self)
+        if not self._sensing:
+            self._sensing = True
+            self._sense()
+        return self._device_view
+
+    def nominal_sim(self) -> Sim:
+        """A Sim of the nominal hand (``nominal_subject``) wearing a copy of this device, unimpaired: the model a
+        deployable controller may simulate (its own MjData)."""
+        finger, timestep, muscle_paths, hand, muscles = self._build_args
+        return Sim(built_model(self.nominal_subject, finger, self.device.copy(), timestep, muscle_paths, hand, muscles))
 
     # ---------------------------------------------------------------- helpers for controllers
     def stretch_reflex(self) -> np.ndarray:

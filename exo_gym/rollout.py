@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 
 from exo_gym import kernels
-from exo_gym.controllers.base import Controller
+from exo_gym.controllers.base import Controller, controller_input
 from exo_gym.kernels import jit
 from exo_gym.model.params import ACTUATORS, JOINTS
 
@@ -80,7 +80,8 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     """
     base = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    controller.reset(base)
+    target = controller_input(controller, env)  # the device's view, or the env for an analysis controller
+    controller.reset(target)
     sim = base.sim
     n_max = max_steps or base._n_steps
     T = np.zeros(n_max)
@@ -102,7 +103,7 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     unstable = outside = False
     n = 0
     for k in range(n_max):
-        action = controller.act(obs, base)
+        action = controller.act(obs, target)
         obs, r, terminated, truncated, info = env.step(action)
         if info.get("unstable"):
             # MuJoCo has reset the state: nothing physical to record from this step on

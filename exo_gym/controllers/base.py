@@ -21,7 +21,6 @@ import numpy as np
 from exo_gym.errors import ParameterError
 from exo_gym.fileio import load_object
 
-
 #: the two tiers of controller (README "Two tiers"): a *deployable* controller sees only the device's view
 #: (:class:`exo_gym.view.DeviceView`: sensor readings, the reference, the time, the device's nominal parameters and
 #: a nominal model); an *analysis* controller (an oracle: seed 000's CMC with reserves) gets the env itself, the
@@ -29,12 +28,15 @@ from exo_gym.fileio import load_object
 TIERS = ("deployable", "analysis")
 
 
-def tier_of(ctrl) -> str:
+def tier_of(ctrl, env=None) -> str:
     """A controller's tier: its ``tier`` attribute, ``"deployable"`` when it declares none (a user's class is
-    deployable unless it says ``tier = "analysis"``). Anything else is refused by name."""
+    deployable unless it says ``tier = "analysis"``). Anything else is refused by name. In joint control (seed
+    000's virtual experiment: the action drives the patient's muscles) every controller is an analysis one."""
     t = getattr(ctrl, "tier", "deployable")
     if t not in TIERS:
         raise ParameterError(f"controller {getattr(ctrl, 'name', ctrl)!r} has tier={t!r}; valid: {', '.join(map(repr, TIERS))}")
+    if env is not None and getattr(env.unwrapped, "control", "device") == "joint":
+        return "analysis"
     return t
 
 
@@ -42,7 +44,7 @@ def controller_input(ctrl, env):
     """What ``ctrl.reset`` and ``ctrl.act`` get: the env's :class:`~exo_gym.view.DeviceView` for a deployable
     controller, the (unwrapped) env itself for an analysis one."""
     base = env.unwrapped
-    return base if tier_of(ctrl) == "analysis" else base.device_view
+    return base if tier_of(ctrl, base) == "analysis" else base.device_view
 
 
 @runtime_checkable
@@ -106,8 +108,9 @@ def check_actions(ctrl: Controller, env) -> None:
     the env's action space (shape, finite values)."""
     obs, _ = env.reset(seed=0)
     u = env.unwrapped
-    ctrl.reset(u)
-    a = np.asarray(ctrl.act(obs, u), dtype=float)
+    target = controller_input(ctrl, env)
+    ctrl.reset(target)
+    a = np.asarray(ctrl.act(obs, target), dtype=float)
     shape = u.action_space.shape
     if a.shape != shape:
         raise ParameterError(

@@ -26,44 +26,81 @@ at recovery 0, 0.8 / 0.7 / 0.8 deg at recovery 0.5.
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from exo_gym.controllers.base import require_tendon_actuation
+from exo_gym.estimation import OBSERVER_ALPHA, OBSERVER_BETA, ModelObserver
 from exo_gym.static_opt import WarmBoxLsq
+from exo_gym.view import DeviceView
 
 
 class PIDController:
+    """Deployable on the device's view: the finger state from :class:`~exo_gym.estimation.ModelObserver` (the
+    nominal model corrected by the link encoders; ``recovery_estimate`` its nominal patient's, default 0), the
+    moment arms from the observer's model. Given the env (joint control, an analysis), it reads the plant."""
+
     name = "pid"
 
-    def __init__(self, kp: float = 2.0, ki: float = 4.0, kd: float = 0.01, i_limit: float = 0.1, lam: float = 1e-3):
+    def __init__(
+        self,
+        kp: float = 2.0,
+        ki: float = 4.0,
+        kd: float = 0.01,
+        i_limit: float = 0.1,
+        lam: float = 1e-3,
+        recovery_estimate: float = 0.0,
+        observer_alpha: float = OBSERVER_ALPHA,
+        observer_beta: float = OBSERVER_BETA,
+    ):
         self.kp, self.ki, self.kd = kp, ki, kd
         self.i_limit = i_limit
         self.lam = lam
         self._integral = np.zeros(0)
         self._lsq = WarmBoxLsq()
+        self._observer_args = ModelObserver.check_args(recovery_estimate, "voluntary", observer_alpha, observer_beta)
+        self.observer = None
 
     def reset(self, env) -> None:
         require_tendon_actuation(self.name, env)
         self.env = env
-        lay = env.layout
+        self._dt = env.control_dt
+        self._lsq.reset()
+        if isinstance(env, DeviceView):  # the device's view: its own model, a state estimate from its sensors
+            self.observer = ModelObserver(env, **self._observer_args)
+            self.observer.reset()
+            self._plant = self.observer.sim
+        else:
+            self._plant = env.sim
+            self.observer = None
+        lay = self._plant.layout
         self._integral = np.zeros(len(lay.joints))
         self._dev, self._nm = lay.device_slice, lay.n_muscles
-        self._dt = env.control_dt
-        self._tmax = env.sim.max_force_n
+        self._tmax = self._plant.max_force_n
+
+    def finger_state(self, env) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q') of the finger [rad, rad/s]: the observer's on the device's view (its model then forward at the
+        estimate, for the moment arms), the plant's own in an analysis."""
+        if self.observer is None:
+            return self._plant.joint_angles(), self._plant.joint_velocities()
+        if env.control_step > 0:
+            self.observer.update()
+        mujoco.mj_forward(self._plant.model, self._plant.data)
+        return self.observer.finger_state
 
     def torque_demand(self, env) -> np.ndarray:
-        sim = env.sim
-        ref = env.current_reference()
-        e = ref.q - sim.joint_angles()
+        ref = env.reference if self.observer is not None else env.current_reference()
+        q, qd = self.finger_state(env)
+        e = ref.q - q
         self._integral = np.clip(
             self._integral + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12)
         )
-        return self.kp * e + self.ki * self._integral + self.kd * (ref.qd - sim.joint_velocities())
+        return self.kp * e + self.ki * self._integral + self.kd * (ref.qd - qd)
 
     def act(self, obs, env) -> np.ndarray:
         del obs
         tau = self.torque_demand(env)
-        R = env.sim.moment_arms().T  # (3 joints, n_act) [m]
+        R = self._plant.moment_arms().T  # (3 joints, n_act) [m]
         tmax = self._tmax
         if env.control == "device":
             d = self._dev
@@ -73,4 +110,17 @@ class PIDController:
             n = len(tmax)
             hi = np.concatenate([np.full(self._nm, env.u_max), np.ones(n - self._nm)])
             u = self._lsq(R * tmax, tau, np.zeros(n), hi, lam=self.lam)
+        if self.observer is not None:
+            self.observer.command(env.control_step, u)
         return env.action_from_excitations(u)
+
+
+def pose_nominal(sim, q: np.ndarray, qd: np.ndarray, q_exo=None) -> None:
+    """Put the nominal model at finger state (q, q'), the device's links aligned (rigid cuffs) unless ``q_exo``
+    says otherwise, and compute its positions, tendons and moment arms (``mj_fwdPosition``)."""
+    d, i = sim.data, sim.idx
+    d.qpos[i.qpos_fin] = q
+    d.qvel[i.dof_fin] = qd
+    d.qpos[i.qpos_exo] = 0.0 if q_exo is None else q_exo
+    d.qvel[i.dof_exo] = 0.0
+    mujoco.mj_fwdPosition(sim.model, d)

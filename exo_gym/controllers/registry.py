@@ -17,12 +17,20 @@ def _pid(**kw):
 
 
 def _cmc(**kw):
+    from exo_gym.controllers.cmc_deployable import DeployableCMC
+
+    return DeployableCMC(**kw)
+
+
+def _cmc_oracle(**kw):
     from exo_gym.controllers.cmc_qp import CMCController
 
     return CMCController(**kw)
 
 
-CONTROLLERS = {"pid": _pid, "cmc": _cmc, "cmc_oracle": _cmc, "none": lambda **kw: ZeroController(**kw)}
+#: the named controllers: ``pid`` (deployable: sensed angles), ``cmc`` (deployable: its own nominal model, no
+#: reserves), ``none`` (the passive device), ``cmc_oracle`` (analysis: seed 000's CMC on the plant, with reserves)
+CONTROLLERS = {"pid": _pid, "cmc": _cmc, "none": lambda **kw: ZeroController(**kw), "cmc_oracle": _cmc_oracle}
 
 
 def named_factory(name: str, env=None):

@@ -37,7 +37,18 @@ import mujoco
 import numpy as np
 
 from exo_gym.errors import ParameterError
+from exo_gym.sensors import SensorSpec
 from exo_gym.sim import DeviceState, ObsBlock
+
+#: A link encoder: a 14-bit magnetic rotary encoder (ams AS5048A datasheet: 14-bit, 2 pi / 16384 rad = 0.022 deg
+#: resolution, read over SPI in well under a control period, so no latency at the 10 ms control period); its
+#: noise, 0.05 deg s.d., is our choice [OWN] (a few counts).
+ENCODER = dict(noise_sd=math.radians(0.05), resolution=2.0 * math.pi / 16384, rate_hz=1000.0, latency_steps=0)
+#: A cable/tendon load cell: a miniature S-beam or button cell on an HX711 24-bit ADC (Avia Semiconductor HX711
+#: datasheet: 10 or 80 samples/s; 80 used, so a 100 Hz controller sees a new value on 4 steps in 5, and the
+#: conversion delays it by about one control step); noise 0.05 N s.d. and resolution 0.01 N are our choice
+#: [OWN] (0.1 % and 0.02 % of a 50 N cell, the class of the 38 N exotendon limit).
+LOAD_CELL = dict(noise_sd=0.05, resolution=0.01, rate_hz=80.0, latency_steps=1)
 
 _NO_SENSOR = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
@@ -226,6 +237,22 @@ class Device:
     def interaction_forces_n(self, sim) -> np.ndarray:
         """The forces the device exerts on the phalanges now, one per attachment [N] (empty: none)."""
         return np.zeros(0)
+
+    # ------------------------------------------------------------------ sensors (exo_gym.sensors)
+    def sensors(self) -> tuple[SensorSpec, ...]:
+        """The sensors this device brings (none: the bare hand has none). A deployable controller sees only these
+        (and EMG, where the env adds it): :class:`exo_gym.view.DeviceView`."""
+        return ()
+
+    def sensor_values(self, env) -> np.ndarray:
+        """The true values of :meth:`sensors`, concatenated in their order, at the plant's current state."""
+        return np.zeros(0)
+
+    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+        """The finger joint angles MCP, PIP, DIP [rad] this device's kinematics makes of its sensor ``readings``
+        (NaN: it has no sensor to make them from); ``nominal`` is the controller's nominal Sim, for a device whose
+        estimate needs a model (the serial device's cuff compliance)."""
+        return np.full(3, np.nan)
 
     def kinematic_finger_angles(self, env) -> np.ndarray:
         """The finger joint angles MCP, PIP, DIP [rad] that this device's own kinematics makes of its link state

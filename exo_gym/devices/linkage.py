@@ -27,10 +27,12 @@ that line.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 
-from exo_gym.devices.base import Device, register_device
+from exo_gym.devices.base import ENCODER, LOAD_CELL, Device, register_device
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.linkage import metrics as LM
 from exo_gym.linkage.build import (
@@ -43,7 +45,12 @@ from exo_gym.linkage.build import (
 )
 from exo_gym.linkage.shipped import designed_linkage, linkage_from_dict
 from exo_gym.linkage.synthesis import LINKAGE_CLOSED_DEG, LINKAGE_OPEN_DEG
+from exo_gym.sensors import SensorSpec
 from exo_gym.sim import DeviceState, ObsBlock
+
+#: The servo's shaft-angle feedback: the SH-0254's potentiometer read by a 10-bit ADC over its 180 deg travel
+#: (resolution pi / 1024 rad = 0.18 deg), 100 Hz, noise 0.2 deg s.d. [OWN: an analog-feedback hobby servo].
+SERVO_POT = dict(noise_sd=math.radians(0.2), resolution=math.pi / 1024, rate_hz=100.0, latency_steps=0)
 
 #: Cable slack at the start of the closing gesture [m] [OWN]: the slack the follower keeps (``LinkagePID``);
 #: starting taut put a 10 N reset transient into the cable's peak.
@@ -276,6 +283,50 @@ class Linkage(Device):
         sd = float(env.ref_qd[k] @ self._dq / (self._dq @ self._dq))
         a_open, a_closed = self.linkage.alpha2_range_rad
         return a_open + (a_closed - a_open) * s, (a_closed - a_open) * sd
+
+    def sensors(self) -> tuple[SensorSpec, ...]:
+        """The servo's shaft angle (the wound-in cable over the spool radius), a load cell on the cable and an
+        encoder at hinges A (alpha_2), C and E (defaults and sources: ``SERVO_POT``, :data:`exo_gym.devices.base.ENCODER`,
+        ``LOAD_CELL``)."""
+        return (
+            SensorSpec(
+                "servo_angle",
+                1,
+                "rad",
+                "servo shaft angle (potentiometer): wound-in cable / spool radius",
+                **SERVO_POT,
+                source="10-bit ADC over 180 deg [OWN]",
+                channels=("servo",),
+            ),
+            SensorSpec(
+                "cable_tension",
+                1,
+                "N",
+                "cable load cell",
+                **LOAD_CELL,
+                source="HX711 80 SPS (rate, latency); noise, resolution [OWN]",
+                channels=("cable",),
+            ),
+            SensorSpec(
+                "link_angle",
+                3,
+                "rad",
+                "mechanism hinge encoders A (alpha_2), C, E",
+                **ENCODER,
+                source="ams AS5048A 14-bit (resolution); noise [OWN]",
+                channels=("A", "C", "E"),
+            ),
+        )
+
+    def sensor_values(self, env) -> np.ndarray:
+        st = self.state
+        q = env.sim.data.qpos
+        return np.array(
+            [st.spool_position() / self.servo.pulley_radius_m, st.cable_tension()] + [float(q[i]) for i in self._obs_idx[:3]]
+        )
+
+    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+        return self.finger_from_alpha2(float(readings["link_angle"][0]))
 
     def finger_from_alpha2(self, alpha2: float) -> np.ndarray:
         """The finger posture [rad] the synthesised design assigns to hinge angle ``alpha2`` [rad]: the inverse of

@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from exo_gym.devices.base import Device, register_device
+from exo_gym.devices.base import ENCODER, LOAD_CELL, Device, register_device
 from exo_gym.errors import ParameterError
 from exo_gym.model.params import EXO_JOINTS, EXOTENDONS, MAX_SPRING_N_M, SPRING_SETS, ExoParams, resolve_stiffness
 from exo_gym.model.serial import SerialBuild
+from exo_gym.sensors import SensorSpec
 from exo_gym.sim import ObsBlock
 
 #: The stiffest strap spring [N/m] with which the serial device runs at a 2 ms physics step (``max_timestep_s``).
@@ -113,6 +114,77 @@ class SerialDevice(Device):
         """Tensions of the strap springs k2, k3, k4 [N] (what carries the device's load to the phalanges; signed:
         a strap shorter than its rest length pushes)."""
         return sim.tendon_tensions()[self._straps]
+
+    def sensors(self) -> tuple[SensorSpec, ...]:
+        """An encoder at each link pivot (the base plate to link 1, link 1 to 2, link 2 to 3) and a load cell on
+        each exotendon (defaults and sources: :data:`exo_gym.devices.base.ENCODER`, ``LOAD_CELL``)."""
+        return (
+            SensorSpec(
+                "link_angle",
+                3,
+                "rad",
+                "exo link pivot encoders (base-1, 1-2, 2-3)",
+                **ENCODER,
+                source="ams AS5048A 14-bit (resolution); noise [OWN]",
+                channels=("mcp", "pip", "dip"),
+            ),
+            SensorSpec(
+                "tendon_tension",
+                3,
+                "N",
+                "exotendon load cells",
+                **LOAD_CELL,
+                source="HX711 80 SPS (rate, latency); noise, resolution [OWN]",
+                channels=EXOTENDONS,
+            ),
+        )
+
+    def sensor_values(self, env) -> np.ndarray:
+        return np.concatenate([self.kinematic_finger_angles(env), -self._force[env.sim.idx.act_exo]])
+
+    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+        """The link encoders' angles less the links' deflection on their straps: the exotendons' tensions (the load
+        cells) rotate each link against its strap springs (the cuff compliance), by q_exo = C T with the nominal
+        model's static compliance C (:meth:`deflection_map`). Without a nominal model: the encoders alone (rigid
+        cuffs)."""
+        th = np.asarray(readings["link_angle"], dtype=float)
+        if nominal is None:
+            return th
+        e = self.deflection_map(nominal) @ np.asarray(readings["tendon_tension"], dtype=float)
+        return th - e + np.concatenate([[0.0], e[:-1]])
+
+    def deflection_map(self, sim) -> np.ndarray:
+        """C (3 links x 3 exotendons) [rad/N]: the static deflection of each exo link from its phalanx per newton of
+        each exotendon, q_exo = K^-1 tau, where tau = -R' T are the tendons' moments about the exo pivots (R: MuJoCo's
+        ``actuator_moment`` on the pivots; a tension pulls, force -T) and K the pivots' stiffness from the strap
+        springs (central differences of ``qfrc_passive`` over q_exo, 1e-4 rad). Computed once per nominal model,
+        at its rest posture."""
+        cache = getattr(self, "_deflection", None)
+        if cache is not None and cache[0] is sim:
+            return cache[1]
+        import mujoco
+
+        m = sim.model
+        d = mujoco.MjData(m)
+        i = sim.idx
+        d.qpos[:] = sim.built.rest_qpos
+        mujoco.mj_forward(m, d)
+        mom = np.zeros((m.nu, m.nv))
+        mujoco.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
+        R = mom[np.ix_(i.act_exo, i.dof_exo)]  # (tendons, pivots): generalized force per unit actuator force
+        K = np.zeros((len(i.dof_exo), len(i.dof_exo)))
+        h = 1e-4
+        for j, (qa, _) in enumerate(zip(i.qpos_exo, i.dof_exo)):
+            f = []
+            for s in (h, -h):
+                d.qpos[:] = sim.built.rest_qpos
+                d.qpos[qa] += s
+                mujoco.mj_forward(m, d)
+                f.append(d.qfrc_passive[i.dof_exo].copy())
+            K[:, j] = -(f[0] - f[1]) / (2 * h)
+        C = np.linalg.solve(K, -R.T)
+        self._deflection = (sim, C)
+        return C
 
     def kinematic_finger_angles(self, env) -> np.ndarray:
         """The link encoders' angles: exo link i pivots coaxially with finger joint i on phalanx i (its angle

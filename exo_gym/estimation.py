@@ -1,0 +1,209 @@
+"""State estimation from the device's sensors: angles and velocities of the finger joints.
+
+:class:`AlphaBetaFilter` is the steady-state Kalman filter of a constant-velocity model with white
+acceleration noise, one per channel (Kalata 1984, "The tracking index: a generalized parameter for alpha-beta
+and alpha-beta-gamma target trackers", IEEE Trans. Aerosp. Electron. Syst. 20:174). With measurement noise
+s.d. sigma_v, acceleration s.d. sigma_a and period T, the tracking index is lambda = sigma_a T^2 / sigma_v and
+
+    r     = (4 + lambda - sqrt(8 lambda + lambda^2)) / 4
+    alpha = 1 - r^2,      beta = 2 (2 - alpha) - 4 sqrt(1 - alpha)
+
+    predict   x- = x + T v
+    correct   x  = x- + alpha (z - x-),    v = v + beta / T (z - x-)
+
+The measurement's s.d. includes its quantisation (resolution / sqrt(12)); a reading ``latency_steps`` old is
+extrapolated to now with the estimated velocity (x + latency T v). sigma_a = 20 rad/s^2 [OWN]: the sinusoid's
+peak acceleration is ~7 rad/s^2 (40 deg at 0.5 Hz), a step response's first 50 ms reach tens of rad/s^2.
+
+The finger angles themselves come from the device's kinematics (:meth:`exo_gym.devices.Device.finger_estimate`:
+the serial device's link encoders, the linkage's alpha_2 through its design), so the estimate carries the
+device-finger misalignment (cuff compliance) as an error no filter removes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from exo_gym.errors import check_range
+
+#: the process noise: white acceleration of the finger joints, s.d. [rad/s^2] [OWN] (see the module docstring)
+ACCEL_SD_RAD_S2 = 20.0
+#: the floor of the measurement s.d. [rad]: a noise-free sensor would make the filter differentiate raw
+#: differences (alpha = 1, beta = 2: the stability boundary)
+MIN_MEAS_SD = 1e-5
+
+
+def alpha_beta_gains(meas_sd: float, accel_sd: float, dt: float) -> tuple[float, float]:
+    """Kalata's steady-state (alpha, beta) for measurement s.d. ``meas_sd``, acceleration s.d. ``accel_sd`` and
+    period ``dt``."""
+    lam = accel_sd * dt * dt / max(meas_sd, MIN_MEAS_SD)
+    r = (4.0 + lam - math.sqrt(8.0 * lam + lam * lam)) / 4.0
+    alpha = 1.0 - r * r
+    beta = 2.0 * (2.0 - alpha) - 4.0 * math.sqrt(max(1.0 - alpha, 0.0))
+    return alpha, beta
+
+
+class AlphaBetaFilter:
+    """Angle and velocity per channel from noisy, quantised, delayed angle readings (see the module docstring)."""
+
+    def __init__(
+        self, dt: float, meas_sd: float, resolution: float = 0.0, latency_steps: int = 0, accel_sd: float = ACCEL_SD_RAD_S2
+    ):
+        self.dt = check_range("dt", dt, 0.0, 10.0, lo_open=True)
+        sd = math.sqrt(float(meas_sd) ** 2 + float(resolution) ** 2 / 12.0)
+        self.alpha, self.beta = alpha_beta_gains(sd, check_range("accel_sd", accel_sd, 0.0, 1e6, lo_open=True), self.dt)
+        self.latency = int(latency_steps)
+        self.x = np.zeros(0)
+        self.v = np.zeros(0)
+
+    @classmethod
+    def for_sensor(cls, spec, dt: float, **kw) -> AlphaBetaFilter:
+        """A filter tuned to a sensor's error model (:class:`exo_gym.sensors.SensorSpec`)."""
+        return cls(dt, spec.noise_sd, spec.resolution, spec.latency_steps, **kw)
+
+    def reset(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """Start at reading ``z``, at rest."""
+        self.x = np.array(z, dtype=float)
+        self.v = np.zeros_like(self.x)
+        return self.x.copy(), self.v.copy()
+
+    def update(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """One period later, reading ``z``: the (angle, velocity) estimate now (extrapolated over the latency)."""
+        z = np.asarray(z, dtype=float)
+        xp = self.x + self.dt * self.v
+        e = z - xp
+        self.x = xp + self.alpha * e
+        self.v = self.v + (self.beta / self.dt) * e
+        return self.x + (self.latency * self.dt) * self.v, self.v.copy()
+
+
+#: The model observer's gains on the link-angle innovation [OWN, measured]: on Sinusoid-v0 with the deployable
+#: cmc and the true recovery as its estimate, (0.6, 0.2) keeps the finger estimate within 0.03 deg RMS of the
+#: truth at recovery 0.15 and 0.85 and reproduces the reserve-free oracle's tracking to 0.05 deg; (0.3, 0.05)
+#: gives 2-4 deg estimate errors at recovery 0.15, (0.1, 0.01) 6-14 deg.
+OBSERVER_ALPHA, OBSERVER_BETA = 0.6, 0.2
+
+
+class ModelObserver:
+    """The state of the finger and the device's links from the device's own model and sensors: a Luenberger
+    observer on the nominal model (``view.nominal.sim``).
+
+    Each control step it **predicts** by simulating the nominal model over the period (``mj_step`` at the plant's
+    physics step) with the excitations that were applied: its own commands on the device's actuators, and on
+    the muscles a nominal patient's (the voluntary patient model at ``recovery_estimate``, following the same
+    reference), then **corrects** with the link encoders: the innovation nu = y - h(x), h = the encoder angles of
+    the model's state (the device's kinematics, :meth:`exo_gym.devices.Device.sensor_values`' link part), goes
+    to the finger's angles (alpha nu) and velocities (beta nu / T). The links' deflection on their straps is the
+    model's (the device knows its own straps and cables; it cannot measure them), so the split between finger
+    angle and cuff deflection comes from the simulation, with the stops and the strap geometry. Where the
+    device carries EMG (``emg_muscles``), those muscles' activations are set to the envelopes.
+
+    Default ``recovery_estimate`` 0 [measured]: the observer (and the controller on it) assumes the patient adds
+    nothing. Overestimating the patient is what hurts: the deployable cmc with estimate 0.15 at a true recovery 0
+    tracks Sinusoid-v0's PIP at 42 deg RMS, with estimate 0 at 14 deg (the reserve-free optimum); underestimating
+    costs less (estimate 0 at true 0.85: 3.7 / 2.0 / 5.0 deg against 3.7 / 1.4 / 1.7 with the true value).
+    """
+
+    @staticmethod
+    def check_args(recovery_estimate=0.0, patient="voluntary", alpha=OBSERVER_ALPHA, beta=OBSERVER_BETA) -> dict:
+        """The observer's parameters checked by name (a controller checks them when it is built)."""
+        from exo_gym.errors import ParameterError
+        from exo_gym.patient import PATIENTS
+
+        if patient not in PATIENTS:
+            raise ParameterError(f"patient={patient!r} is unknown; valid values are {', '.join(map(repr, PATIENTS))}")
+        return dict(
+            recovery_estimate=check_range("recovery_estimate", recovery_estimate, 0.0, 1.0),
+            patient=patient,
+            alpha=check_range("observer_alpha", alpha, 0.0, 1.0, lo_open=True),
+            beta=check_range("observer_beta", beta, 0.0, 2.0),
+        )
+
+    def __init__(
+        self,
+        view,
+        recovery_estimate: float = 0.0,
+        patient: str = "voluntary",
+        alpha: float = OBSERVER_ALPHA,
+        beta: float = OBSERVER_BETA,
+    ):
+        from exo_gym.errors import ParameterError
+        from exo_gym.impairment import Impairment
+        from exo_gym.patient import PATIENTS, movement_plan
+
+        a = self.check_args(recovery_estimate, patient, alpha, beta)
+        self.view = view
+        self.sim = sim = view.nominal.new_sim()
+        self.alpha, self.beta, self.recovery_estimate = a["alpha"], a["beta"], a["recovery_estimate"]
+        names = [s.name for s in view.sensors]
+        if "link_angle" not in names:
+            raise ParameterError(
+                f"device={view.device.name!r} has no link_angle sensor (sensors: {', '.join(names) or 'none'}): the observer "
+                "has no measurement of the finger to correct its model with"
+            )
+        self.impairment = Impairment(recovery=self.recovery_estimate)
+        self.patient = PATIENTS[patient](sim, self.impairment)
+        dt = view.control_dt
+        plan = movement_plan(view.ref_q, view.ref_qd, view.ref_qdd, dt) if getattr(self.patient, "plans", False) else None
+        self.plan = plan if plan is not None else (view.ref_q, view.ref_qd, view.ref_qdd)
+        self.patient.reset(self.plan)
+        m = sim.model
+        self.n_sub = max(int(round(dt / m.opt.timestep)), 1)
+        self.dt = dt
+        i = sim.idx
+        self._qf, self._df, self._qe = i.qpos_fin, i.dof_fin, i.qpos_exo
+        self._act_mus, self._act_dev = i.act_muscle, i.act_exo
+        emg = next((s for s in view.sensors if s.name == "emg"), None)
+        muscles = sim.layout.muscles
+        self._emg = (
+            (np.array([m.actuator_actadr[i.act_muscle[muscles.index(c)]] for c in emg.channels], dtype=int))
+            if emg is not None
+            else None
+        )
+        self.innovation = np.zeros(3)
+
+    def _encoders(self) -> np.ndarray:
+        """The link encoders' angles of the model's state (the serial device's chain: q_i + q_exo,i - q_exo,i-1)."""
+        qpos = self.sim.data.qpos
+        e = qpos[self._qe]
+        return qpos[self._qf] + e - np.concatenate([[0.0], e[:-1]]) if len(e) == 3 else qpos[self._qf]
+
+    def reset(self) -> None:
+        """The model at rest at the finger angles the encoders read (the links aligned), the muscles relaxed."""
+        import mujoco
+
+        sim = self.sim
+        sim.reset(self.view.reading("link_angle"))
+        self.patient.reset(self.plan)
+        mujoco.mj_forward(sim.model, sim.data)
+
+    def update(self) -> None:
+        """A control step later: predict over the period, correct with the encoders (and EMG)."""
+        import mujoco
+
+        m, d = self.sim.model, self.sim.data
+        mujoco.mj_step(m, d, nstep=self.n_sub)
+        nu = self.view.reading("link_angle") - self._encoders()
+        self.innovation = nu
+        d.qpos[self._qf] += self.alpha * nu
+        d.qvel[self._df] += (self.beta / self.dt) * nu
+        if self._emg is not None:
+            d.act[self._emg] = np.clip(self.view.reading("emg"), 0.0, 1.0)
+
+    def command(self, k: int, device_excitation) -> None:
+        """After the controller acted at step ``k`` (the model forward at the estimate): the excitations the next
+        prediction holds, the device's commanded ones and the nominal patient's."""
+        from exo_gym.tasks import Reference
+
+        d = self.sim.data
+        P = self.plan
+        kk = min(max(int(k), 0), len(P[0]) - 1)
+        d.ctrl[self._act_mus] = np.clip(self.patient.excitation(Reference(P[0][kk], P[1][kk], P[2][kk]), kk), 0.0, 1.0)
+        d.ctrl[self._act_dev] = np.clip(device_excitation, 0.0, 1.0)
+
+    @property
+    def finger_state(self) -> tuple[np.ndarray, np.ndarray]:
+        d = self.sim.data
+        return d.qpos[self._qf].copy(), d.qvel[self._df].copy()
