@@ -82,6 +82,9 @@ nav:
           - exo_gym.settings: api/settings.md
           - exo_gym.model_cache: api/model_cache.md
           - exo_gym.reward: api/reward.md
+          - exo_gym.sensors: api/sensors.md
+          - exo_gym.view: api/view.md
+          - exo_gym.estimation: api/estimation.md
           - exo_gym.sim: api/sim.md
           - exo_gym.patient: api/patient.md
           - exo_gym.tasks: api/tasks.md
@@ -107,6 +110,7 @@ nav:
           - exo_gym.controllers.factory: api/controllers.factory.md
           - exo_gym.controllers.pid: api/controllers.pid.md
           - exo_gym.controllers.cmc_qp: api/controllers.cmc_qp.md
+          - exo_gym.controllers.cmc_deployable: api/controllers.cmc_deployable.md
           - exo_gym.controllers.policy: api/controllers.policy.md
       - Devices:
           - exo_gym.devices.base: api/devices.base.md

@@ -8,7 +8,7 @@ device: serial
 tasks: [exo_gym/Sinusoid-v0]
 env_kwargs:
   timestep: 0.001  # the physics step of this study's figures in the README (the envs' default is 2 ms since issue 13)
-controller: cmc
+controller: cmc_oracle
 recoveries: [0.15, 0.85]
 seed: 0
 variables:

@@ -7,7 +7,7 @@ description: >
 env: exo_gym/SinusoidJoint-v0
 env_kwargs:
   timestep: 0.001  # the physics step of this study's figures in the README (the envs' default is 2 ms since issue 13)
-controllers: [cmc]
+controllers: [cmc_oracle]
 recoveries: [0.0, 0.05, 0.1, 0.15, 0.25, 0.35, 0.5, 0.65, 0.85, 1.0]
 episodes: 1
 seed: 0

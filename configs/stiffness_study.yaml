@@ -7,7 +7,7 @@ description: >
 env: exo_gym/SinusoidJoint-v0
 env_kwargs:
   timestep: 0.001  # the physics step of this study's figures in the README (the envs' default is 2 ms since issue 13)
-controllers: [cmc, pid]
+controllers: [cmc_oracle, pid]
 recoveries: [0.15]
 episodes: 1
 seed: 0

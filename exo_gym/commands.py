@@ -104,7 +104,7 @@ def shipped_agents(env_id: str, env) -> list[str]:
         if agent_cfg.get("env") != env_id or not any(cfg.parent.glob("*.zip")):
             continue
         trained_hand = (agent_cfg.get("env_kwargs") or {}).get("hand", "parametric")
-        obs = env.observation_space.shape
+        obs = env.observation_shape((agent_cfg.get("env_kwargs") or {}).get("observation", "state"))
         if agent_cfg.get("residual"):  # it also observes its base's action
             obs = (obs[0] + env.action_space.shape[0],)
         if agent_spaces(cfg.parent) == (obs, env.action_space.shape) and trained_hand == env.sim.built.hand.name:
@@ -114,22 +114,27 @@ def shipped_agents(env_id: str, env) -> list[str]:
 
 def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[str, ...]:
     """pid and cmc where the env's device can take them (asked, not looked up: the linkage's servo takes its
-    own pid but no CMC), the shipped agents trained on ``env_id`` and the passive device."""
+    own pid but no CMC), the shipped agents trained on ``env_id``, the passive device, and seed 000's CMC on the
+    plant (``cmc_oracle``, the analysis tier's reference) where cmc applies."""
     from exo_gym.controllers import make_controller
+    from exo_gym.controllers.base import controller_input
     from exo_gym.errors import ParameterError
     from exo_gym.registry import make_env
 
     env = make_env(env_id, **(env_kwargs or {})).unwrapped
     out = []
+    env.reset(seed=0)
     for name in ("pid", "cmc"):
         try:
-            make_controller(name, env).reset(env)
-            out.append(name)
+            c = make_controller(name, env)
+            c.reset(controller_input(c, env))
+            out.append(c.name)
         except ParameterError:
             pass
     out += shipped_agents(env_id, env)
     env.close()
-    return tuple(out + ["none"])
+    tail = ["cmc_oracle"] if "cmc" in out and env.control == "device" else []
+    return tuple(dict.fromkeys(out + ["none"] + tail))
 
 
 def cmd_evaluate(args) -> int:

@@ -236,19 +236,24 @@ class ExoEnv(gym.Env):
         self._sensing = self.observation_kind == "device"
         self._device_view = None
         self._sensed_at = -1  # the control step the sensors last read
-        if self.observation_kind == "device":  # the device's view: its sensors' readings and the reference
-            blocks = (
-                *(ObsBlock(sp.name, sp.size, sp.unit, sp.description) for sp in self.sensor_suite.specs),
-                *ref_blocks,
-            )
-        else:  # the full state (an analysis observation: it reads the plant)
-            blocks = (
+        #: the blocks of each observation: "device" (the device's view: its sensors' readings and the reference) and
+        #: "state" (the full state: an analysis observation, it reads the plant)
+        self.observation_blocks = {
+            "device": (*(ObsBlock(sp.name, sp.size, sp.unit, sp.description) for sp in self.sensor_suite.specs), *ref_blocks),
+            "state": (
                 ObsBlock("q", 3, "rad", "finger joint angles MCP, PIP, DIP"),
                 ObsBlock("qd", 3, "rad/s", "finger joint velocities"),
                 *dev.state_blocks,
                 *ref_blocks,
                 *dev.actuator_blocks,
                 ObsBlock("recovery", 1, "1", "recovery level"),
+            ),
+        }
+        blocks = self.observation_blocks[self.observation_kind]
+        if self.observation_kind == "device" and (sensor_noise_deg or sensor_noise_deg_s):
+            raise ParameterError(
+                f"sensor_noise_deg={sensor_noise_deg!r} / sensor_noise_deg_s={sensor_noise_deg_s!r} apply to observation='state' "
+                "(noise on the true finger state); the device observation's sensors have their own noise: sensors={name: {'noise_sd': ...}}"
             )
         self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
         #: each observation block's slice in the observation vector
@@ -300,6 +305,11 @@ class ExoEnv(gym.Env):
         self.physics_time_s = 0.0  # wall time spent in the physics
 
     # ---------------------------------------------------------------- gym API
+    @property
+    def timestep_s(self) -> float:
+        """The physics step [s]."""
+        return float(self.sim.model.opt.timestep)
+
     @property
     def dt(self) -> float:
         """The control period [s]: the time one ``step`` advances (``n_substeps`` physics steps of ``timestep``)."""
@@ -710,6 +720,21 @@ class ExoEnv(gym.Env):
         else:
             self.sensor_suite.update(self._sensor_true())
         self._sensed_at = self._steps
+
+    def observation_shape(self, kind: str) -> tuple[int]:
+        """The shape of observation ``kind`` ("device" or "state") of this env, whichever it observes."""
+        check_choice("observation", kind, OBSERVATIONS)
+        return (sum(b.size for b in self.observation_blocks[kind]),)
+
+    def state_observation(self) -> np.ndarray:
+        """The full-state observation (``observation="state"``'s blocks, without its optional noise) now, whatever
+        this env observes: what an analysis controller trained on that observation reads."""
+        qpos, qvel = self._views[0], self._views[1]
+        s = qpos.tolist() + qvel.tolist()
+        st = [s[i] for i in self._fin_idx]
+        dev_state, dev_act = self.device.observe(self, s)
+        ref = self._ref_rows[self._steps]
+        return np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
 
     def sensor_readings(self) -> dict[str, np.ndarray]:
         """The sensors' latest readings by name (sensing starts now if it was off: a controller asked for them)."""

@@ -18,11 +18,12 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from exo_gym.controllers.base import controller_input, tier_of
 from exo_gym.controllers.registry import named_factory
 from exo_gym.errors import ParameterError, check_range
 
 #: the bases ``exo-gym train --residual`` offers (any controller name works from Python)
-BASES = ("pid", "cmc")
+BASES = ("pid", "cmc", "cmc_oracle")
 DEFAULT_SCALE = 0.25  # [OWN] a quarter of the action range: +/-0.125 of a tendon's excitation around the base
 
 
@@ -52,12 +53,25 @@ class Residual:
         self.base = None
 
     def reset(self, env) -> None:
+        """Build and reset the base for ``env``: the env itself (then the base gets its own tier's input) or a
+        deployable controller's device view (then the base must be deployable too)."""
+        from exo_gym.view import DeviceView
+
         env = env.unwrapped
         self.base = named_factory(self.base_name, env)()  # a name of BASES: always known
-        self.base.reset(env)
+        if isinstance(env, DeviceView):
+            if tier_of(self.base, env) == "analysis":
+                raise ParameterError(
+                    f"residual base={self.base_name!r} is an analysis (oracle) controller; a deployable agent's base must be "
+                    "deployable ('pid' or 'cmc')"
+                )
+            self._target = env
+        else:
+            self._target = controller_input(self.base, env)
+        self.base.reset(self._target)
 
     def base_action(self, obs: np.ndarray, env) -> np.ndarray:
-        return np.asarray(self.base.act(obs, env.unwrapped), dtype=np.float32)
+        return np.asarray(self.base.act(obs, self._target), dtype=np.float32)
 
     def combine(self, a_base: np.ndarray, a_policy: np.ndarray) -> np.ndarray:
         # np.minimum/np.maximum: the same as np.clip, without its Python wrapper (this runs every training step)
@@ -76,6 +90,16 @@ class ResidualWrapper(gym.Wrapper):
     def __init__(self, env: gym.Env, base: str = "cmc", scale: float = DEFAULT_SCALE):
         super().__init__(env)
         self.residual = Residual(base, scale)
+        u = env.unwrapped
+        if (
+            getattr(u, "observation_kind", "state") == "device"
+            and tier_of(named_factory(self.residual.base_name, u)(), u) == "analysis"
+        ):
+            raise ParameterError(
+                f"residual base={base!r} is an analysis (oracle) controller: it reads the plant, so an agent on the device's "
+                "observation (observation='device', the deployable tier) may not build on it; use base 'pid' or 'cmc', or "
+                "train an analysis agent with env_kwargs observation='state'"
+            )
         n = env.action_space.shape[0]
         lo = np.concatenate([env.observation_space.low, -np.ones(n)]).astype(np.float32)
         hi = np.concatenate([env.observation_space.high, np.ones(n)]).astype(np.float32)

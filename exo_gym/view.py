@@ -148,6 +148,14 @@ class DeviceView:
         return self._env.control_step
 
     @property
+    def timestep_s(self) -> float:
+        """The simulation's physics step [s] (a setting, not the plant's state)."""
+        return self._env.timestep_s
+
+    def observation_shape(self, kind: str):
+        return self._env.observation_shape(kind)
+
+    @property
     def time(self) -> float:
         """Time since the episode started [s]."""
         return self._env.control_step * self._env.control_dt

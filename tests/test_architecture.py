@@ -21,13 +21,17 @@ PKG = Path(__file__).resolve().parents[1] / "exo_gym"
 #: ``exo_gym`` alone is the package's ``__init__``). A module may import modules of its own layer or below.
 LAYERS = (
     ("base", ("exo_gym.errors", "exo_gym.static_opt", "exo_gym.metrics", "exo_gym.provenance", "exo_gym.reward")),
-    ("inputs", ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio")),
+    (
+        "inputs",
+        ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio", "exo_gym.sensors"),
+    ),
     ("model", ("exo_gym.model", "exo_gym.linkage", "exo_gym.fidelity")),
-    ("sim", ("exo_gym.sim", "exo_gym.kernels")),
+    ("sim", ("exo_gym.sim", "exo_gym.kernels", "exo_gym.view")),
     (
         "plant",
         (
             "exo_gym.patient",
+            "exo_gym.estimation",
             "exo_gym.controllers",
             "exo_gym.residual",
             "exo_gym.rollout",

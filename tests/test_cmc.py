@@ -86,7 +86,7 @@ def test_cmc_qp_matches_independent_solvers_and_kkt(seed):
 
 
 def test_joint_mode_recovery_1_tracks_within_a_degree_with_near_zero_reserves():
-    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=1.0), make_controller("cmc"))
+    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=1.0), make_controller("cmc_oracle"))
     m = joint_metrics(ro)
     assert not ro.unstable
     # measured on the MoBL hand: 1.10 / 1.79 / 1.35 deg (the parametric hand with the same passive joints: 0.43 /
@@ -99,7 +99,7 @@ def test_joint_mode_recovery_1_tracks_within_a_degree_with_near_zero_reserves():
 
 def test_joint_mode_partial_recovery_uses_the_capped_muscles():
     # at recovery 0.15 the muscle commands are scaled by u_max in the env: a wrong inverse would starve them
-    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=0.15), make_controller("cmc"))
+    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=0.15), make_controller("cmc_oracle"))
     m, a = joint_metrics(ro), actuator_metrics(ro)
     n = len(ro.actuators) - 3
     assert np.all(m["rmse_deg"] < 6.0) and m["rmse_deg"].mean() < 2.5, m["rmse_deg"]  # measured 5.2 / 1.1 / 0.7
@@ -108,7 +108,7 @@ def test_joint_mode_partial_recovery_uses_the_capped_muscles():
 
 
 def test_recovery_0_the_exotendons_carry_the_motion():
-    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=0.0), make_controller("cmc"))
+    ro = rollout(gym.make("exo_gym/SinusoidJoint-v0", recovery=0.0), make_controller("cmc_oracle"))
     a = actuator_metrics(ro)
     n = len(ro.actuators) - 3
     assert a["force_mean_n"][n:].sum() > 3 * a["force_mean_n"][:n].sum()  # muscles only passive here
@@ -122,7 +122,7 @@ def test_infeasible_demand_saturates_and_reserves_take_over():
     env.unwrapped.sim.nominal["actuator_gainprm"][env.unwrapped.sim.idx.act_exo, 0] *= (
         0.1  # (reset restores the model from nominal)
     )
-    ctrl = make_controller("cmc")
+    ctrl = make_controller("cmc_oracle")
     ro = rollout(env, ctrl, seed=0)
     assert not ro.unstable
     assert ctrl.saturated_steps > 5  # exotendons at the most their dynamics allow, step after step
@@ -135,9 +135,9 @@ def test_infeasible_demand_saturates_and_reserves_take_over():
 def test_device_mode_optimises_only_the_exotendons():
     env = gym.make("exo_gym/Sinusoid-v0", recovery=0.5).unwrapped
     env.reset(seed=0)
-    c = make_controller("cmc")
+    c = make_controller("cmc_oracle")
     c.reset(env)
     a = c.act(None, env)
     assert a.shape == (3,) and c.na == 3
-    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), make_controller("cmc"))
+    ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), make_controller("cmc_oracle"))
     assert np.all(joint_metrics(ro)["rmse_deg"] < 2.5)  # measured 2.07 / 0.41 / 0.32 deg on the MoBL hand

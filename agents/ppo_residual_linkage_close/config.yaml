@@ -5,6 +5,7 @@ physics_timestep_s: 0.001  # trained at 1 ms (the default physics step until iss
 n_envs: 4
 seed: 0
 env_kwargs:
+  observation: state  # the full state (analysis tier): trained before the device observation existed
   recovery_range:
   - 0.0
   - 1.0

@@ -5,6 +5,7 @@ physics_timestep_s: 0.001  # trained at 1 ms (the default physics step until iss
 n_envs: 4
 seed: 0
 env_kwargs:
+  observation: state  # the full state (analysis tier): trained before the device observation existed
   hypertonia_range:
   - 2.0
   - 6.0

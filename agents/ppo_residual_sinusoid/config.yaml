@@ -5,6 +5,7 @@ physics_timestep_s: 0.001  # trained at 1 ms (the default physics step until iss
 n_envs: 4
 seed: 0
 env_kwargs:
+  observation: state  # the full state (analysis tier): trained before the device observation existed
   recovery_range:
   - 0.0
   - 1.0
@@ -55,5 +56,5 @@ eval_freq: 10000
 checkpoint_freq: 10000
 eval_episodes: 6
 residual:
-  base: cmc
+  base: cmc_oracle  # "cmc" when it was trained: the CMC on the plant (now cmc_oracle)
   scale: 0.25

@@ -20,8 +20,10 @@ default:
 # clip 0.2) the residual over CMC drifted away from its base (sinusoid, fixed evaluation episodes: return
 # -138.5 at the start, -152.2 after 100k steps); with these it improved on it (measured, README).
 _small_steps: &small_steps {learning_rate: 5.0e-5, n_steps: 1024, batch_size: 512, n_epochs: 5, clip_range: 0.1}
-# The shipped agents' recipe (agents/*/README.md): a residual over CMC (pid on the linkage, which CMC cannot
-# drive) on episodes that vary in patient, reference, start posture and sensor noise (exo_gym.variability).
+# The shipped agents' recipe (agents/*/README.md), an analysis recipe: on the full-state observation
+# (observation: state) and, on the serial device, over seed 000's CMC on the plant (cmc_oracle; "cmc" when they
+# were trained). A deployable recipe (observation: device, base pid or cmc) is the learning issue's. A residual over
+# CMC (pid on the linkage, which CMC cannot drive) on episodes that vary in patient, reference, start posture and sensor noise (exo_gym.variability).
 # Reward weights for the residual: tracking x10, effort 0.05, JRF 0.005. With the plain-PPO weights (effort 0.3,
 # JRF 0.2) the JRF term is ~5x the tracking term at CMC's ~1 deg error, and a 66k-step residual traded tracking
 # for load (sinusoid, recovery 0.85: RMSE 0.82 -> 1.93 deg, JRF 35 -> 30 N; measured). CMC's JRF is already
@@ -30,10 +32,11 @@ _small_steps: &small_steps {learning_rate: 5.0e-5, n_steps: 1024, batch_size: 51
 # 70k steps only got back to CMC's return on the fixed evaluation episodes (measured).
 exo_gym/Sinusoid-v0:
   n_timesteps: 100000
-  residual: {base: cmc, scale: 0.25}
+  residual: {base: cmc_oracle, scale: 0.25}
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
   <<: *small_steps
   env_kwargs:
+    observation: state
     recovery_range: [0.0, 1.0]
     w_track: 10.0
     w_effort: 0.05
@@ -46,10 +49,11 @@ exo_gym/Sinusoid-v0:
     sensor_noise_deg_s: 2.0
 exo_gym/OpenClose-v0:
   n_timesteps: 100000
-  residual: {base: cmc, scale: 0.25}
+  residual: {base: cmc_oracle, scale: 0.25}
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
   <<: *small_steps
   env_kwargs:
+    observation: state
     recovery_range: [0.0, 1.0]
     w_track: 10.0
     w_effort: 0.05
@@ -62,10 +66,11 @@ exo_gym/OpenClose-v0:
     sensor_noise_deg_s: 2.0
 exo_gym/StepHold-v0:
   n_timesteps: 100000
-  residual: {base: cmc, scale: 0.25}
+  residual: {base: cmc_oracle, scale: 0.25}
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
   <<: *small_steps
   env_kwargs:
+    observation: state
     recovery_range: [0.0, 1.0]
     w_track: 10.0
     w_effort: 0.05
@@ -83,6 +88,7 @@ exo_gym/LinkageOpen-v0:
   n_timesteps: 60000
   residual: {base: pid, scale: 0.25}
   env_kwargs:
+    observation: state
     hypertonia_range: [2.0, 6.0]
     task_ranges: {open_s: [2.0, 3.0]}
     sensor_noise_deg: 0.1
@@ -93,6 +99,7 @@ exo_gym/LinkageClose-v0:
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
   <<: *small_steps
   env_kwargs:
+    observation: state
     recovery_range: [0.0, 1.0]
     task_ranges: {close_s: [2.0, 3.0]}
     sensor_noise_deg: 0.1

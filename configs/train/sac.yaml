@@ -14,8 +14,9 @@ default:
 # the same env and residual as PPO's recipe (configs/train/ppo.yaml), for the comparison in
 # agents/ppo_residual_sinusoid/README.md
 exo_gym/Sinusoid-v0:
-  residual: {base: cmc, scale: 0.25}
+  residual: {base: cmc_oracle, scale: 0.25}
   env_kwargs:
+    observation: state
     recovery_range: [0.0, 1.0]
     w_track: 10.0
     w_effort: 0.05

@@ -105,6 +105,7 @@ class DeployableCMC(CMCController):
         ModelObserver.check_args(**self._observer_args)
 
     def reset(self, env) -> None:
+        require_tendon_actuation(self.name, env)
         if not isinstance(env, DeviceView):
             raise ParameterError(
                 "controller='cmc' is deployable: it runs on the device's view (env.device_view), not on the env; "
@@ -112,7 +113,6 @@ class DeployableCMC(CMCController):
             )
         if env.control != "device":
             raise ParameterError("controller='cmc' runs in control='device' only; in joint control use 'cmc_oracle' (analysis)")
-        require_tendon_actuation(self.name, env)
         self.view = env
         self.observer = ModelObserver(env, **self._observer_args)
         self.observer.reset()

@@ -127,15 +127,27 @@ class PolicyController:
             except ParameterError as e:
                 raise ParameterError(f"controller={str(path)!r}: its config.yaml has {e}") from None
         self._warned: set[float] = set()
+        env_kw = cfg.get("env_kwargs") if isinstance(cfg.get("env_kwargs"), dict) else {}
+        legacy = "observation" not in env_kw  # trained before the two tiers: on the full state, over the oracle CMC
+        #: the observation it was trained on ("state": an analysis agent, it reads the plant; "device": deployable)
+        self.observation = env_kw.get("observation", "state")
+        if self.observation not in ("device", "state"):
+            raise ParameterError(
+                f"controller={str(path)!r}: its config.yaml has observation={self.observation!r}; valid: 'device', 'state'"
+            )
         spec = cfg.get("residual")
         if spec is not None:
             from exo_gym.residual import Residual, check_residual
 
+            if legacy and isinstance(spec, dict) and spec.get("base") == "cmc":
+                spec = {**spec, "base": "cmc_oracle"}  # "cmc" was the oracle then
             spec = check_residual(spec)
             self.residual = Residual(spec["base"], spec["scale"])
+        #: deployable only when trained on the device's observation (over a deployable base, which Residual checks)
+        self.tier = "deployable" if self.observation == "device" else "analysis"
 
     def reset(self, env) -> None:
-        dt = float(env.unwrapped.sim.model.opt.timestep)
+        dt = float(env.unwrapped.timestep_s)
         if self.trained_timestep_s is not None and abs(self.trained_timestep_s - dt) > 1e-12 and dt not in self._warned:
             self._warned.add(dt)  # once per controller and step
             warnings.warn(
@@ -145,7 +157,9 @@ class PolicyController:
             )
         obs_shape = self.model.observation_space.shape
         act_shape = self.model.action_space.shape
-        env_obs = tuple(env.observation_space.shape)
+        # an analysis agent computes its full-state observation itself where the env observes the device
+        self._own_obs = self.tier == "analysis" and getattr(env.unwrapped, "observation_kind", "state") != "state"
+        env_obs = tuple(env.unwrapped.observation_shape("state")) if self._own_obs else tuple(env.observation_space.shape)
         if self.residual is not None:  # it also observes its base's action
             env_obs = (env_obs[0] + act_shape[0],)
             self.residual.reset(env)
@@ -161,7 +175,7 @@ class PolicyController:
             )
 
     def act(self, obs: np.ndarray, env) -> np.ndarray:
-        o = np.asarray(obs, dtype=np.float32)
+        o = env.unwrapped.state_observation() if self._own_obs else np.asarray(obs, dtype=np.float32)
         a_base = None
         if self.residual is not None:
             a_base = self.residual.base_action(o, env)

@@ -41,4 +41,8 @@ def named_factory(name: str, env=None):
         own = env.unwrapped.controller_entries()
         if name in own:
             return own[name]
+        if name == "cmc" and getattr(env.unwrapped, "control", "device") == "joint":
+            # joint control drives the patient's muscles (seed 000's virtual experiment): no device to deploy, so
+            # ``cmc`` there is seed 000's CMC itself (an analysis controller, labelled cmc_oracle)
+            return CONTROLLERS["cmc_oracle"]
     return CONTROLLERS.get(name)

@@ -24,8 +24,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from exo_gym.errors import ParameterError
+from exo_gym.estimation import AlphaBetaFilter
+
 
 class LinkagePID:
+    """Deployable: it reads the servo's shaft angle (x = angle x spool radius) and hinge A's encoder (alpha_2, its
+    rate from an alpha-beta filter, :mod:`exo_gym.estimation`) from the device's view, never the plant."""
+
     name = "pid"
 
     def __init__(self, kp: float = 20.0, ki: float = 40.0, i_limit_m_s: float = 0.002, slack_m: float = 0.003):
@@ -35,17 +41,28 @@ class LinkagePID:
     def reset(self, env) -> None:
         self._int = 0.0
         self._dt = env.control_dt
+        spec = next((s for s in env.sensors if s.name == "link_angle"), None)
+        if spec is None or "servo_angle" not in [s.name for s in env.sensors]:
+            raise ParameterError(
+                "controller='pid' on the linkage needs its servo_angle and link_angle sensors (env keyword sensors= removed one)"
+            )
+        self._alpha = AlphaBetaFilter.for_sensor(spec, self._dt)
+        self._alpha.reset(env.reading("link_angle")[:1])
 
     def spool_target(self, env) -> tuple[float, float]:
         """(x*, x*') [m, m/s] of the spool for the current step."""
         dev = env.device
         lk = dev.linkage
         Lc = dev.geo.L_closed
+        if env.control_step > 0:
+            a_hat, ad_hat = self._alpha.update(env.reading("link_angle")[:1])
+        else:
+            a_hat, ad_hat = self._alpha.x, self._alpha.v
         if not dev.is_closing(env):
-            a, ad = dev.alpha2_reference(env, env._steps + 1)  # where the finger should be at the end of this step
+            a, ad = dev.alpha2_reference(env, env.control_step + 1)  # where the finger should be at the end of this step
             slack = 0.0
         else:
-            a, ad = env.sim.exo_angles()[0], env.sim.exo_velocities()[0]
+            a, ad = float(a_hat[0]), float(ad_hat[0])
             slack = self.slack
         L = float(lk.cable_length([a])[0])
         dL = float(lk.cable_length_rate([a])[0])
@@ -54,10 +71,11 @@ class LinkagePID:
     def act(self, obs, env) -> np.ndarray:
         del obs
         x_ref, v_ref = self.spool_target(env)
-        e = x_ref - env.sim.dev.spool_position()
+        sv = env.device.servo
+        x = float(env.reading("servo_angle")[0]) * sv.pulley_radius_m  # the wound-in cable from the shaft angle
+        e = x_ref - x
         self._int = float(
             np.clip(self._int + e * self._dt, -self.i_limit / max(self.ki, 1e-12), self.i_limit / max(self.ki, 1e-12))
         )
         v = v_ref + self.kp * e + self.ki * self._int
-        sv = env.device.servo
         return np.array([np.clip(v / sv.max_wire_speed_m_s, -1.0, 1.0)], dtype=np.float32)
