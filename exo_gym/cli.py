@@ -46,9 +46,10 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--controller",
         action="append",
-        help="controller (repeatable): pid, cmc, none, a trained agent (.zip or run folder; loading it runs"
-        " pickle code: only name files you trust), or your own module:Class / file.py:Class. Default: pid, "
-        "cmc, the shipped agent, none",
+        help="controller (repeatable): pid, cmc, cmc_oracle (analysis: an oracle with ideal reserves), none, a trained "
+        "agent (.zip or run folder; loading it runs pickle code: only name files you trust), or your own module:Class / "
+        "file.py:Class. Default: the deployable ones (pid, cmc, the shipped agent, none) and cmc_oracle as the "
+        "labelled analysis reference",
     )
     e.add_argument(
         "--recovery", action="append", type=float, help="recovery level in [0, 1] (repeatable; default: 0 0.15 0.5 0.85)"
@@ -56,10 +57,26 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--episodes",
         type=int,
-        default=5,
-        help="episodes per cell, seeds --seed.. (default: %(default)s); with more than one, each episode varies as the "
-        "env id's `variability` says (envs/*.yaml: start posture, gesture timing) unless --env-kwargs sets "
-        "variability itself or --nominal is given, and the table shows 95%% confidence intervals",
+        default=None,
+        help="episodes per cell, seeds --seed.. (default: 5; with --patients, 1 per patient); with more than one, each "
+        "episode varies as the env id's `variability` says (envs/*.yaml: start posture, gesture timing) unless "
+        "--env-kwargs sets variability itself or --nominal is given, and the table shows 95%% confidence intervals",
+    )
+    e.add_argument(
+        "--patients",
+        type=int,
+        default=0,
+        help="held-out patients per cell (the 'eval' split of --population: hand size, weakness, hypertonia, "
+        "spasticity drawn per patient, seeds in population.json); the table shows the mean and 95%% CI over "
+        "patients (default: %(default)s = the env as given)",
+    )
+    e.add_argument("--population", default="default", help="the patient population of --patients (default: %(default)s)")
+    e.add_argument(
+        "--tier",
+        default=None,
+        choices=("deployable", "analysis"),
+        help="run only controllers of this tier: deployable (the device's sensors only) or analysis (oracles such as "
+        "cmc_oracle, which read the plant); default: both, analysis rows labelled",
     )
     e.add_argument("--nominal", action="store_true", help="run the env exactly as registered (no per-episode variability)")
     e.add_argument("--seed", type=int, default=0)

@@ -132,21 +132,79 @@ def default_controllers(env_id: str, env_kwargs: dict | None = None) -> tuple[st
     return tuple(out + ["none"])
 
 
+def named_tier(spec: str) -> str | None:
+    """The tier of a controller named in :data:`exo_gym.controllers.registry.CONTROLLERS` (built without an env,
+    which builds no model); None for any other spec (an agent, a user's class: known once it is loaded)."""
+    from exo_gym.controllers.base import tier_of
+    from exo_gym.controllers.registry import CONTROLLERS
+
+    return tier_of(CONTROLLERS[spec]()) if isinstance(spec, str) and spec in CONTROLLERS else None
+
+
+def agent_base_tier(agent: str) -> str | None:
+    """The tier of a residual agent's base controller (its config.yaml's ``residual: base``); None for another agent.
+    A residual agent over an analysis base (e.g. over the oracle CMC) uses what its base uses: reserves, the plant."""
+    import yaml
+
+    cfg = Path(agent) / "config.yaml"
+    if not cfg.is_file():
+        return None
+    base = ((yaml.safe_load(cfg.read_text()) or {}).get("residual") or {}).get("base")
+    return named_tier(base) if isinstance(base, str) else None
+
+
+def evaluate_defaults(env_id: str, env_kwargs: dict | None = None) -> tuple[tuple[str, ...], list[str]]:
+    """``exo-gym evaluate``'s controllers when none is given: the deployable comparison (:func:`default_controllers`
+    that are deployable: pid, cmc once it runs on the device's view, the shipped agents on deployable bases, none)
+    and ``cmc_oracle`` as the labelled analysis reference where the env takes a CMC; and the notes on what was
+    left out (an analysis controller among the defaults is left to the oracle's row)."""
+    ctrls = default_controllers(env_id, env_kwargs)
+    keep, notes = [], []
+    for c in ctrls:
+        t = named_tier(c) or agent_base_tier(c)
+        if t == "analysis":
+            why = "it is an analysis controller" if named_tier(c) else "its residual base is an analysis controller"
+            notes.append(f"{Path(c).name} left out of the default comparison: {why} (the oracle row is cmc_oracle)")
+        else:
+            keep.append(c)
+    if "cmc" in ctrls:
+        keep.append("cmc_oracle")
+    return tuple(keep), notes
+
+
 def cmd_evaluate(args) -> int:
     from exo_gym.controllers.factory import check_controller_spec
-    from exo_gym.errors import check_int, check_range
+    from exo_gym.errors import ParameterError, check_int, check_range
     from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
+    from exo_gym.population import get_population
     from exo_gym.registry import check_env_id
 
     check_env_id(args.env)
-    check_int("episodes", args.episodes, 1), check_int("seed", args.seed, 0)
+    patients = check_int("patients", args.patients, 0)
+    get_population(args.population)
+    episodes = args.episodes if args.episodes is not None else (1 if patients else 5)
+    check_int("episodes", episodes, 1), check_int("seed", args.seed, 0)
     recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in (args.recovery or (0.0, 0.15, 0.5, 0.85)))
     for c in args.controller or ():  # usage errors first: nothing is built before they are refused
         check_controller_spec(c)
-    controllers = tuple(args.controller or default_controllers(args.env, env_kwargs_of(args)))
+        t = named_tier(c)
+        if args.tier and t is not None and t != args.tier:
+            from exo_gym.experiments.evaluate import tier_refusal
+
+            raise ParameterError(
+                tier_refusal(c, t, args.tier, [x for x in args.controller if named_tier(x) in (None, args.tier)])
+            )
+    if args.controller:
+        controllers = tuple(args.controller)
+    else:
+        controllers, notes = evaluate_defaults(args.env, env_kwargs_of(args))
+        if args.tier:
+            controllers = tuple(c for c in controllers if named_tier(c) in (None, args.tier))
+        for n in notes:
+            sys.stderr.write(f"exo-gym: note: {n}\n")
     from exo_gym.experiments.evaluate import evaluation_kwargs
 
-    kw = evaluation_kwargs(args.env, env_kwargs_of(args), args.episodes, args.nominal)
+    kw = evaluation_kwargs(args.env, env_kwargs_of(args), max(episodes, patients), args.nominal)
     from exo_gym.experiments.report import evaluate_report, setup_line
     from exo_gym.fileio import output_lock
 
@@ -155,15 +213,25 @@ def cmd_evaluate(args) -> int:
             env_id=args.env,
             controllers=controllers,
             recoveries=recoveries,
-            episodes=args.episodes,
+            episodes=episodes,
             seed=args.seed,
             out=args.out,
             env_kwargs=kw,
             progress=not args.no_progress,
+            patients=patients,
+            population=args.population,
+            tier=args.tier,
         )
         from exo_gym.provenance import provenance_md
 
-        seeds = f"{args.seed}" if args.episodes == 1 else f"{args.seed}..{args.seed + args.episodes - 1}"
+        n_ep = episodes * max(patients, 1)
+        seeds = f"{args.seed}" if n_ep == 1 else f"{args.seed}..{args.seed + n_ep - 1}"
+        who = {}
+        if patients:
+            who["patients"] = (
+                f"{patients} held-out patients per cell (population {args.population!r}, split 'eval', patient seeds "
+                f"{res.patients[0]['seed']}..{res.patients[-1]['seed']}; population.json)"
+            )
         pngs = evaluate_report(
             res,
             args.out,
@@ -172,8 +240,9 @@ def cmd_evaluate(args) -> int:
                 env=args.env,
                 controllers=", ".join(controllers),
                 recoveries=", ".join(f"{r:g}" for r in recoveries),
-                episodes=f"{args.episodes} per cell",
+                episodes=f"{episodes} per cell" if not patients else f"{episodes} per patient",
                 seeds=seeds,
+                **who,
                 env_kwargs=kw or "none",
             ),
         )

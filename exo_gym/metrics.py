@@ -31,6 +31,9 @@ __all__ = [
     "force_rms_n",
     "actuator_stats",
     "effort",
+    "interaction_peak_n",
+    "interaction_rms_n",
+    "misalignment_rms_deg",
 ]
 
 
@@ -405,3 +408,60 @@ def tracking_overshoot_pct(q: np.ndarray, q_ref: np.ndarray) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         out = 100.0 * np.maximum(above, below) / span
     return np.where(span > 0, out, np.nan)
+
+
+# --------------------------------------------------------------------------
+# device-patient interaction
+# --------------------------------------------------------------------------
+def _attachment_forces(f, name: str = "f") -> np.ndarray | None:
+    """(T, K) attachment forces, K >= 0 (None for K = 0: a device with no attachments); T >= 1, finite."""
+    try:
+        a = np.asarray(f, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: could not convert to a float array ({exc})") from None
+    if a.ndim != 2:
+        raise ValueError(f"{name}: expected shape (T, K) (samples x attachments), got shape {a.shape}")
+    if a.shape[1] == 0:
+        return None
+    return _as_array(a, name, ndim=2)
+
+
+def interaction_peak_n(f: np.ndarray) -> float:
+    """Peak interaction force [N]: ``max_t,k |f[t, k]|`` over every sample and attachment.
+
+    ``f`` has shape ``(T, K)``: the force the device exerts at each of its ``K`` attachments (straps, cuffs)
+    at each sample, in N, signed or not (the magnitude is taken). NaN when ``K == 0`` (no attachments, e.g.
+    no device)."""
+    a = _attachment_forces(f)
+    return float("nan") if a is None else float(np.max(np.abs(a)))
+
+
+def interaction_rms_n(f: np.ndarray) -> float:
+    """RMS interaction force [N]: ``sqrt(mean_t,k f[t, k]**2)``, over time and over all attachments at once.
+
+    ``f`` as in :func:`interaction_peak_n` (``(T, K)`` in N); an unweighted mean over samples. NaN when
+    ``K == 0``."""
+    a = _attachment_forces(f)
+    return float("nan") if a is None else float(np.sqrt(np.mean(a**2)))
+
+
+def misalignment_rms_deg(q_device: np.ndarray, q_true: np.ndarray) -> np.ndarray:
+    """RMS device-finger misalignment per joint [deg].
+
+    ``q_device`` ``(T, J)`` [rad]: the joint angles the device's own kinematics implies from its link state
+    (what a controller reading perfect link sensors would take the finger to be); ``q_true`` ``(T, J)`` or
+    ``(J,)`` [rad]: the finger's true angles. Returns ``deg(sqrt(mean_t (q_device - q_true)**2))`` per joint:
+    0 when the device's kinematics matches the finger. A joint whose ``q_device`` column holds NaN (a device
+    without links says NaN) gets NaN; ``q_true`` must be finite."""
+    try:
+        qd = np.asarray(q_device, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"q_device: could not convert to a float array ({exc})") from None
+    if qd.ndim != 2 or qd.size == 0:
+        raise ValueError(f"q_device: expected a non-empty (T, J) array, got shape {qd.shape}")
+    if np.any(np.isinf(qd)):
+        raise ValueError("q_device: expected finite values or NaN (no kinematics), found inf")
+    nan_col = np.any(np.isnan(qd), axis=0)
+    _, qt = _check_pair_2d(np.where(np.isnan(qd), 0.0, qd), q_true, "q_device", "q_true")
+    out = np.degrees(np.sqrt(np.mean((np.where(np.isnan(qd), 0.0, qd) - qt) ** 2, axis=0)))
+    return np.where(nan_col, np.nan, out)

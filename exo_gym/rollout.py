@@ -32,6 +32,12 @@ class Rollout:
     activation: np.ndarray | None = None  # (T, na) actuator activations (muscle activation, tension fraction)
     reward_terms: dict[str, np.ndarray] = field(default_factory=dict)  # every term the env declares (env.reward_terms)
     signals: dict[str, np.ndarray] = field(default_factory=dict)  # the device's per-step signals (env.signal_names)
+    #: (T, K) the forces the device exerts on the phalanges, one column per attachment [N]
+    #: (``device.interaction_forces_n``: serial: strap tensions k2-k4, signed; linkage: |bushing force|; none: K = 0)
+    interaction: np.ndarray | None = None
+    #: (T, 3) device-finger misalignment [rad]: the finger angles the device's kinematics implies from its link
+    #: state (``device.kinematic_finger_angles``) minus the true ones; NaN without links (device none)
+    misalignment: np.ndarray | None = None
     unstable: bool = False
     #: a finger joint left the physiological envelope (``exo_gym.env.ENVELOPE_SPEED_RAD_S``, range of motion
     #: + ``ENVELOPE_MARGIN_DEG``) at some step
@@ -73,10 +79,20 @@ def _compiled_recorder(base) -> tuple[np.ndarray, np.ndarray] | None:
     return D, I
 
 
-def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_steps: int | None = None, on_step=None) -> Rollout:
+def rollout(
+    env: gym.Env,
+    controller: Controller,
+    seed: int | None = 0,
+    max_steps: int | None = None,
+    on_step=None,
+    interaction: bool = True,
+) -> Rollout:
     """Reset ``env`` with ``seed``, run ``controller`` until the episode ends; return the time series.
 
     ``on_step(sim)``, if given, is called after each recorded step (e.g. to capture 3-D poses for Rerun).
+    ``interaction``: also record the device's interaction forces and the device-finger misalignment each step
+    (``Rollout.interaction``, ``Rollout.misalignment``; a device without attachments or links costs nothing);
+    ``False`` leaves them NaN (a bench of the bare loop).
     """
     base = env.unwrapped
     obs, _ = env.reset(seed=seed)
@@ -98,6 +114,14 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
     terms: dict[str, list] = {k: [] for k in base.reward_terms}
     signals: dict[str, list] = {k: [] for k in base.signal_names}
     rec = _compiled_recorder(base)
+    dev = base.device
+    # only what the device has: attachments (interaction forces) and links (its kinematic finger angles)
+    n_att = len(dev.interaction_forces_n(sim)) if interaction else 0
+    kin = interaction and len(base.layout.link_joints) > 0
+    FI = np.zeros((n_max, n_att))
+    MIS = np.zeros((n_max, 3)) if kin else np.full((n_max, 3), np.nan)
+    q_idx = sim.idx.qpos_fin
+    qpos = sim.data.qpos
     q0 = sim.joint_angles()
     unstable = outside = False
     n = 0
@@ -123,6 +147,10 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
             TEN[k] = sim.actuator_tensions()
             U[k] = sim.excitations()
             ACT[k] = sim.data.act
+        if n_att:
+            FI[k] = dev.interaction_forces_n(sim)
+        if kin:
+            MIS[k] = dev.kinematic_finger_angles(base) - qpos[q_idx]
         if on_step is not None:
             on_step(sim)
         R[k] = r
@@ -146,6 +174,8 @@ def rollout(env: gym.Env, controller: Controller, seed: int | None = 0, max_step
         reward=R[:n],
         reward_terms={key: np.array(v) for key, v in terms.items()},
         signals={key: np.array(v, dtype=float) for key, v in signals.items()},
+        interaction=FI[:n] if interaction else np.full((n, 0), np.nan),
+        misalignment=MIS[:n],
         unstable=unstable,
         outside_envelope=outside,
         q0=q0,

@@ -21,7 +21,6 @@ import numpy as np
 from exo_gym.errors import ParameterError
 from exo_gym.fileio import load_object
 
-
 #: the two tiers of controller (README "Two tiers"): a *deployable* controller sees only the device's view
 #: (:class:`exo_gym.view.DeviceView`: sensor readings, the reference, the time, the device's nominal parameters and
 #: a nominal model); an *analysis* controller (an oracle: seed 000's CMC with reserves) gets the env itself, the

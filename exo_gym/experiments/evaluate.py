@@ -1,16 +1,26 @@
 """``exo-gym evaluate``: controllers x recovery levels under one protocol -> metrics.csv, actuators.csv.
 
 Each (controller, recovery) cell runs ``episodes`` episodes (seeds ``seed .. seed + episodes - 1``); the
-rows are the means over episodes. A device that declares its own metrics (``metrics_file``, e.g. the
+rows are the means over episodes. With ``patients=N`` each cell instead runs the N held-out patients of the
+``eval`` split of a :class:`~exo_gym.population.Population` (one env per patient, ``episodes`` episodes each)
+and the rows are the means over patients, with 95 % confidence intervals over patients; the patients' seeds
+and parameters go to ``population.json``. A device that declares its own metrics (``metrics_file``, e.g. the
 linkage's ``linkage.csv``) gets them per cell too, from each episode and the same episode on the bare hand
 (``device="none"``, controller ``none``). Rows are appended and flushed as each cell finishes, so an interrupted
 run keeps every finished cell.
+
+Every row says its controller's tier (:func:`exo_gym.controllers.base.tier_of`): ``deployable`` (what a device
+could run: its own sensors only) or ``analysis`` (an oracle reading the plant, e.g. ``cmc_oracle`` with ideal
+reserve torques). A row of a deployable controller with reserve torques is refused: only an analysis
+controller may apply them.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import inspect
+import json
 import math
 import os
 import sys
@@ -21,7 +31,7 @@ import numpy as np
 
 from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
-from exo_gym.controllers.base import ZeroController, check_actions
+from exo_gym.controllers.base import TIERS, ZeroController, check_actions, tier_of
 from exo_gym.errors import ParameterError, check_int, check_range
 from exo_gym.fileio import output_lock
 from exo_gym.model.params import JOINTS
@@ -30,9 +40,19 @@ from exo_gym.rollout import Rollout, rollout
 
 #: metrics that also get the half-width of their 95 % confidence interval over episodes (``<key>_ci95``,
 #: Student's t on the episodes' values; NaN with one episode)
-CI_KEYS = ("rmse_deg", "max_error_deg", "overshoot_pct", "jrf_rms_n", "jrf_peak_n")
+#: (over patients with ``patients=N``)
+CI_KEYS = ("rmse_deg", "max_error_deg", "overshoot_pct", "jrf_rms_n", "jrf_peak_n", "interaction_peak_n", "interaction_rms_n")
+#: what a tier is called in tables, legends and summaries
+TIER_LABEL = {"deployable": "deployable", "analysis": "analysis: oracle"}
+#: summary.md's one line on the analysis tier
+ANALYSIS_NOTE = (
+    "Tier *analysis (oracle)*: the controller reads the plant (true state and impairment) and may apply ideal reserve "
+    "torques; it is a reference for what forces would be needed, not a controller a device could run. Every other row "
+    "is *deployable*: it sees only the device's sensors."
+)
 METRIC_COLUMNS = (
     "controller",
+    "tier",
     "recovery",
     "joint",
     "rmse_deg",
@@ -47,12 +67,28 @@ METRIC_COLUMNS = (
     "reserve_rms_nm",
     "reserve_peak_nm",
     "exo_reserve_rms_nm",
+    "interaction_peak_n",
+    "interaction_rms_n",
+    "misalignment_rms_deg",
     "episodes",
+    "patients",
+    "patient_split",
     "unstable",
     "outside_envelope",
     *(k + "_ci95" for k in CI_KEYS),
 )
-ACTUATOR_COLUMNS = ("controller", "recovery", "actuator", "force_mean_n", "force_peak_n", "excitation_mean", "episodes")
+ACTUATOR_COLUMNS = (
+    "controller",
+    "tier",
+    "recovery",
+    "actuator",
+    "force_mean_n",
+    "force_peak_n",
+    "excitation_mean",
+    "episodes",
+    "patients",
+    "patient_split",
+)
 
 
 _JOINT_KEYS = (
@@ -68,7 +104,17 @@ _JOINT_KEYS = (
     "reserve_rms_nm",
     "reserve_peak_nm",
     "exo_reserve_rms_nm",
+    "interaction_peak_n",
+    "interaction_rms_n",
+    "misalignment_rms_deg",
 )
+
+
+def device_columns(columns: tuple[str, ...]) -> tuple[str, ...]:
+    """A device's own CSV columns (``metric_columns``) with ``tier`` after ``controller`` and the patients' columns."""
+    cols = [c for c in columns if c not in ("tier", "patients", "patient_split")]
+    i = cols.index("controller") + 1 if "controller" in cols else 0
+    return (*cols[:i], "tier", *cols[i:], "patients", "patient_split")
 
 
 def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
@@ -89,6 +135,12 @@ def joint_metrics(ro: Rollout) -> dict[str, np.ndarray]:
     out["reserve_rms_nm"] = np.sqrt(np.mean(res[:, :nj] ** 2, axis=0))
     out["reserve_peak_nm"] = np.abs(res[:, :nj]).max(axis=0)
     out["exo_reserve_rms_nm"] = np.sqrt(np.mean(res[:, nj:] ** 2, axis=0)) if res.shape[1] == 2 * nj else np.full(nj, np.nan)
+    # the device's interaction forces: one value per episode (all attachments), on every joint's row
+    fi = ro.interaction if ro.interaction is not None else np.zeros((ro.n, 0))
+    out["interaction_peak_n"] = np.full(nj, M.interaction_peak_n(fi))
+    out["interaction_rms_n"] = np.full(nj, M.interaction_rms_n(fi))
+    mis = ro.misalignment if ro.misalignment is not None else np.full((ro.n, nj), np.nan)
+    out["misalignment_rms_deg"] = M.misalignment_rms_deg(ro.q + mis, ro.q)
     if ro.is_step:
         out.update(step_response_metrics(ro))
     else:
@@ -137,6 +189,9 @@ class EvalResult:
     device_file: str | None = None  # where they were written (e.g. linkage.csv)
     device_text: str = ""  # the device's own summary of them (its ``format_metrics``)
     muscles: tuple[str, ...] = ()  # the env's muscles (the rest of ``actuators`` are the device's)
+    tiers: dict[str, str] = field(default_factory=dict)  # controller name -> tier (deployable | analysis)
+    patients: list[dict] = field(default_factory=list)  # with patients=N: each patient's seed, parameters, episode seeds
+    population: dict | None = None  # the population's settings (with patients=N)
 
 
 #: the env keywords that make episodes differ by seed (exo_gym.variability)
@@ -203,6 +258,58 @@ class _CsvFile:
         os.replace(self.tmp, self.path)
 
 
+#: the env keywords a patient sets (exo_gym.population.Patient.env_kwargs) and those that would redraw them
+PATIENT_KEYS = ("subject", "weakness", "hypertonia", "spasticity", "weakness_range", "hypertonia_range", "spasticity_range")
+
+
+def env_accepts(key: str) -> bool:
+    """Whether the env (``exo_gym.env.ExoEnv``) takes the keyword ``key`` (e.g. ``nominal_subject``)."""
+    from exo_gym.env import ExoEnv
+
+    return key in inspect.signature(ExoEnv.__init__).parameters
+
+
+def tier_refusal(name: str, tier: str, wanted: str, ok) -> str:
+    """The message that refuses controller ``name`` of ``tier`` where only ``wanted`` ones run (``ok``: those given
+    that may)."""
+    kind = "an analysis (oracle)" if tier == "analysis" else "a deployable"
+    ok = list(ok)
+    return f"controller={name!r} is {kind} controller; --tier {wanted} allows only {wanted} ones: " + (
+        ", ".join(ok) if ok else f"none of those given (e.g. {'pid, none' if wanted == 'deployable' else 'cmc_oracle'})"
+    )
+
+
+def check_tier(tier: str | None, ctrls) -> None:
+    """Refuse, by name, every controller whose tier is not ``tier`` (None: any tier)."""
+    if tier is None:
+        return
+    if tier not in TIERS:
+        raise ParameterError(f"tier={tier!r} is not a tier; valid: {', '.join(map(repr, TIERS))}")
+    for c in ctrls:
+        if tier_of(c) != tier:
+            raise ParameterError(tier_refusal(c.name, tier_of(c), tier, [x.name for x in ctrls if tier_of(x) == tier]))
+
+
+def check_reserves(row: dict) -> None:
+    """A deployable controller cannot have applied reserve torques (``env.set_reserves`` is for analysis controllers
+    only): a row that says otherwise is refused, by controller and joint."""
+    if row["tier"] != "deployable":
+        return
+    for key in ("reserve_rms_nm", "exo_reserve_rms_nm"):
+        v = row.get(key, float("nan"))
+        if isinstance(v, float) and v > 0:
+            raise ParameterError(
+                f"controller={row['controller']!r} is deployable but applied reserve torques ({key}={v:.3g} at "
+                f"{row['joint']}, recovery {row['recovery']:g}): reserves read the plant; only an analysis controller "
+                "(tier = 'analysis', e.g. cmc_oracle) may use env.set_reserves"
+            )
+
+
+def _mean(vals) -> float:
+    v = [x for x in vals if np.isfinite(x)]
+    return float(np.mean(v)) if v else float("nan")
+
+
 def evaluate(
     env_id: str = "exo_gym/Sinusoid-v0",
     controllers: tuple = ("pid", "none"),
@@ -212,9 +319,24 @@ def evaluate(
     out: str | Path | None = None,
     env_kwargs: dict | None = None,
     progress: bool = True,
+    patients: int = 0,
+    population="default",
+    tier: str | None = None,
 ) -> EvalResult:
-    """Run every controller at every recovery level; write CSVs to ``out`` if given."""
+    """Run every controller at every recovery level; write CSVs to ``out`` if given.
+
+    ``patients``: 0 runs the env as given, ``episodes`` seeds per cell; N > 0 runs N held-out patients per cell
+    (the ``eval`` split of ``population``, a name of :data:`exo_gym.population.POPULATIONS` or a
+    :class:`~exo_gym.population.Population`), ``episodes`` episodes each (seeds ``seed + i * episodes ..``
+    for patient i), and reports the mean and 95 % CI over patients. ``tier``: refuse every controller of
+    another tier (``"deployable"``: no oracle), before anything runs."""
+    from exo_gym.population import get_population
+
     episodes, seed = check_int("episodes", episodes, 1), check_int("seed", seed, 0)
+    patients = check_int("patients", patients, 0)
+    pop = get_population(population)
+    if tier is not None and tier not in TIERS:
+        raise ParameterError(f"tier={tier!r} is not a tier; valid: {', '.join(map(repr, TIERS))}")
     if not controllers:
         raise ParameterError("controllers=() is empty; give at least one controller")
     recoveries = tuple(check_range("recovery", r, 0.0, 1.0) for r in recoveries)
@@ -222,18 +344,45 @@ def evaluate(
         raise ParameterError("recoveries=() is empty; give at least one recovery level in [0, 1]")
     if env_kwargs and ("recovery" in env_kwargs or "recovery_range" in env_kwargs):
         raise ParameterError("env_kwargs must not set the recovery: it is the evaluation's own axis (recoveries)")
+    kw = dict(env_kwargs or {})
+    if patients:
+        clash = sorted(set(kw) & (set(PATIENT_KEYS) - {"subject"}))
+        if clash:
+            raise ParameterError(
+                f"env_kwargs sets {clash[0]}={kw[clash[0]]!r}, which the patients draw (patients={patients}); "
+                "drop it or use patients=0"
+            )
     import exo_gym  # noqa: F401  (registers the envs)
 
     check_env_id(env_id)
-    kw = dict(env_kwargs or {})
     probe = make_env(env_id, recovery=recoveries[0], **kw)  # validates the env kwargs ...
     ctrls = [make_controller(c, probe) for c in controllers]  # ... and every controller before anything runs
+    names = [c.name for c in ctrls]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ParameterError(f"controllers {list(controllers)!r} give two with the name {dup[0]!r}; give each once")
+    check_tier(tier, ctrls)
+    tiers = {c.name: tier_of(c) for c in ctrls}
     for c in ctrls:
         check_actions(c, probe)  # a controller that cannot drive this env (or returns the wrong shape) says so now
     dev = probe.unwrapped.device
     muscles = probe.unwrapped.layout.muscles
     probe.close()
     dev_file = dev.metrics_file
+    # the patients: each a set of env kwargs over the user's; the configured subject stays the nominal one
+    split = "eval" if patients else ""
+    plist = pop.patients("eval", patients) if patients else []
+    nominal_subject = kw.get("subject", "TH1")
+    units = []  # (env kwargs over kw, rollout seeds, patient record or None)
+    if patients:
+        for i, pt in enumerate(plist):
+            pkw = pt.env_kwargs()
+            if pt.subject != nominal_subject and env_accepts("nominal_subject"):
+                pkw["nominal_subject"] = nominal_subject
+            seeds = [seed + i * episodes + e for e in range(episodes)]
+            units.append((pkw, seeds, {**pt.as_dict(), "episode_seeds": seeds}))
+    else:
+        units.append(({}, [seed + e for e in range(episodes)], None))
     # the same episode on the bare hand, for device metrics that compare against it
     bare_kw = {k: v for k, v in kw.items() if k not in dev.options} | {"device": "none"}
     writers = None
@@ -245,7 +394,16 @@ def evaluate(
             outp.mkdir(parents=True, exist_ok=True)
             writers = (_CsvFile(outp / "metrics.csv", METRIC_COLUMNS), _CsvFile(outp / "actuators.csv", ACTUATOR_COLUMNS))
             if dev_file:
-                writers += (_CsvFile(outp / dev_file, dev.metric_columns),)
+                writers += (_CsvFile(outp / dev_file, device_columns(dev.metric_columns)),)
+            if patients:
+                doc = {
+                    "population": pop.describe(),
+                    "patient_split": split,
+                    "patients": patients,
+                    "nominal_subject": nominal_subject,
+                    "patient": [u[2] for u in units],
+                }
+                (outp / "population.json").write_text(json.dumps(doc, indent=2) + "\n")
         except OSError as e:
             lock.close()
             raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
@@ -254,50 +412,69 @@ def evaluate(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(cells) * episodes, desc="evaluate", unit="ep", file=sys.stderr, leave=False)
-    res = EvalResult([], [], {}, device_file=dev_file, muscles=muscles)
+        bar = tqdm(total=len(cells) * episodes * len(units), desc="evaluate", unit="ep", file=sys.stderr, leave=False)
+    res = EvalResult(
+        [],
+        [],
+        {},
+        device_file=dev_file,
+        muscles=muscles,
+        tiers=tiers,
+        patients=[u[2] for u in units if u[2] is not None],
+        population=pop.describe() if patients else None,
+    )
     try:
         for ctrl, r in cells:
-            env = make_env(env_id, recovery=r, **kw)
-            jm, am, dm, unstable, outside = [], [], [], 0, 0
-            bare = make_env(env_id, recovery=r, **bare_kw) if dev_file else None
-            for ep in range(episodes):
-                ro = rollout(env, ctrl, seed=seed + ep)
-                if dev_file:
-                    ro0 = rollout(bare, ZeroController(), seed=seed + ep)
-                    dm.append(env.unwrapped.device.episode_metrics(env.unwrapped, ro, ro0))
-                jm.append(joint_metrics(ro))
-                am.append(actuator_metrics(ro))
-                unstable += int(ro.unstable)
-                outside += int(ro.outside_envelope)
-                if ep == 0:
-                    res.rollouts[(ctrl.name, r)] = ro
-                if bar is not None:
-                    bar.update(1)
-            env.close()
+            t = tiers[ctrl.name]
+            ujm, am, dm, unstable, outside = [], [], [], 0, 0
+            for pkw, seeds, _ in units:
+                env = make_env(env_id, recovery=r, **(kw | pkw))
+                bare = make_env(env_id, recovery=r, **(bare_kw | pkw)) if dev_file else None
+                jm = []
+                for ep_seed in seeds:
+                    ro = rollout(env, ctrl, seed=ep_seed)
+                    if dev_file:
+                        ro0 = rollout(bare, ZeroController(), seed=ep_seed)
+                        dm.append(env.unwrapped.device.episode_metrics(env.unwrapped, ro, ro0))
+                    jm.append(joint_metrics(ro))
+                    am.append(actuator_metrics(ro))
+                    unstable += int(ro.unstable)
+                    outside += int(ro.outside_envelope)
+                    if (ctrl.name, r) not in res.rollouts:
+                        res.rollouts[(ctrl.name, r)] = ro
+                    if bar is not None:
+                        bar.update(1)
+                env.close()
+                if bare is not None:
+                    bare.close()
+                # one value per unit: the episode itself, or a patient's mean over its episodes
+                if patients:
+                    ujm.append({k: np.array([_mean([m[k][j] for m in jm]) for j in range(len(JOINTS))]) for k in jm[0]})
+                else:
+                    ujm.extend(jm)
+            common = {"episodes": episodes, "patients": patients, "patient_split": split}
             rows = []
             for j, joint in enumerate(JOINTS):
                 row = {
                     "controller": ctrl.name,
+                    "tier": t,
                     "recovery": r,
                     "joint": joint,
-                    "episodes": episodes,
+                    **common,
                     "unstable": unstable,
                     "outside_envelope": outside,
                 }
-                for key in jm[0]:
-                    row[key] = (
-                        float(np.nanmean([m[key][j] for m in jm])) if not all(math.isnan(m[key][j]) for m in jm) else float("nan")
-                    )
+                for key in ujm[0]:
+                    row[key] = _mean([m[key][j] for m in ujm])
                 for key in CI_KEYS:
-                    row[key + "_ci95"] = ci95([m[key][j] for m in jm])
+                    row[key + "_ci95"] = ci95([m[key][j] for m in ujm])
+                check_reserves(row)
                 rows.append(row)
             arows = []
             for a, name in enumerate(ro.actuators):  # the env's actuators: muscles, then the device's
-                row = {"controller": ctrl.name, "recovery": r, "actuator": name, "episodes": episodes}
+                row = {"controller": ctrl.name, "tier": t, "recovery": r, "actuator": name, **common}
                 for key in am[0]:
-                    vals = [m[key][a] for m in am if np.isfinite(m[key][a])]
-                    row[key] = float(np.mean(vals)) if vals else float("nan")
+                    row[key] = _mean([m[key][a] for m in am])
                 arows.append(row)
             res.metrics.extend(rows)
             res.actuators.extend(arows)
@@ -306,8 +483,9 @@ def evaluate(
                 drows = [
                     {
                         "controller": ctrl.name,
+                        "tier": t,
                         "recovery": r,
-                        "episodes": episodes,
+                        **common,
                         **{k: float(np.mean([d[k] for d in dm])) for k in dm[0]},
                     }
                 ]
@@ -326,11 +504,29 @@ def evaluate(
     return res
 
 
+def tier_label(name: str, tier: str) -> str:
+    """A controller's name as tables, legends and summaries show it: an analysis controller says so
+    (``cmc_oracle (analysis: oracle)``), a deployable one is its name."""
+    return name if tier == "deployable" else f"{name} ({TIER_LABEL.get(tier, tier)})"
+
+
+def by_tier(rows: list[dict]) -> tuple[list[dict], list[dict]]:
+    """(deployable rows, analysis rows), each in its given order (rows without a tier count as deployable)."""
+    dep = [r for r in rows if r.get("tier", "deployable") == "deployable"]
+    return dep, [r for r in rows if r.get("tier", "deployable") != "deployable"]
+
+
+#: the heading of the analysis rows in the text tables
+ANALYSIS_HEADING = "analysis (oracle) reference"
+
+
 def format_table(rows: list[dict]) -> str:
-    """A fixed-width text table of the per-joint metrics; with several episodes per cell, RMSE and JRF RMS are
-    shown as mean +/- the half-width of their 95 % confidence interval."""
+    """A fixed-width text table of the per-joint metrics, deployable controllers first, then the analysis (oracle)
+    rows under the heading ``analysis (oracle) reference``; with several episodes (or patients) per cell, RMSE and
+    JRF RMS are shown as mean +/- the half-width of their 95 % confidence interval."""
     cw = max([10] + [len(str(r["controller"])) for r in rows])
     with_ci = any(np.isfinite(r.get("rmse_deg_ci95", float("nan"))) for r in rows)
+    with_fi = any(np.isfinite(r.get("interaction_rms_n", float("nan"))) for r in rows)
 
     def pm(key, w, d):
         if not with_ci:
@@ -340,6 +536,7 @@ def format_table(rows: list[dict]) -> str:
     wr, wj = (13, 13) if with_ci else (8, 9)
     cols = [
         lambda r: f"{r['controller']:<{cw}}",
+        lambda r: f"{r.get('tier', 'deployable'):>10}",
         lambda r: f"{r['recovery']:>8.2f}",
         lambda r: f"{r['joint']:>5}",
         pm("rmse_deg", wr, 2),
@@ -348,40 +545,64 @@ def format_table(rows: list[dict]) -> str:
         lambda r: f"{r['jrf_peak_n']:>10.2f}",
         pm("jrf_rms_n", wj, 2),
         lambda r: f"{r['exo_rms_deg']:>8.2f}",
-        lambda r: f"{r['unstable']:>8d}",
     ]
-    heads = [
-        "controller",
-        "recovery",
-        "joint",
-        "RMSE deg",
-        "max err",
-        "overshoot%",
-        "JRF peak N",
-        "JRF rms N",
-        "exo deg",
-        "unstable",
-    ]
-    widths = [cw, 8, 5, wr, 9, 9, 10, wj, 8, 8]
+    heads = ["controller", "tier", "recovery", "joint", "RMSE deg", "max err", "overshoot%", "JRF peak N", "JRF rms N", "exo deg"]
+    widths = [cw, 10, 8, 5, wr, 9, 9, 10, wj, 8]
+    if with_fi:
+        cols += [
+            lambda r: f"{r.get('interaction_rms_n', float('nan')):>8.2f}",
+            lambda r: f"{r.get('misalignment_rms_deg', float('nan')):>9.2f}",
+        ]
+        heads += ["strap N", "misalign°"]
+        widths += [8, 9]
+    cols.append(lambda r: f"{r['unstable']:>8d}")
+    heads.append("unstable")
+    widths.append(8)
     lines = ["  ".join(h.rjust(w) if i else h.ljust(w) for i, (h, w) in enumerate(zip(heads, widths)))]
-    for r in rows:
+    dep, ana = by_tier(rows)
+    for r in dep:
         lines.append("  ".join(f(r) for f in cols))
+    if ana:
+        lines.append(f"-- {ANALYSIS_HEADING} (reads the plant, ideal reserve torques: not a controller a device could run) --")
+        for r in ana:
+            lines.append("  ".join(f(r) for f in cols))
+    notes = []
     if with_ci:
-        lines.append(f"(± : 95 % confidence interval of the mean over {rows[0]['episodes']} episodes, seeds from --seed on)")
+        r0 = rows[0]
+        if r0.get("patients"):
+            notes.append(
+                f"± : 95 % confidence interval of the mean over {r0['patients']} held-out patients "
+                f"({r0.get('patient_split', 'eval')} split; population.json), {r0['episodes']} episode(s) each"
+            )
+        else:
+            notes.append(f"± : 95 % confidence interval of the mean over {r0['episodes']} episodes, seeds from --seed on")
+    if with_fi:
+        notes.append("strap N: RMS interaction force over the device's attachments; misalign°: RMS device-finger misalignment")
+    lines += [f"({n})" for n in notes]
     return "\n".join(lines)
 
 
 def format_actuators(rows: list[dict]) -> str:
-    """Mean tension per actuator, one line per (controller, recovery)."""
+    """Mean tension per actuator, one line per (controller, recovery); deployable controllers first, then the
+    analysis (oracle) rows under their heading."""
     by: dict[tuple, dict] = {}
+    tiers: dict[str, str] = {}
     names: list[str] = []
     for r in rows:
         by.setdefault((r["controller"], r["recovery"]), {})[r["actuator"]] = r["force_mean_n"]
+        tiers[r["controller"]] = r.get("tier", "deployable")
         if r["actuator"] not in names:
             names.append(r["actuator"])
     cw = max([10] + [len(str(c)) for c, _ in by])
-    head = f"{'controller':<{cw}}  recovery  " + "  ".join(f"{a:>6}" for a in names) + "   (mean tension, N)"
+    head = f"{'controller':<{cw}}        tier  recovery  " + "  ".join(f"{a:>6}" for a in names) + "   (mean tension, N)"
     lines = [head]
-    for (c, rec), d in by.items():
-        lines.append(f"{c:<{cw}}  {rec:8.2f}  " + "  ".join(f"{d.get(a, float('nan')):6.2f}" for a in names))
+
+    def line(c, rec, d):
+        return f"{c:<{cw}}  {tiers[c]:>10}  {rec:8.2f}  " + "  ".join(f"{d.get(a, float('nan')):6.2f}" for a in names)
+
+    items = list(by.items())
+    lines += [line(c, rec, d) for (c, rec), d in items if tiers[c] == "deployable"]
+    ana = [line(c, rec, d) for (c, rec), d in items if tiers[c] != "deployable"]
+    if ana:
+        lines += [f"-- {ANALYSIS_HEADING} --", *ana]
     return "\n".join(lines)
