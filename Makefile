@@ -19,7 +19,7 @@ $(BIN)/exo-gym: pyproject.toml $(LOCK)
 setup: $(BIN)/exo-gym
 
 demo: setup
-	$(BIN)/exo-gym evaluate --out runs/demo
+	$(BIN)/exo-gym evaluate --patients 5 --out runs/demo
 
 # The fast tier: at most 5 minutes on 2 cores (README, "Tests").
 test: setup

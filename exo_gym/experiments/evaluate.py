@@ -550,11 +550,11 @@ def format_table(rows: list[dict]) -> str:
     widths = [cw, 10, 8, 5, wr, 9, 9, 10, wj, 8]
     if with_fi:
         cols += [
-            lambda r: f"{r.get('interaction_rms_n', float('nan')):>8.2f}",
+            lambda r: f"{r.get('interaction_rms_n', float('nan')):>10.2f}",
             lambda r: f"{r.get('misalignment_rms_deg', float('nan')):>9.2f}",
         ]
-        heads += ["strap N", "misalign°"]
-        widths += [8, 9]
+        heads += ["interact N", "misalign°"]
+        widths += [10, 9]
     cols.append(lambda r: f"{r['unstable']:>8d}")
     heads.append("unstable")
     widths.append(8)
@@ -577,7 +577,7 @@ def format_table(rows: list[dict]) -> str:
         else:
             notes.append(f"± : 95 % confidence interval of the mean over {r0['episodes']} episodes, seeds from --seed on")
     if with_fi:
-        notes.append("strap N: RMS interaction force over the device's attachments; misalign°: RMS device-finger misalignment")
+        notes.append("interact N: RMS interaction force over the device's attachments; misalign°: RMS device-finger misalignment")
     lines += [f"({n})" for n in notes]
     return "\n".join(lines)
 

@@ -3,6 +3,8 @@
 * ``tracking.png``: reference vs actual angle of each joint, one column per controller, a colour per
   recovery level;
 * ``jrf.png``: joint reaction force magnitude over time, same layout;
+* ``interaction.png``: the device's interaction force over time (RMS over its attachments: the serial's straps,
+  the linkage's cuffs), one panel per controller, a colour per recovery level;
 * ``forces.png``: mean tension of the finger muscles vs the exotendons against recovery level (seed 000's
   Fig. 10 view), one line pair per controller;
 * ``sweep_<param>.png``: metric-vs-parameter curves of a sweep (RMSE, exo-link angle, JRF), one line per
@@ -45,12 +47,21 @@ def setup_line(env_id: str, env_kwargs: dict) -> str:
 def evaluate_report(
     res, out: str | Path, title: str = "exo-gym evaluate", setup: str | None = None, provenance: list[str] | None = None
 ) -> list[Path]:
-    """Write summary.md, tracking.png, jrf.png, forces.png for an ``EvalResult``; returns the PNG paths."""
-    from exo_gym.experiments.evaluate import format_actuators, format_table
+    """Write summary.md, tracking.png, jrf.png, interaction.png, forces.png for an ``EvalResult``; returns the PNG
+    paths."""
+    from exo_gym.experiments.evaluate import ANALYSIS_NOTE, format_actuators, format_table, tier_label
 
     plt = _plt()
     out = Path(out)
+    tiers = getattr(res, "tiers", {}) or {}
+
+    def label(c: str) -> str:
+        return tier_label(c, tiers.get(c, "deployable"))
+
     ctrls = list(dict.fromkeys(c for c, _ in res.rollouts))
+    ctrls = [c for c in ctrls if tiers.get(c, "deployable") == "deployable"] + [
+        c for c in ctrls if tiers.get(c, "deployable") != "deployable"
+    ]  # deployable panels first, the analysis reference after
     recs = sorted({r for _, r in res.rollouts})
     colours = plt.cm.viridis(np.linspace(0.1, 0.9, max(len(recs), 2)))
     pngs = []
@@ -71,12 +82,12 @@ def evaluate_report(
                     else:
                         ax.plot(ro.t, np.linalg.norm(ro.jrf[:, j], axis=1), color=colours[ri], lw=1.2, label=f"recovery {r:g}")
                         ax.set_ylabel(f"{JOINTS[j].upper()} JRF [N]")
-            axes[0, ci].set_title(c)
+            axes[0, ci].set_title(label(c))
             axes[-1, ci].set_xlabel("time [s]")
             # recovery levels whose curves coincide are said to (they are drawn on top of one another)
             same = _coinciding(res, c, recs, kind)
             if same:  # in the title, off the data
-                axes[0, ci].set_title(f"{c}\n(curves coincide: {'; '.join(same)})", fontsize=8)
+                axes[0, ci].set_title(f"{label(c)}\n(curves coincide: {'; '.join(same)})", fontsize=8)
         # the legend below the axes, never over the data
         handles, labels = axes[0, 0].get_legend_handles_labels()
         fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
@@ -86,6 +97,33 @@ def evaluate_report(
         fig.savefig(p)
         plt.close(fig)
         pngs.append(p)
+    # interaction force over time
+    fig, axes = plt.subplots(1, len(ctrls), figsize=(4.2 * len(ctrls), 3.4), squeeze=False, sharey=True, dpi=100)
+    drawn = False
+    for ci, c in enumerate(ctrls):
+        ax = axes[0, ci]
+        for ri, r in enumerate(recs):
+            ro = res.rollouts.get((c, r))
+            fi = getattr(ro, "interaction", None) if ro is not None else None
+            if fi is None or ro.n == 0 or fi.shape[1] == 0:
+                continue
+            ax.plot(ro.t, np.sqrt(np.mean(fi**2, axis=1)), color=colours[ri], lw=1.2, label=f"recovery {r:g}")
+            drawn = True
+        ax.set_title(label(c), fontsize=9)
+        ax.set_xlabel("time [s]")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("interaction force, RMS over attachments [N]")
+    if not drawn:
+        axes[0, 0].text(0.5, 0.5, "no device attachments (device none)", ha="center", va="center", transform=axes[0, 0].transAxes)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 6), fontsize=7, frameon=False)
+    fig.suptitle(f"{title}: device-finger interaction force (first episode / patient of each cell)")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    p = out / "interaction.png"
+    fig.savefig(p)
+    plt.close(fig)
+    pngs.append(p)
     # force distribution vs recovery
     fig, ax = plt.subplots(figsize=(6, 3.6), dpi=100)
     for ci, c in enumerate(ctrls):
@@ -98,8 +136,8 @@ def evaluate_report(
             mus.append(sum(v for a, v in rows.items() if a in res.muscles))
             exo.append(sum(v for a, v in rows.items() if a not in res.muscles))  # the device's: exotendons or cable
         col = plt.cm.tab10(ci)
-        ax.plot(rr, mus, "o-", color=col, label=f"{c}: finger muscles")
-        ax.plot(rr, exo, "s--", color=col, label=f"{c}: exotendons")
+        ax.plot(rr, mus, "o-", color=col, label=f"{label(c)}: finger muscles")
+        ax.plot(rr, exo, "s--", color=col, label=f"{label(c)}: exotendons")
     ax.set_xlabel("recovery level (u_max)")
     ax.set_ylabel("sum of mean tensions [N]")
     ax.set_title("force distribution (seed 000 Fig. 10 view)")
@@ -110,15 +148,67 @@ def evaluate_report(
     fig.savefig(p)
     plt.close(fig)
     pngs.append(p)
-    md = (
-        [f"# {title}", ""]
-        + ([setup, ""] if setup else [])
-        + ["```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
-    )
+    md = [f"# {title}", ""] + ([setup, ""] if setup else [])
+    md += _patients_md(res)
+    if any(t != "deployable" for t in tiers.values()):
+        md += [ANALYSIS_NOTE, ""]
+    md += _interaction_md(res.metrics)
+    md += ["```", format_table(res.metrics), "", format_actuators(res.actuators), "```", ""]
     md += [f"![{q.stem}]({q.name})" for q in pngs]
     md += [""] + (provenance or [])
     (out / "summary.md").write_text("\n".join(md) + "\n")
     return pngs
+
+
+def _patients_md(res) -> list[str]:
+    """The patients line of summary.md (with ``patients=N``): how many, which split, their seeds."""
+    pts = getattr(res, "patients", None) or []
+    if not pts:
+        return []
+    subj = ", ".join(f"{s} x{sum(p['subject'] == s for p in pts)}" for s in sorted({p["subject"] for p in pts}))
+    return [
+        f"Patients: {len(pts)} held-out patients per cell (split `{pts[0]['split']}`, patient seeds "
+        f"{pts[0]['seed']}..{pts[-1]['seed']}, subjects {subj}; each one's parameters in `population.json`); "
+        "the tables give the mean and the 95 % CI over patients.",
+        "",
+    ]
+
+
+def _interaction_md(rows: list[dict]) -> list[str]:
+    """summary.md's table of the device-finger interaction: per controller and recovery, the peak and RMS
+    interaction force and the RMS misalignment (mean over the joints)."""
+    from exo_gym.experiments.evaluate import by_tier, tier_label
+
+    cells: dict[tuple, list[dict]] = {}
+    for r in rows:
+        cells.setdefault((r["controller"], r["recovery"]), []).append(r)
+    if not any(np.isfinite(r.get("interaction_peak_n", np.nan)) for r in rows):
+        return []
+
+    def f(v, ci=None):
+        if not np.isfinite(v):
+            return "-"
+        return f"{v:.2f}" + (f" ± {ci:.2f}" if ci is not None and np.isfinite(ci) else "")
+
+    md = [
+        "Device-finger interaction (peak and RMS force over the device's attachments; RMS misalignment of the angles "
+        "the device's kinematics implies, mean over MCP/PIP/DIP):",
+        "",
+        "| controller | recovery | interaction peak [N] | interaction RMS [N] | misalignment RMS [deg] |",
+        "|---|---|---|---|---|",
+    ]
+    firsts = [rs[0] for rs in cells.values()]
+    dep, ana = by_tier(firsts)
+    for r0 in dep + ana:
+        rs = cells[(r0["controller"], r0["recovery"])]
+        mis = [r.get("misalignment_rms_deg", np.nan) for r in rs]
+        mis_v = float(np.mean(mis)) if all(np.isfinite(mis)) else float("nan")
+        md.append(
+            f"| {tier_label(r0['controller'], r0.get('tier', 'deployable'))} | {r0['recovery']:g} | "
+            f"{f(r0['interaction_peak_n'], r0.get('interaction_peak_n_ci95'))} | "
+            f"{f(r0['interaction_rms_n'], r0.get('interaction_rms_n_ci95'))} | {f(mis_v)} |"
+        )
+    return md + [""]
 
 
 def _coinciding(res, c: str, recs: list[float], kind: str, tol: float = 1e-3) -> list[str]:
