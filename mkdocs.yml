@@ -84,6 +84,7 @@ nav:
           - exo_gym.reward: api/reward.md
           - exo_gym.sim: api/sim.md
           - exo_gym.patient: api/patient.md
+          - exo_gym.population: api/population.md
           - exo_gym.tasks: api/tasks.md
           - exo_gym.impairment: api/impairment.md
           - exo_gym.variability: api/variability.md

@@ -28,6 +28,7 @@ LAYERS = (
         "plant",
         (
             "exo_gym.patient",
+            "exo_gym.population",
             "exo_gym.controllers",
             "exo_gym.residual",
             "exo_gym.rollout",

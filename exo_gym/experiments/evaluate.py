@@ -9,7 +9,7 @@ linkage's ``linkage.csv``) gets them per cell too, from each episode and the sam
 (``device="none"``, controller ``none``). Rows are appended and flushed as each cell finishes, so an interrupted
 run keeps every finished cell.
 
-Every row says its controller's tier (:func:`exo_gym.controllers.base.tier_of`): ``deployable`` (what a device
+Every row says its controller's tier (:func:`controller_tier`: :func:`exo_gym.controllers.base.tier_of`, a residual agent taking its base's): ``deployable`` (what a device
 could run: its own sensors only) or ``analysis`` (an oracle reading the plant, e.g. ``cmc_oracle`` with ideal
 reserve torques). A row of a deployable controller with reserve torques is refused: only an analysis
 controller may apply them.
@@ -269,6 +269,20 @@ def env_accepts(key: str) -> bool:
     return key in inspect.signature(ExoEnv.__init__).parameters
 
 
+def controller_tier(ctrl) -> str:
+    """A controller's tier (:func:`~exo_gym.controllers.base.tier_of`), where a residual agent over an analysis
+    base is analysis too: it acts through its base (``ctrl.residual.base_name``, e.g. the oracle CMC), reserves and
+    plant included, whatever the agent itself declares."""
+    t = tier_of(ctrl)
+    base = getattr(getattr(ctrl, "residual", None), "base_name", None)
+    if t == "deployable" and isinstance(base, str):
+        from exo_gym.controllers.registry import CONTROLLERS
+
+        if base in CONTROLLERS and tier_of(CONTROLLERS[base]()) == "analysis":
+            return "analysis"
+    return t
+
+
 def tier_refusal(name: str, tier: str, wanted: str, ok) -> str:
     """The message that refuses controller ``name`` of ``tier`` where only ``wanted`` ones run (``ok``: those given
     that may)."""
@@ -286,8 +300,9 @@ def check_tier(tier: str | None, ctrls) -> None:
     if tier not in TIERS:
         raise ParameterError(f"tier={tier!r} is not a tier; valid: {', '.join(map(repr, TIERS))}")
     for c in ctrls:
-        if tier_of(c) != tier:
-            raise ParameterError(tier_refusal(c.name, tier_of(c), tier, [x.name for x in ctrls if tier_of(x) == tier]))
+        if controller_tier(c) != tier:
+            ok = [x.name for x in ctrls if controller_tier(x) == tier]
+            raise ParameterError(tier_refusal(c.name, controller_tier(c), tier, ok))
 
 
 def check_reserves(row: dict) -> None:
@@ -362,7 +377,7 @@ def evaluate(
     if dup:
         raise ParameterError(f"controllers {list(controllers)!r} give two with the name {dup[0]!r}; give each once")
     check_tier(tier, ctrls)
-    tiers = {c.name: tier_of(c) for c in ctrls}
+    tiers = {c.name: controller_tier(c) for c in ctrls}
     for c in ctrls:
         check_actions(c, probe)  # a controller that cannot drive this env (or returns the wrong shape) says so now
     dev = probe.unwrapped.device
