@@ -241,3 +241,31 @@ def test_report_marks_the_oracle_and_plots_the_interaction(tmp_path):
     assert "held-out patients" in md and "interaction peak [N]" in md
     # the deployable row comes first in the summary's interaction table although the oracle was given first
     assert md.index("| pid |") < md.index("| cmc_oracle (analysis: oracle) |")
+
+
+def test_the_default_comparison_is_deployable_with_the_oracle_last():
+    from exo_gym.commands import evaluate_defaults
+    from exo_gym.controllers import make_controller
+    from exo_gym.experiments.evaluate import controller_tier
+    from exo_gym.registry import make_env
+
+    ctrls, notes = evaluate_defaults("exo_gym/Sinusoid-v0")
+    assert ctrls[0] == "pid" and ctrls[-1] == "cmc_oracle" and "none" in ctrls
+    env = make_env("exo_gym/Sinusoid-v0", **SHORT)
+    tiers = [controller_tier(make_controller(c, env)) for c in ctrls]
+    assert tiers[:-1] == ["deployable"] * (len(ctrls) - 1) and tiers[-1] == "analysis"
+    # what the defaults leave out is said, and is analysis: today `cmc` and the residual agent over it
+    for n in notes:
+        assert "analysis controller" in n
+
+
+def test_a_residual_agent_takes_its_base_tier():
+    from exo_gym.commands import AGENTS_DIR, agent_base_tier, named_tier
+    from exo_gym.controllers import make_controller
+    from exo_gym.experiments.evaluate import controller_tier
+    from exo_gym.registry import make_env
+
+    agent = AGENTS_DIR / "ppo_residual_sinusoid"  # residual over cmc
+    env = make_env("exo_gym/Sinusoid-v0", **SHORT)
+    assert agent_base_tier(str(agent)) == named_tier("cmc")
+    assert controller_tier(make_controller(str(agent), env)) == named_tier("cmc")

@@ -121,7 +121,7 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> li
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import exo_gym  # noqa: F401
     from exo_gym.controllers import make_controller
-    from exo_gym.experiments.evaluate import joint_metrics
+    from exo_gym.experiments.evaluate import check_reserves, controller_tier, joint_metrics
     from exo_gym.model.params import JOINTS
     from exo_gym.registry import make_env
     from exo_gym.rollout import rollout
@@ -144,13 +144,17 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> li
         row = {
             **params,
             "controller": ctrl.name,
+            "tier": controller_tier(ctrl),
             "joint": joint,
             "episodes": 1,
+            "patients": 0,
+            "patient_split": "",
             "unstable": int(ro.unstable),
             "outside_envelope": int(ro.outside_envelope),
             **forces,
         }
         row.update({key: float(vals[j]) for key, vals in m.items()})
+        check_reserves(row)
         rows.append(row)
     env.close()
     return rows
