@@ -32,6 +32,7 @@ LAYERS = (
         (
             "exo_gym.patient",
             "exo_gym.estimation",
+            "exo_gym.population",
             "exo_gym.controllers",
             "exo_gym.residual",
             "exo_gym.rollout",
