@@ -158,23 +158,37 @@ def agent_base_tier(agent: str) -> str | None:
     return named_tier(base) if isinstance(base, str) else None
 
 
+def agent_tier(agent: str) -> str | None:
+    """The tier of a trained agent from its config.yaml, without loading it: analysis when it was trained on the
+    full-state observation (``observation: state``, or no ``observation``: before the two tiers) or over an analysis
+    base, else deployable; None without a config."""
+    import yaml
+
+    cfg = Path(agent) / "config.yaml"
+    if not cfg.is_file():
+        return None
+    kw = (yaml.safe_load(cfg.read_text()) or {}).get("env_kwargs") or {}
+    if kw.get("observation", "state") != "device" or agent_base_tier(agent) == "analysis":
+        return "analysis"
+    return "deployable"
+
+
 def evaluate_defaults(env_id: str, env_kwargs: dict | None = None) -> tuple[tuple[str, ...], list[str]]:
-    """``exo-gym evaluate``'s controllers when none is given: the deployable comparison (:func:`default_controllers`
-    that are deployable: pid, cmc once it runs on the device's view, the shipped agents on deployable bases, none)
-    and ``cmc_oracle`` as the labelled analysis reference where the env takes a CMC; and the notes on what was
-    left out (an analysis controller among the defaults is left to the oracle's row)."""
+    """``exo-gym evaluate``'s controllers when none is given: the deployable comparison first (pid, cmc, the shipped
+    agents trained on the device's observation, none), then the analysis references, labelled as such in every
+    output: ``cmc_oracle`` where the env takes a CMC and the shipped agents that read the plant (trained on the full
+    state over the oracle, before the two tiers); and a note on each analysis agent."""
     ctrls = default_controllers(env_id, env_kwargs)
-    keep, notes = [], []
+    deployable, analysis, notes = [], [], []
     for c in ctrls:
-        t = named_tier(c) or agent_base_tier(c)
-        if t == "analysis":
-            why = "it is an analysis controller" if named_tier(c) else "its residual base is an analysis controller"
-            notes.append(f"{Path(c).name} left out of the default comparison: {why} (the oracle row is cmc_oracle)")
-        else:
-            keep.append(c)
-    if "cmc" in ctrls:
-        keep.append("cmc_oracle")
-    return tuple(keep), notes
+        t = named_tier(c) or agent_tier(c) or "deployable"
+        (analysis if t == "analysis" else deployable).append(c)
+        if t == "analysis" and named_tier(c) is None:
+            notes.append(
+                f"{Path(c).name} is an analysis agent (trained on the full state over the oracle CMC): shown as a reference, "
+                "not as a controller a device could run"
+            )
+    return tuple(deployable + analysis), notes
 
 
 def cmd_evaluate(args) -> int:
@@ -204,7 +218,7 @@ def cmd_evaluate(args) -> int:
     else:
         controllers, notes = evaluate_defaults(args.env, env_kwargs_of(args))
         if args.tier:
-            controllers = tuple(c for c in controllers if named_tier(c) in (None, args.tier))
+            controllers = tuple(c for c in controllers if (named_tier(c) or agent_tier(c) or "deployable") == args.tier)
         for n in notes:
             sys.stderr.write(f"exo-gym: note: {n}\n")
     from exo_gym.experiments.evaluate import evaluation_kwargs

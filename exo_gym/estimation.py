@@ -79,11 +79,14 @@ class AlphaBetaFilter:
         return self.x + (self.latency * self.dt) * self.v, self.v.copy()
 
 
-#: The model observer's gains on the link-angle innovation [OWN, measured]: on Sinusoid-v0 with the deployable
-#: cmc and the true recovery as its estimate, (0.6, 0.2) keeps the finger estimate within 0.03 deg RMS of the
-#: truth at recovery 0.15 and 0.85 and reproduces the reserve-free oracle's tracking to 0.05 deg; (0.3, 0.05)
-#: gives 2-4 deg estimate errors at recovery 0.15, (0.1, 0.01) 6-14 deg.
-OBSERVER_ALPHA, OBSERVER_BETA = 0.6, 0.2
+#: The model observer's gains on the link-angle innovation [OWN, measured]. With perfect sensors any gains in
+#: 0.2-1.0 track alike (the model carries the dynamics); the encoders' noise (0.05 deg) is what they trade against.
+#: Measured on seed 0 (mean RMSE over MCP/PIP/DIP [deg] / sign changes of the MCP reaction force in an episode, a
+#: chatter count; deployable cmc): gains (0.6, 0.2) Sinusoid-v0 recovery 0.15: 8.32 / 48, 0.85: 3.56 / 47,
+#: StepHold-v0 recovery 0: 5.91 / 103, OpenClose-v0 recovery 0.5: 4.94 / 142; (0.4, 0.08): 8.11 / 30, 3.23 / 41,
+#: 5.91 / 41, 4.72 / 65; (0.2, 0.02): 8.00 / 28, 3.56 / 37, 5.91 / 15, 4.82 / 36 (pid there 4.42 deg at 0.85, 3.75
+#: with (0.4, 0.08)). (0.4, 0.08) is the default; noise-free sensors cut the chatter count to 9 (StepHold-v0).
+OBSERVER_ALPHA, OBSERVER_BETA = 0.4, 0.08
 
 
 class ModelObserver:

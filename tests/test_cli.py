@@ -120,7 +120,7 @@ def test_default_controllers_include_cmc_and_the_shipped_agent():
     from exo_gym.commands import default_controllers
 
     d = default_controllers("exo_gym/Sinusoid-v0")
-    assert d[:2] == ("pid", "cmc") and d[-1] == "none"
+    assert d[:2] == ("pid", "cmc") and d[-2:] == ("none", "cmc_oracle")
     mine = _agents_for("exo_gym/Sinusoid-v0")
     assert all(a in d for a in mine)
     assert not set(mine) & set(default_controllers("exo_gym/SinusoidJoint-v0"))  # trained on another env

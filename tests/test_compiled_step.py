@@ -45,7 +45,8 @@ def _episode(env: ExoEnv, steps: int, seed: int = 0):
         {"hand": "parametric", "recovery": 0.85},
         {"task": "step_hold", "recovery": 0.0},
         {"spasticity": 20.0, "recovery": 1.0},
-        {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0},
+        {"sensor_noise_deg": 1.0, "sensor_noise_deg_s": 5.0, "observation": "state"},
+        {"observation": "state"},
         {"patient": "passive"},
     ],
     ids=str,
@@ -129,7 +130,7 @@ def test_the_observation_kernel_flags_a_nan_velocity_as_unstable():
     "env_id, kw, controller",
     [
         ("exo_gym/Sinusoid-v0", {}, "cmc"),
-        ("exo_gym/SinusoidJoint-v0", {"spasticity": 5.0}, "cmc"),
+        ("exo_gym/SinusoidJoint-v0", {"spasticity": 5.0}, "cmc_oracle"),
         ("exo_gym/StepHold-v0", {"device": "none"}, "none"),
     ],
     ids=str,
@@ -217,7 +218,7 @@ def test_the_switch_turns_every_compiled_step_off(monkeypatch):
     env = ExoEnv()
     assert env._compiled is None and env._compiled_apply is None and not env.patient.compiled
     assert R._compiled_recorder(env) is None
-    c = make_controller("cmc")
+    c = make_controller("cmc_oracle")
     c.reset(gym.make("exo_gym/Sinusoid-v0").unwrapped)
     assert c._fast is None and not c.compiled
 

@@ -8,6 +8,7 @@ import pytest
 
 import exo_gym  # noqa: F401
 from exo_gym.controllers import Controller, make_controller
+from exo_gym.controllers.pid import PIDController
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import joint_metrics
 from exo_gym.rollout import rollout
@@ -43,16 +44,18 @@ def test_tracking_improves_and_muscle_force_grows_with_recovery():
         mf.append(ro.tension[:, : len(ro.actuators) - 3].sum(axis=1).mean())
     assert rm[0] > rm[1] > rm[2]
     assert mf[0] < mf[1] < mf[2]
-    assert rm[2] < 6.0  # patient + device at recovery 0.5 on the MoBL hand: 5.2 / 4.2 / 4.7 deg (measured)
+    # patient + device at recovery 0.5 on the MoBL hand, the deployable pid on its observer: 6.7 / 5.0 / 7.6 deg
+    # (measured; 5.2 / 4.2 / 4.7 on the plant's true angles, before the two tiers)
+    assert rm[2] < 7.0
 
 
 def test_pid_step_response_metrics():
     m, ro = _rmse("exo_gym/StepHold-v0", "pid", 0.5)
     assert np.all(np.isfinite(m["overshoot_pct"])) and np.all(m["overshoot_pct"] >= 0)
     assert np.all(m["rise_time_s"] > 0) and np.all(m["rise_time_s"] < 1.0)
-    # measured on the MoBL hand: 2.5 / 1.6 / 7.5 deg; the DIP is held by FDP and the extensor mechanism only,
-    # and the serial device's TFD/TE cannot set it apart from the PIP
-    assert np.all(m["steady_state_error_deg"][:2] < 3.0) and m["steady_state_error_deg"][2] < 8.0
+    # measured on the MoBL hand: 2.7 / 1.5 / 8.1 deg (the deployable pid; 2.5 / 1.6 / 7.5 on the true angles); the DIP
+    # is held by FDP and the extensor mechanism only, and the serial device's TFD/TE cannot set it apart from the PIP
+    assert np.all(m["steady_state_error_deg"][:2] < 3.0) and m["steady_state_error_deg"][2] < 9.0
 
 
 def test_pid_in_joint_control_mode():
@@ -67,6 +70,12 @@ def test_controller_protocol_and_unknown_name():
         make_controller("mpc")
 
 
+class _StatePID(PIDController):
+    """PID on the plant's true finger state (an analysis controller): it excites the blow-up below."""
+
+    tier = "analysis"
+
+
 def test_rollout_stops_before_a_blow_up_and_metrics_stay_sane():
     # a 5 ms step is too coarse for the step task's stiff transients (the env refuses timestep > 2 ms); forced
     # here behind its back, the episode must end flagged, with only physical samples recorded
@@ -75,7 +84,7 @@ def test_rollout_stops_before_a_blow_up_and_metrics_stay_sane():
     env = gym.make("exo_gym/StepHold-v0", recovery=0.5)
     env.unwrapped.sim.model.opt.timestep = 0.005
     env.unwrapped.n_substeps = 2
-    ro = rollout(env, make_controller("pid"), seed=0)
+    ro = rollout(env, _StatePID(), seed=0)
     assert ro.unstable and 1 < ro.n < 300
     assert np.all(np.abs(np.degrees(ro.q)) < 360)
     assert np.all(np.diff(ro.t) > 0)

@@ -47,7 +47,11 @@ def test_every_device_runs_every_task_it_can(env_id, device, control):
     assert sum(sizes.values()) == base.observation_space.shape[0] and list(sizes) == list(sl)
     assert [s.start for s in sl.values()] == list(np.cumsum([0, *sizes.values()])[:-1])  # they tile it in order
     assert all(s.stop - s.start == sizes[k] for k, s in sl.items())
-    assert list(sl)[:2] == ["q", "qd"] and list(sl)[-1] == "recovery"
+    # the device's view: its sensors' blocks, then the reference's; the full state (analysis) the same way tiled
+    assert list(sl) == [sp.name for sp in base.sensor_suite.specs] + ["q_ref", "qd_ref", "q_ref_preview"]
+    state = gym.make(env_id, device=device, recovery=0.5, observation="state").unwrapped
+    assert list(state.observation_slices)[:2] == ["q", "qd"] and list(state.observation_slices)[-1] == "recovery"
+    assert state.observation_space.shape == base.observation_shape("state")
 
 
 def test_bare_hand_patient_alone_equals_the_worn_but_unused_nothing():
@@ -386,4 +390,4 @@ def test_default_controllers_ask_the_env():
     assert lk[1:-1] == tuple(shipped_agents("exo_gym/LinkageOpen-v0", make_env("exo_gym/LinkageOpen-v0").unwrapped))
     assert default_controllers("exo_gym/Sinusoid-v0", {"device": "none"}) == ("none",)  # the agent needs the serial's spaces
     full = default_controllers("exo_gym/Sinusoid-v0")
-    assert full[:2] == ("pid", "cmc") and full[-1] == "none"
+    assert full[:2] == ("pid", "cmc") and full[-2:] == ("none", "cmc_oracle")

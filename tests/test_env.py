@@ -75,7 +75,7 @@ def test_episode_length_and_info_terms():
 
 
 def test_observation_layout():
-    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.25).unwrapped
+    env = gym.make("exo_gym/Sinusoid-v0", recovery=0.25, observation="state").unwrapped
     obs, _ = env.reset(seed=0)
     assert obs.shape == (3 * 6 + 3 * 2 + 3 + 1,)
     for _ in range(5):
@@ -108,14 +108,14 @@ def test_make_vec_and_sb3_vec_env():
 
     venv = gym.make_vec("exo_gym/Sinusoid-v0", num_envs=2, vectorization_mode="sync", recovery=0.15)
     obs, _ = venv.reset(seed=0)
-    assert obs.shape == (2, 28)
+    assert obs.shape == (2, 18)  # the device's view: 3 encoders, 3 load cells, the reference (3 + 3 + 6)
     obs, r, term, trunc, _ = venv.step(np.zeros((2, 3), dtype=np.float32))
     assert r.shape == (2,)
     venv.close()
     sb = make_vec_env("exo_gym/SinusoidJoint-v0", n_envs=2, env_kwargs={"recovery": 0.85})
     o = sb.reset()
     o, r, done, info = sb.step(np.zeros((2, 10), dtype=np.float32))  # 7 MoBL muscles + 3 exotendons
-    assert o.shape == (2, 28) and r.shape == (2,)
+    assert o.shape == (2, 18) and r.shape == (2,)
     sb.close()
 
 

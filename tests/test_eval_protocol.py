@@ -4,7 +4,6 @@ patients from a seeded population, interaction forces and misalignment."""
 from __future__ import annotations
 
 import csv
-import inspect
 import json
 import math
 
@@ -67,7 +66,7 @@ def test_reserves_in_a_deployable_row_are_refused():
 
 
 class _Cheater:
-    """Claims to be deployable but applies reserve torques."""
+    """Claims to be deployable but tries to apply reserve torques."""
 
     name = "cheater"
 
@@ -75,16 +74,16 @@ class _Cheater:
         pass
 
     def act(self, obs, env):
-        if not hasattr(env, "set_reserves"):
-            pytest.skip("a deployable controller's view no longer offers set_reserves")
-        env.set_reserves(np.full(env.last_reserve.shape, 0.01))
+        env.set_reserves(np.full(6, 0.01))
         return env.passive_action()
 
 
-def test_a_deployable_controller_that_applies_reserves_fails_evaluate(tmp_path):
-    with pytest.raises(ParameterError, match="cheater.*deployable but applied reserve"):
+def test_a_deployable_controller_cannot_apply_reserves(tmp_path):
+    from exo_gym.view import TierError
+
+    with pytest.raises(TierError, match="'set_reserves' is plant state: a deployable controller sees only the device's view"):
         evaluate(controllers=(_Cheater(),), recoveries=(0.5,), out=tmp_path, env_kwargs=SHORT, progress=False)
-    assert not (tmp_path / "metrics.csv").exists()  # the row was never written
+    assert not (tmp_path / "metrics.csv").exists()  # no row was written
 
 
 def test_tier_deployable_refuses_the_oracle():
@@ -157,10 +156,6 @@ def test_evaluate_patients_refuses_bad_input():
         evaluate(controllers=("none",), recoveries=(0.5,), patients=1, env_kwargs={"weakness": 0.2}, progress=False)
 
 
-@pytest.mark.skipif(
-    "nominal_subject" not in inspect.signature(__import__("exo_gym.env", fromlist=["ExoEnv"]).ExoEnv.__init__).parameters,
-    reason="the env has no nominal_subject keyword yet",
-)
 def test_patients_of_another_hand_keep_the_nominal_subject(tmp_path):
     evaluate(controllers=("none",), recoveries=(0.5,), out=tmp_path, env_kwargs=SHORT, progress=False, patients=4)
     assert {p["subject"] for p in json.loads((tmp_path / "population.json").read_text())["patient"]} == {"TH1", "TH2"}
@@ -243,29 +238,32 @@ def test_report_marks_the_oracle_and_plots_the_interaction(tmp_path):
     assert md.index("| pid |") < md.index("| cmc_oracle (analysis: oracle) |")
 
 
-def test_the_default_comparison_is_deployable_with_the_oracle_last():
+def test_the_default_comparison_is_deployable_first_then_the_labelled_references():
     from exo_gym.commands import evaluate_defaults
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import controller_tier
     from exo_gym.registry import make_env
 
     ctrls, notes = evaluate_defaults("exo_gym/Sinusoid-v0")
-    assert ctrls[0] == "pid" and ctrls[-1] == "cmc_oracle" and "none" in ctrls
+    assert ctrls[:2] == ("pid", "cmc") and "none" in ctrls and "cmc_oracle" in ctrls
     env = make_env("exo_gym/Sinusoid-v0", **SHORT)
-    tiers = [controller_tier(make_controller(c, env)) for c in ctrls]
-    assert tiers[:-1] == ["deployable"] * (len(ctrls) - 1) and tiers[-1] == "analysis"
-    # what the defaults leave out is said, and is analysis: today `cmc` and the residual agent over it
-    for n in notes:
-        assert "analysis controller" in n
+    tiers = [controller_tier(make_controller(c, env), env) for c in ctrls]
+    n_dep = tiers.count("deployable")
+    assert n_dep >= 3 and tiers == ["deployable"] * n_dep + ["analysis"] * (len(ctrls) - n_dep)  # deployable first
+    # the shipped agent (full state, over the oracle) is a labelled reference, and the note says so
+    assert any("ppo_residual_sinusoid" in c for c in ctrls[n_dep:])
+    assert notes and all("analysis agent" in n for n in notes)
 
 
-def test_a_residual_agent_takes_its_base_tier():
-    from exo_gym.commands import AGENTS_DIR, agent_base_tier, named_tier
+def test_a_residual_agent_takes_its_tier_from_its_training():
+    from exo_gym.commands import AGENTS_DIR, agent_base_tier, agent_tier
     from exo_gym.controllers import make_controller
     from exo_gym.experiments.evaluate import controller_tier
     from exo_gym.registry import make_env
 
-    agent = AGENTS_DIR / "ppo_residual_sinusoid"  # residual over cmc
+    agent = AGENTS_DIR / "ppo_residual_sinusoid"  # trained on the full state, residual over the oracle CMC
     env = make_env("exo_gym/Sinusoid-v0", **SHORT)
-    assert agent_base_tier(str(agent)) == named_tier("cmc")
-    assert controller_tier(make_controller(str(agent), env)) == named_tier("cmc")
+    assert agent_base_tier(str(agent)) == "analysis" and agent_tier(str(agent)) == "analysis"
+    assert controller_tier(make_controller(str(agent), env), env) == "analysis"
+    lk = AGENTS_DIR / "ppo_residual_linkage_open"  # over the deployable linkage pid, but on the full state
+    assert agent_base_tier(str(lk)) == "deployable" and agent_tier(str(lk)) == "analysis"

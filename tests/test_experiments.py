@@ -32,10 +32,10 @@ def test_recovery_whatif_redistributes_force_to_the_muscles(tmp_path):
     p.write_text(yaml.safe_dump(cfg))
     res = run_experiment(p, out=tmp_path / "out", progress=False)
     rows = list(csv.DictReader(open(tmp_path / "out" / "actuators.csv")))
-    mus15, exo15 = _sums(rows, "high", "cmc", 0.15)
-    mus85, exo85 = _sums(rows, "high", "cmc", 0.85)
+    mus15, exo15 = _sums(rows, "high", "cmc_oracle", 0.15)
+    mus85, exo85 = _sums(rows, "high", "cmc_oracle", 0.85)
     assert mus85 > 1.3 * mus15 and exo85 < 0.7 * exo15  # seed 000 Fig. 10: more from the muscles
-    assert (tmp_path / "out" / "summary.md").read_text().count("cmc") == 2
+    assert (tmp_path / "out" / "summary.md").read_text().count("cmc_oracle") >= 2
     assert res["config"]["name"] == "recovery_whatif"
 
 
@@ -45,7 +45,8 @@ def test_stiffness_study_runs_from_the_cli(tmp_path):
     assert p.returncode == 0, p.stderr
     rows = list(csv.DictReader(open(out / "metrics.csv")))
     assert {r["variant"] for r in rows} == {"low", "high"}
-    assert {r["controller"] for r in rows} == {"cmc", "pid"}
+    assert {r["controller"] for r in rows} == {"cmc_oracle", "pid"}
+    assert {r["tier"] for r in rows if r["controller"] == "cmc_oracle"} == {"analysis"}
     exo = {
         v: sum(float(r["exo_rms_deg"]) for r in rows if r["variant"] == v and r["controller"] == "pid") for v in ("low", "high")
     }

@@ -20,7 +20,7 @@ def _recorded_observations(run, env_id, n=1000, **env_kw):
     from exo_gym.residual import ResidualWrapper
 
     ctrl = make_controller(str(run))
-    env = gym.make(env_id, **env_kw)
+    env = gym.make(env_id, **{"observation": ctrl.observation, **env_kw})  # the observation it was trained on
     if ctrl.residual is not None:
         env = ResidualWrapper(env, ctrl.residual.base_name, ctrl.residual.scale)
     obs_list = []

@@ -160,7 +160,7 @@ def test_compiled_cmc_equals_numpy_and_daqp(env_id, kw):
     accelerations with the integral term, bounds, QP, excitations with the reflex correction, predicted
     accelerations, the action) equals the numpy path with DAQP to 1e-9."""
     env = gym.make(env_id, **kw)
-    c = make_controller("cmc")
+    c = make_controller("cmc_oracle")
     act = c.act
     worst = [0.0, 0.0]
 

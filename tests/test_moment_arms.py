@@ -381,6 +381,7 @@ def test_fast_path_from_a_moved_start_equals_the_builder_on_other_fingers(subjec
 
 def test_every_registered_environment_and_controller_runs_on_the_shipped_optimised_paths():
     from exo_gym.controllers import make_controller
+    from exo_gym.controllers.base import controller_input
     from exo_gym.registry import ENV_SPECS
 
     path = "configs/muscle_paths/ketchum1978.yaml"
@@ -392,9 +393,10 @@ def test_every_registered_environment_and_controller_runs_on_the_shipped_optimis
         # CMC's allocation needs tendon actuators (not the linkage's servo)
         for name in ("pid", "cmc") if env.unwrapped.device.tendon_actuation else ("pid",):
             ctrl = make_controller(name, env.unwrapped)
-            ctrl.reset(env.unwrapped)
+            target = controller_input(ctrl, env)
+            ctrl.reset(target)
             for _ in range(3):
-                obs, *_ = env.step(ctrl.act(obs, env.unwrapped))
+                obs, *_ = env.step(ctrl.act(obs, target))
         env.close()
     # the shipped file matches the default data: FDP's arms are Ketchum's constants within 0.3 mm over 0-90 deg
     th = np.linspace(0, 80, 9)

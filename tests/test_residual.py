@@ -89,7 +89,8 @@ def test_residual_run_records_its_base_and_evaluates_as_trained(residual_run):
     assert ctrl.residual is not None and ctrl.residual.base_name == "cmc"
     ro = rollout(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), ctrl, seed=0, max_steps=60)
     # the same episode through the training wrapper with the model's own predictions: the same plant trajectory
-    env = ResidualWrapper(gym.make("exo_gym/Sinusoid-v0", recovery=0.5), base="cmc", scale=0.25)
+    assert cfg["env_kwargs"]["observation"] == "state" and ctrl.tier == "analysis"  # the recipe's full-state observation
+    env = ResidualWrapper(gym.make("exo_gym/Sinusoid-v0", recovery=0.5, observation="state"), base="cmc", scale=0.25)
     obs, _ = env.reset(seed=0)
     q = []
     for _ in range(60):

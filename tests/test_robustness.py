@@ -74,7 +74,7 @@ def test_same_seed_same_trajectory_whatever_ran_before():
 def test_cmc_does_not_chatter_and_settles_on_the_step_target():
     """At recovery 0 on StepHold-v0 CMC alternated TFD and TE every step (MCP reaction slope changed sign in
     224 of 298 steps) against the lightly damped exo link, and settled 2.1 deg short of the MCP target."""
-    ro = rollout(gym.make("exo_gym/StepHold-v0", recovery=0.0), make_controller("cmc"))
+    ro = rollout(gym.make("exo_gym/StepHold-v0", recovery=0.0), make_controller("cmc_oracle"))
     f = np.linalg.norm(ro.jrf[:, 0], axis=1)
     df = np.diff(f)
     sign_changes = int(np.sum(np.sign(df[1:]) != np.sign(df[:-1])))

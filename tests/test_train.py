@@ -93,7 +93,7 @@ def test_policy_normalises_with_the_saved_statistics(tiny_run):
     ctrl = make_controller(str(tiny_run))
     with open(tiny_run / "best_vecnormalize.pkl", "rb") as f:
         vn = pickle.load(f)
-    obs = np.linspace(-1, 1, 28).astype(np.float32)
+    obs = np.linspace(-1, 1, ctrl.model.observation_space.shape[0]).astype(np.float32)
     expected, _ = ctrl.model.predict(vn.normalize_obs(obs[None])[0], deterministic=True)
     assert np.allclose(ctrl.act(obs, None), expected)
 
@@ -124,7 +124,7 @@ def test_checkpoint_zip_loads_with_its_own_statistics(tiny_run):
     ctrl = make_controller(str(ck))
     with open(tiny_run / "checkpoints" / "rl_model_vecnormalize_512_steps.pkl", "rb") as f:
         vn = pickle.load(f)
-    obs = np.linspace(-1, 1, 28).astype(np.float32)
+    obs = np.linspace(-1, 1, ctrl.model.observation_space.shape[0]).astype(np.float32)
     expected, _ = ctrl.model.predict(vn.normalize_obs(obs[None])[0], deterministic=True)
     assert np.allclose(ctrl.act(obs, None), expected)
 
@@ -135,7 +135,7 @@ def test_policy_refuses_a_mismatched_env(tiny_run):
     with pytest.raises(ParameterError, match=r"outputs actions of shape \(3,\).*takes \(10,\)"):
         ctrl.reset(env)
     env2 = gym.make("exo_gym/Sinusoid-v0", preview_s=(0.05,)).unwrapped
-    with pytest.raises(ParameterError, match=r"expects observations of shape \(28,\).*\(25,\)"):
+    with pytest.raises(ParameterError, match=r"expects observations of shape \(18,\).*\(15,\)"):
         ctrl.reset(env2)
 
 

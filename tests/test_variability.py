@@ -16,6 +16,7 @@ VARIED = dict(
     init_noise_deg=2.0,
     sensor_noise_deg=0.3,
     sensor_noise_deg_s=5.0,
+    observation="state",
     weakness_range=(0.0, 0.3),
     hypertonia_range=(1.0, 2.0),
     spasticity_range=(0.0, 1.0),
@@ -47,9 +48,11 @@ def test_same_seed_same_episode_different_seeds_differ():
 
 def test_defaults_are_deterministic_across_seeds():
     """Off by default: the published figures do not move with the seed."""
-    a = _episode(0)[0]
-    b = _episode(123)[0]
+    a = _episode(0, observation="state")[0]
+    b = _episode(123, observation="state")[0]
     assert np.array_equal(a, b)
+    # the device's view: its sensors' noise is seeded by the episode's seed (same seed, same readings)
+    assert np.array_equal(_episode(5)[0], _episode(5)[0]) and not np.array_equal(_episode(5)[0], _episode(6)[0])
 
 
 def test_reference_follows_the_drawn_task():
@@ -86,7 +89,7 @@ def test_initial_noise_is_clipped_to_the_range_of_motion_and_has_its_spread():
 
 
 def test_sensor_noise_is_on_the_observation_only():
-    env = gym.make("exo_gym/Sinusoid-v0", sensor_noise_deg=1.0, sensor_noise_deg_s=10.0)
+    env = gym.make("exo_gym/Sinusoid-v0", sensor_noise_deg=1.0, sensor_noise_deg_s=10.0, observation="state")
     u = env.unwrapped
     obs, _ = env.reset(seed=0)
     errs = []

@@ -145,6 +145,7 @@ class PolicyController:
             self.residual = Residual(spec["base"], spec["scale"])
         #: deployable only when trained on the device's observation (over a deployable base, which Residual checks)
         self.tier = "deployable" if self.observation == "device" else "analysis"
+        self._own_obs = False  # (set at reset: an analysis agent on an env that observes the device)
 
     def reset(self, env) -> None:
         dt = float(env.unwrapped.timestep_s)

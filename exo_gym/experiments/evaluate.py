@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import inspect
 import json
 import math
 import os
@@ -262,18 +261,12 @@ class _CsvFile:
 PATIENT_KEYS = ("subject", "weakness", "hypertonia", "spasticity", "weakness_range", "hypertonia_range", "spasticity_range")
 
 
-def env_accepts(key: str) -> bool:
-    """Whether the env (``exo_gym.env.ExoEnv``) takes the keyword ``key`` (e.g. ``nominal_subject``)."""
-    from exo_gym.env import ExoEnv
-
-    return key in inspect.signature(ExoEnv.__init__).parameters
-
-
-def controller_tier(ctrl) -> str:
-    """A controller's tier (:func:`~exo_gym.controllers.base.tier_of`), where a residual agent over an analysis
-    base is analysis too: it acts through its base (``ctrl.residual.base_name``, e.g. the oracle CMC), reserves and
-    plant included, whatever the agent itself declares."""
-    t = tier_of(ctrl)
+def controller_tier(ctrl, env=None) -> str:
+    """A controller's tier (:func:`~exo_gym.controllers.base.tier_of`: every controller is analysis in joint
+    control, given ``env``), where a residual agent over an analysis base is analysis too: it acts through its base
+    (``ctrl.residual.base_name``, e.g. the oracle CMC), reserves and plant included, whatever the agent itself
+    declares."""
+    t = tier_of(ctrl, env)
     base = getattr(getattr(ctrl, "residual", None), "base_name", None)
     if t == "deployable" and isinstance(base, str):
         from exo_gym.controllers.registry import CONTROLLERS
@@ -293,16 +286,16 @@ def tier_refusal(name: str, tier: str, wanted: str, ok) -> str:
     )
 
 
-def check_tier(tier: str | None, ctrls) -> None:
+def check_tier(tier: str | None, ctrls, env=None) -> None:
     """Refuse, by name, every controller whose tier is not ``tier`` (None: any tier)."""
     if tier is None:
         return
     if tier not in TIERS:
         raise ParameterError(f"tier={tier!r} is not a tier; valid: {', '.join(map(repr, TIERS))}")
     for c in ctrls:
-        if controller_tier(c) != tier:
-            ok = [x.name for x in ctrls if controller_tier(x) == tier]
-            raise ParameterError(tier_refusal(c.name, controller_tier(c), tier, ok))
+        if controller_tier(c, env) != tier:
+            ok = [x.name for x in ctrls if controller_tier(x, env) == tier]
+            raise ParameterError(tier_refusal(c.name, controller_tier(c, env), tier, ok))
 
 
 def check_reserves(row: dict) -> None:
@@ -376,8 +369,8 @@ def evaluate(
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise ParameterError(f"controllers {list(controllers)!r} give two with the name {dup[0]!r}; give each once")
-    check_tier(tier, ctrls)
-    tiers = {c.name: controller_tier(c) for c in ctrls}
+    check_tier(tier, ctrls, probe)
+    tiers = {c.name: controller_tier(c, probe) for c in ctrls}
     for c in ctrls:
         check_actions(c, probe)  # a controller that cannot drive this env (or returns the wrong shape) says so now
     dev = probe.unwrapped.device
@@ -392,7 +385,7 @@ def evaluate(
     if patients:
         for i, pt in enumerate(plist):
             pkw = pt.env_kwargs()
-            if pt.subject != nominal_subject and env_accepts("nominal_subject"):
+            if pt.subject != nominal_subject:  # the device's controllers keep the nominal hand's model
                 pkw["nominal_subject"] = nominal_subject
             seeds = [seed + i * episodes + e for e in range(episodes)]
             units.append((pkw, seeds, {**pt.as_dict(), "episode_seeds": seeds}))

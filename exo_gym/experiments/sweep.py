@@ -144,7 +144,7 @@ def run_cell(env_id: str, env_kwargs: dict, params: dict, controller=None) -> li
         row = {
             **params,
             "controller": ctrl.name,
-            "tier": controller_tier(ctrl),
+            "tier": controller_tier(ctrl, env),
             "joint": joint,
             "episodes": 1,
             "patients": 0,

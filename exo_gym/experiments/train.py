@@ -261,6 +261,8 @@ def train(
 
         # the hand is always recorded (the default may change between versions; evaluate with the same --hand)
         env_kwargs["hand"] = hand if hand is not None else env_kwargs.get("hand", registry_env_kwargs()["hand"])
+        # and the observation: it makes the agent deployable ("device") or an analysis one ("state")
+        env_kwargs["observation"] = env_kwargs.get("observation", "device")
         if device is not None:  # another device than the env id's (evaluate the agent with the same --device)
             env_kwargs["device"] = device
         ts = whole_number("timesteps", timesteps if timesteps is not None else hp.pop("n_timesteps", 100_000))
