@@ -85,6 +85,24 @@ def cmd_envs() -> int:
     for name, cls in DEVICES.items():
         opts = ", ".join(f"{k}={v!r}" for k, v in cls.options.items()) or "-"
         print(f"  {name:<8} {cls.description}; control: {', '.join(cls.controls)}; options: {opts}")
+    from exo_gym.sensors import FIELD_RANGES, emg_spec
+
+    print("\nSensors (what a deployable controller reads: the device's view; change with sensors={name: {field: value}},")
+    print(
+        "remove with sensors={name: False}; fields and ranges: "
+        + ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in FIELD_RANGES.items())
+        + "):"
+    )
+    for name, cls in DEVICES.items():
+        specs = cls().sensors()
+        print(f"  {name}:" + ("" if specs else " none (the bare hand: a controller has nothing to measure)"))
+        for sp in specs:
+            print(f"    {sp.describe()}  [{sp.source}]")
+    print(f"  any device, with emg_muscles=[...]: {emg_spec(('FDP',)).describe().replace('FDP', '<muscles>')}")
+    print("\nControllers: pid, cmc (deployable: the device's view, a nominal model, no reserves), none, cmc_oracle (analysis:")
+    print(
+        "seed 000's CMC on the plant with ideal reserve torques, labelled as an oracle in every output), an agent, file.py:Class"
+    )
     return 0
 
 

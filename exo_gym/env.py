@@ -81,7 +81,7 @@ OBSERVATIONS = ("device", "state")
 _COMPILED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _F32, _F64 = _COMPILED_DTYPES  # (numpy's native dtypes are singletons: ``is`` is the cheap test)
 #: the MjData arrays the compiled step reads and writes (one view of the buffer that holds them, ``kernels.arena``)
-_ARENA = ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force")
+_ARENA = ("qpos", "qvel", "ctrl", "actuator_velocity", "sensordata", "actuator_force", "act")
 
 
 class ExoEnv(gym.Env):
@@ -262,6 +262,7 @@ class ExoEnv(gym.Env):
         self.observation_structure = {k: v.stop - v.start for k, v in self.observation_slices.items()}
         self.obs_size = lay.obs_size
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(self.obs_size,), dtype=np.float32)
+        self._obs_shape = (self.obs_size,)
         self.reward_terms = ENV_TERMS + tuple(dev.reward_terms)
         self.signal_names = tuple(dev.signals)
         self._has_extra = bool(dev.reward_terms or dev.signals)
@@ -298,6 +299,8 @@ class ExoEnv(gym.Env):
         self._arena = kernels.arena(self.sim.data, _ARENA) if kernels.enabled() else None
         #: the compiled observation's inputs (:meth:`_compiled_observation`), None where the Python path runs
         self._compiled = self._compiled_observation()
+        #: the compiled sensor step's maps (:meth:`_compiled_sensors`), None where ``sensor_values`` runs
+        self._sense_map = self._compiled_sensors()
         #: the compiled action's inputs after the action (:meth:`_compiled_action`), None where the Python path runs
         self._compiled_apply = self._compiled_action()
         self._drives = hasattr(self.patient, "drive")  # it writes its excitations itself where it can
@@ -641,7 +644,10 @@ class ExoEnv(gym.Env):
         """The sensor noise on the observation, the reward and its info dict from the state's terms (the finger's
         errors, their mean square, the mean joint reaction force) and the effort term's input."""
         if self._sensing and self.observation_kind == "device":
-            obs = np.concatenate([self.sensor_suite.readings, self._ref_arr[self._steps]]).astype(np.float32)
+            obs = np.empty(self._obs_shape, dtype=np.float32)
+            n = self.sensor_suite.n
+            obs[:n] = self.sensor_suite.readings
+            obs[n:] = self._ref_arr[self._steps]
         elif self._sensor_noise:
             obs[:6] += self.variability.sensor_noise(self.np_random)
         if used.__class__ is float:  # the compiled action's effort
@@ -702,14 +708,52 @@ class ExoEnv(gym.Env):
         )
         if emg:
             specs += (emg_spec(emg),)
-        return configure(specs, overrides)
+        kept = configure(specs, overrides)
+        self._has_emg = bool(emg) and any(sp.name == "emg" for sp in kept)
+        # the channels of the removed sensors (sensors={name: False}) are dropped from the true values
+        names = {sp.name for sp in kept}
+        at, keep = 0, []
+        for sp in specs:
+            if sp.name in names:
+                keep.extend(range(at, at + sp.size))
+            at += sp.size
+        self._sensor_keep = None if len(keep) == at else np.array(keep, dtype=int)
+        return kept
 
     def _sensor_true(self) -> np.ndarray:
         """The sensors' true values now: the device's, then the EMG envelopes (the muscles' activations)."""
         x = self.device.sensor_values(self)
-        if len(self._emg_act):
+        if self._has_emg or self._sensor_keep is not None:
             x = np.concatenate([x, self.sim.data.act[self._emg_act]])
+            if self._sensor_keep is not None:
+                x = x[self._sensor_keep]
         return x
+
+    def _compiled_sensors(self) -> tuple | None:
+        """(MuJoCo's buffer, index and coefficient arrays) of the true sensor values (:meth:`Device.sensor_map`,
+        the EMG channels' activations, the removed sensors dropped), for :meth:`SensorSuite.update_mapped`; None
+        where Numba is off or the device has no map."""
+        if self._arena is None or not self.sensor_suite.n:
+            return None
+        rows = self.device.sensor_map(self)
+        if rows is None:
+            return None
+        rows = list(rows) + [[("act", int(a), 1.0)] for a in self._emg_act]
+        if self._sensor_keep is not None:
+            rows = [rows[i] for i in self._sensor_keep]
+        D, off = self._arena
+        width = max(len(r) for r in rows)
+        idx = np.full((len(rows), width), -1, dtype=np.int64)
+        coef = np.zeros((len(rows), width))
+        sizes = {"qpos": self.sim.model.nq, "actuator_force": self.sim.model.nu, "act": self.sim.model.na}
+        for c, row in enumerate(rows):
+            for j, (field, i, k) in enumerate(row):
+                if field not in sizes or not 0 <= int(i) < sizes[field]:
+                    raise ParameterError(
+                        f"{type(self.device).__name__}.sensor_map: ({field!r}, {i!r}) is not an entry of qpos, actuator_force or act"
+                    )
+                idx[c, j], coef[c, j] = off[field] + int(i), float(k)
+        return D, idx, coef
 
     def _sense(self) -> None:
         """The sensors read once per control step (at reset: their first sample fills the latency buffer)."""
@@ -717,6 +761,8 @@ class ExoEnv(gym.Env):
             return
         if self._sensed_at < 0 or self._steps == 0:
             self.sensor_suite.reset(self._sensor_true())
+        elif self._sense_map is not None:
+            self.sensor_suite.update_mapped(*self._sense_map)
         else:
             self.sensor_suite.update(self._sensor_true())
         self._sensed_at = self._steps

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 
 from exo_gym.errors import check_range
@@ -139,6 +140,8 @@ class ModelObserver:
         a = self.check_args(recovery_estimate, patient, alpha, beta)
         self.view = view
         self.sim = sim = view.nominal.new_sim()
+        # its own model copy: no sensors to compute (the joint reaction forces are the plant's business)
+        sim.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self.alpha, self.beta, self.recovery_estimate = a["alpha"], a["beta"], a["recovery_estimate"]
         names = [s.name for s in view.sensors]
         if "link_angle" not in names:
@@ -147,6 +150,7 @@ class ModelObserver:
                 "has no measurement of the finger to correct its model with"
             )
         self.impairment = Impairment(recovery=self.recovery_estimate)
+        self._silent = self.recovery_estimate == 0.0 and self.impairment.spasticity == 0.0
         self.patient = PATIENTS[patient](sim, self.impairment)
         dt = view.control_dt
         plan = movement_plan(view.ref_q, view.ref_qd, view.ref_qdd, dt) if getattr(self.patient, "plans", False) else None
@@ -158,6 +162,16 @@ class ModelObserver:
         i = sim.idx
         self._qf, self._df, self._qe = i.qpos_fin, i.dof_fin, i.qpos_exo
         self._act_mus, self._act_dev = i.act_muscle, i.act_exo
+        # MjData's arrays as views and the indices as plain ints, fetched once (this runs every control step)
+        d = sim.data
+        self._v = (d.qpos, d.qvel, d.act, d.ctrl)
+        self._fin_at = [int(x) for x in i.qpos_fin]
+        self._dof_at = [int(x) for x in i.dof_fin]
+        self._exo_at = [int(x) for x in i.qpos_exo]
+        self._mus_ctrl = [int(x) for x in i.act_muscle]
+        self._dev_ctrl = [int(x) for x in i.act_exo]
+        self._chain = len(self._exo_at) == 3  # the serial device's encoder chain (else: the finger angles themselves)
+        self._link = view.sensor_slice("link_angle")
         emg = next((s for s in view.sensors if s.name == "emg"), None)
         muscles = sim.layout.muscles
         self._emg = (
@@ -167,16 +181,17 @@ class ModelObserver:
         )
         self.innovation = np.zeros(3)
 
-    def _encoders(self) -> np.ndarray:
+    def _encoders(self) -> list[float]:
         """The link encoders' angles of the model's state (the serial device's chain: q_i + q_exo,i - q_exo,i-1)."""
-        qpos = self.sim.data.qpos
-        e = qpos[self._qe]
-        return qpos[self._qf] + e - np.concatenate([[0.0], e[:-1]]) if len(e) == 3 else qpos[self._qf]
+        q = self._v[0]
+        a, b, c = (q[i] for i in self._fin_at)
+        if not self._chain:
+            return [a, b, c]
+        e0, e1, e2 = (q[i] for i in self._exo_at)
+        return [a + e0, b + e1 - e0, c + e2 - e1]
 
     def reset(self) -> None:
         """The model at rest at the finger angles the encoders read (the links aligned), the muscles relaxed."""
-        import mujoco
-
         sim = self.sim
         sim.reset(self.view.reading("link_angle"))
         self.patient.reset(self.plan)
@@ -184,27 +199,45 @@ class ModelObserver:
 
     def update(self) -> None:
         """A control step later: predict over the period, correct with the encoders (and EMG)."""
-        import mujoco
-
-        m, d = self.sim.model, self.sim.data
-        mujoco.mj_step(m, d, nstep=self.n_sub)
-        nu = self.view.reading("link_angle") - self._encoders()
-        self.innovation = nu
-        d.qpos[self._qf] += self.alpha * nu
-        d.qvel[self._df] += (self.beta / self.dt) * nu
+        mujoco.mj_step(self.sim.model, self.sim.data, nstep=self.n_sub)
+        y = self.view.readings_now()[self._link]
+        h = self._encoders()
+        qpos, qvel, act, _ = self._v
+        ka, kb = self.alpha, self.beta / self.dt
+        nu = [float(y[j]) - h[j] for j in range(3)]
+        for j, (i, v) in enumerate(zip(self._fin_at, self._dof_at)):
+            qpos[i] += ka * nu[j]
+            qvel[v] += kb * nu[j]
+        self.innovation = np.array(nu)
         if self._emg is not None:
-            d.act[self._emg] = np.clip(self.view.reading("emg"), 0.0, 1.0)
+            act[self._emg] = np.clip(self.view.reading("emg"), 0.0, 1.0)
 
     def command(self, k: int, device_excitation) -> None:
         """After the controller acted at step ``k`` (the model forward at the estimate): the excitations the next
         prediction holds, the device's commanded ones and the nominal patient's."""
         from exo_gym.tasks import Reference
 
-        d = self.sim.data
-        P = self.plan
-        kk = min(max(int(k), 0), len(P[0]) - 1)
-        d.ctrl[self._act_mus] = np.clip(self.patient.excitation(Reference(P[0][kk], P[1][kk], P[2][kk]), kk), 0.0, 1.0)
-        d.ctrl[self._act_dev] = np.clip(device_excitation, 0.0, 1.0)
+        ctrl = self._v[3]
+        if self._silent:  # a nominal patient with no voluntary drive and no reflex: no excitation to compute
+            for i in self._mus_ctrl:
+                ctrl[i] = 0.0
+        else:
+            P = self.plan
+            kk = min(max(int(k), 0), len(P[0]) - 1)
+            u = np.clip(self.patient.excitation(Reference(P[0][kk], P[1][kk], P[2][kk]), kk), 0.0, 1.0)
+            for i, x in zip(self._mus_ctrl, u.tolist()):
+                ctrl[i] = x
+        for i, x in zip(self._dev_ctrl, np.asarray(device_excitation, dtype=float).tolist()):
+            ctrl[i] = min(max(x, 0.0), 1.0)
+
+    def rebind(self, view) -> None:
+        """The same observer (its model and MjData kept: building them costs ~10 ms) for a new episode of ``view``'s
+        env: the reference may have changed, so the nominal patient's plan is made again."""
+        from exo_gym.patient import movement_plan
+
+        self.view = view
+        plan = movement_plan(view.ref_q, view.ref_qd, view.ref_qdd, self.dt) if getattr(self.patient, "plans", False) else None
+        self.plan = plan if plan is not None else (view.ref_q, view.ref_qd, view.ref_qdd)
 
     @property
     def finger_state(self) -> tuple[np.ndarray, np.ndarray]:

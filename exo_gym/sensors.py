@@ -33,6 +33,7 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from exo_gym.errors import ParameterError, check_int, check_range
+from exo_gym.kernels import jit
 
 #: the valid range of each field a user may change (``latency_steps`` in control steps)
 FIELD_RANGES = {
@@ -44,6 +45,8 @@ FIELD_RANGES = {
 }
 #: the seed offset of the sensors' own generator (``SeedSequence((seed, SENSOR_STREAM))``)
 SENSOR_STREAM = 0x5E45
+#: control steps of noise drawn per call of the generator (one call per step costs more than the rest of a step)
+NOISE_BLOCK = 256
 
 
 @dataclass(frozen=True)
@@ -141,64 +144,76 @@ def check_spec(s: SensorSpec) -> SensorSpec:
 
 
 class SensorSuite:
-    """The readings of a tuple of sensors, updated once per control step (see the module docstring)."""
+    """The readings of a tuple of sensors, updated once per control step (see the module docstring).
+
+    One step is one call of :func:`sense` (compiled where Numba is, the same arithmetic in Python where not):
+    bias, noise, quantisation, the sample-and-hold of the slower sensors and the latency buffer, for every channel;
+    the noise is drawn by numpy (``rng.standard_normal``) before it, so both paths read the same numbers."""
 
     def __init__(self, specs: tuple[SensorSpec, ...], control_dt: float):
         self.specs = tuple(check_spec(s) for s in specs)
         names = [s.name for s in self.specs]
         if len(set(names)) != len(names):
             raise ParameterError(f"sensor names must be unique; got {names}")
-        self.n = sum(s.size for s in self.specs)
+        self.n = n = sum(s.size for s in self.specs)
         self.dt = float(control_dt)
         self.slices: dict[str, slice] = {}
         at = 0
         for s in self.specs:
             self.slices[s.name] = slice(at, at + s.size)
             at += s.size
-        rep = [np.full(s.size, 1.0) for s in self.specs]
-        self._sd = np.concatenate([r * s.noise_sd for r, s in zip(rep, self.specs)]) if self.specs else np.zeros(0)
-        self._bias = np.concatenate([r * s.bias for r, s in zip(rep, self.specs)]) if self.specs else np.zeros(0)
-        res = np.concatenate([r * s.resolution for r, s in zip(rep, self.specs)]) if self.specs else np.zeros(0)
-        self._quant = res > 0.0
-        self._res = np.where(self._quant, res, 1.0)
-        self._any_quant = bool(self._quant.any())
+
+        def per_channel(f, dtype=float):
+            return np.array([f(s) for s in self.specs for _ in range(s.size)], dtype=dtype).reshape(n)
+
+        self._bias = per_channel(lambda s: s.bias)
+        self._sd = per_channel(lambda s: s.noise_sd)
+        self._res = per_channel(lambda s: s.resolution)
+        self._lat = per_channel(lambda s: s.latency_steps, np.int64)
         self._noisy = bool((self._sd > 0).any())
-        lat = (
-            np.concatenate([np.full(s.size, s.latency_steps, dtype=int) for s in self.specs]) if self.specs else np.zeros(0, int)
-        )
-        self._lat = lat
-        self._depth = int(lat.max()) + 1 if self.n else 1
-        self._cols = np.arange(self.n)
-        self._rates = [(self.slices[s.name], float(s.rate_hz)) for s in self.specs]
-        self._every_step = all(r * self.dt >= 1.0 - 1e-12 for _, r in self._rates)
-        self._uniform_latency = bool(self.n == 0 or (lat == lat[0]).all())
-        self._buf = np.zeros((self._depth, self.n))  # ring buffer of the held samples
-        self._held = np.zeros(self.n)
-        self._head = 0
+        self._depth = int(self._lat.max()) + 1 if n else 1
+        #: the sensors slower than the control rate: (first channel, channels, rate [Hz]); the others sample every step
+        self._slow = [
+            (self.slices[s.name].start, s.size, float(s.rate_hz)) for s in self.specs if s.rate_hz * self.dt < 1.0 - 1e-12
+        ]
+        #: the kernel's constants, one row each: bias, noise s.d., resolution; and its integers: sample mask, latency,
+        #: then the ring buffer's head in the last slot
+        self._prm = np.ascontiguousarray(np.stack([self._bias, self._sd, self._res]) if n else np.zeros((3, 0)))
+        self._ints = np.concatenate([np.ones(n, dtype=np.int64), self._lat, [0]]).astype(np.int64)
+        self._mask = self._ints[:n]  # which channels sample at this step (a view)
+        self._buf = np.zeros((self._depth, n))  # ring buffer of the held samples
+        self._held = np.zeros(n)
+        self._zeros = np.zeros(n)
         self._k = 0
-        self.readings = np.zeros(self.n)
+        self.readings = np.zeros(n)
         self.rng = np.random.default_rng()
+        self._block = np.zeros((0, n))  # noise drawn NOISE_BLOCK steps at a time (the same stream, fewer calls)
+        self._at = 0
 
     def seed(self, seed: int | None) -> None:
         """A seeded noise stream for the episode (None: keep the current stream)."""
         if seed is not None:
             self.rng = np.random.default_rng(np.random.SeedSequence((int(seed), SENSOR_STREAM)))
+            self._block = np.zeros((0, self.n))
+            self._at = 0
 
-    def _sample(self, x: np.ndarray) -> np.ndarray:
-        y = x + self._bias
-        if self._noisy:
-            y = y + self._sd * self.rng.standard_normal(self.n)
-        if self._any_quant:
-            y = np.where(self._quant, np.round(y / self._res) * self._res, y)
-        return y
+    def _noise(self) -> np.ndarray:
+        """This step's standard normal draws (row by row of a block drawn at once: the same numbers as one call per
+        step would give, as numpy fills the block from the same stream in order)."""
+        if not self._noisy:
+            return self._zeros
+        if self._at >= len(self._block):
+            self._block = self.rng.standard_normal((NOISE_BLOCK, self.n))
+            self._at = 0
+        self._at += 1
+        return self._block[self._at - 1]
 
     def reset(self, x: np.ndarray) -> np.ndarray:
         """Start an episode at true values ``x``: every past sample is the first one."""
         self._k = 0
-        self._held = self._sample(np.asarray(x, dtype=float))
-        self._buf[:] = self._held
-        self._head = 0
-        self.readings = self._held.copy()
+        self._mask[:] = 1
+        self.readings = np.zeros(self.n)
+        sense(np.asarray(x, dtype=np.float64), self._noise(), self._prm, self._ints, self._held, self._buf, self.readings, 1)
         return self.readings
 
     def update(self, x: np.ndarray) -> np.ndarray:
@@ -206,24 +221,70 @@ class SensorSuite:
         self._k += 1
         if self.n == 0:
             return self.readings
-        y = self._sample(np.asarray(x, dtype=float))
-        if self._every_step:
-            self._held = y
-        else:
-            k, dt = self._k, self.dt
-            held = self._held.copy()
-            for sl, rate in self._rates:
-                if rate * dt >= 1.0 - 1e-12 or math.floor(k * dt * rate + 1e-9) > math.floor((k - 1) * dt * rate + 1e-9):
-                    held[sl] = y[sl]
-            self._held = held
-        self._head = (self._head + 1) % self._depth
-        self._buf[self._head] = self._held
-        if self._uniform_latency:
-            self.readings = self._buf[(self._head - int(self._lat[0])) % self._depth].copy()
-        else:
-            self.readings = self._buf[(self._head - self._lat) % self._depth, self._cols]
+        self._slow_mask()
+        sense(np.asarray(x, dtype=np.float64), self._noise(), self._prm, self._ints, self._held, self._buf, self.readings, 0)
         return self.readings
+
+    def update_mapped(self, D: np.ndarray, idx: np.ndarray, coef: np.ndarray) -> np.ndarray:
+        """:meth:`update` with the true values read from MuJoCo's buffer ``D`` in the same compiled call: channel c
+        is sum_j coef[c, j] D[idx[c, j]] (``idx`` -1: no term; a device's :meth:`~exo_gym.devices.Device.sensor_map`)."""
+        self._k += 1
+        if self.n == 0:
+            return self.readings
+        self._slow_mask()
+        sense_mapped(D, idx, coef, self._noise(), self._prm, self._ints, self._held, self._buf, self.readings)
+        return self.readings
+
+    def _slow_mask(self) -> None:
+        if self._slow:
+            k, dt, mask = self._k, self.dt, self._mask
+            for at, size, rate in self._slow:  # floor(k dt rate) > floor((k - 1) dt rate): a new sample
+                mask[at : at + size] = int(math.floor(k * dt * rate + 1e-9) > math.floor((k - 1) * dt * rate + 1e-9))
 
     def as_dict(self, readings: np.ndarray | None = None) -> dict[str, np.ndarray]:
         r = self.readings if readings is None else readings
         return {name: r[sl].copy() for name, sl in self.slices.items()}
+
+
+@jit
+def sense(x, noise, prm, ints, held, buf, out, fill):
+    """One step of every sensor (:class:`SensorSuite`): the sample x + bias + sd noise (``prm`` rows 0, 1),
+    quantised to the resolution (row 2; 0: none), replaces the held value where the mask (``ints[:n]``) is 1; the
+    held values enter the ring buffer ``buf`` at the row after the head (``ints[-1]``; with ``fill`` every row: the
+    start), and ``out`` gets each channel's row its latency (``ints[n:2n]``) back."""
+    n = x.shape[0]
+    depth = buf.shape[0]
+    for i in range(n):
+        if ints[i]:
+            y = x[i] + prm[0, i] + prm[1, i] * noise[i]
+            r = prm[2, i]
+            if r > 0.0:
+                y = np.round(y / r) * r
+            held[i] = y
+    if fill:
+        h = 0
+        for row in range(depth):
+            for i in range(n):
+                buf[row, i] = held[i]
+    else:
+        h = (ints[2 * n] + 1) % depth
+        for i in range(n):
+            buf[h, i] = held[i]
+    ints[2 * n] = h
+    for i in range(n):
+        out[i] = buf[(h - ints[n + i]) % depth, i]
+
+
+@jit
+def sense_mapped(D, idx, coef, noise, prm, ints, held, buf, out):
+    """:func:`sense` (a step, not the start) of the true values x_c = sum_j coef[c, j] D[idx[c, j]] (idx -1: none)."""
+    n = out.shape[0]
+    x = np.zeros(n)
+    for c in range(n):
+        v = 0.0
+        for j in range(idx.shape[1]):
+            a = idx[c, j]
+            if a >= 0:
+                v += coef[c, j] * D[a]
+        x[c] = v
+    sense(x, noise, prm, ints, held, buf, out, 0)

@@ -206,8 +206,24 @@ class DeviceView:
         suite = self._env.sensor_suite
         if name not in suite.slices:
             raise ParameterError(f"sensor {name!r} is not on this device; its sensors: {', '.join(suite.slices) or 'none'}")
-        self._env.sensor_readings()  # sensing on, readings current
+        if not self._env._sensing:
+            self._env.sensor_readings()  # sensing on, readings current
         return suite.readings[suite.slices[name]].copy()
+
+    def sensor_slice(self, name: str) -> slice:
+        """Where sensor ``name`` sits in :meth:`readings_now`."""
+        suite = self._env.sensor_suite
+        if name not in suite.slices:
+            raise ParameterError(f"sensor {name!r} is not on this device; its sensors: {', '.join(suite.slices) or 'none'}")
+        return suite.slices[name]
+
+    def readings_now(self) -> np.ndarray:
+        """Every reading in one array (read-only: the sensors write it next step; :attr:`sensors` gives the order)."""
+        if not self._env._sensing:
+            self._env.sensor_readings()
+        r = self._env.sensor_suite.readings.view()
+        r.flags.writeable = False
+        return r
 
     def finger_estimate(self) -> np.ndarray:
         """The finger angles MCP, PIP, DIP [rad] the device's kinematics makes of the readings (noise, latency and

@@ -23,10 +23,10 @@ LAYERS = (
     ("base", ("exo_gym.errors", "exo_gym.static_opt", "exo_gym.metrics", "exo_gym.provenance", "exo_gym.reward")),
     (
         "inputs",
-        ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio", "exo_gym.sensors"),
+        ("exo_gym.tasks", "exo_gym.motion", "exo_gym.impairment", "exo_gym.variability", "exo_gym.fileio"),
     ),
     ("model", ("exo_gym.model", "exo_gym.linkage", "exo_gym.fidelity")),
-    ("sim", ("exo_gym.sim", "exo_gym.kernels", "exo_gym.view")),
+    ("sim", ("exo_gym.sim", "exo_gym.kernels", "exo_gym.sensors", "exo_gym.view")),
     (
         "plant",
         (

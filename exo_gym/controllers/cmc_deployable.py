@@ -114,7 +114,10 @@ class DeployableCMC(CMCController):
         if env.control != "device":
             raise ParameterError("controller='cmc' runs in control='device' only; in joint control use 'cmc_oracle' (analysis)")
         self.view = env
-        self.observer = ModelObserver(env, **self._observer_args)
+        if getattr(self, "observer", None) is not None and self.observer.view._env is env._env:
+            self.observer.rebind(env)  # the same env's next episode: its model is kept
+        else:
+            self.observer = ModelObserver(env, **self._observer_args)
         self.observer.reset()
         self.internal = _InternalModel(env, self.observer)
         super().reset(self.internal)

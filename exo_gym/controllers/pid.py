@@ -67,7 +67,10 @@ class PIDController:
         self._dt = env.control_dt
         self._lsq.reset()
         if isinstance(env, DeviceView):  # the device's view: its own model, a state estimate from its sensors
-            self.observer = ModelObserver(env, **self._observer_args)
+            if self.observer is not None and self.observer.view._env is env._env:
+                self.observer.rebind(env)  # the same env's next episode: its model is kept
+            else:
+                self.observer = ModelObserver(env, **self._observer_args)
             self.observer.reset()
             self._plant = self.observer.sim
         else:

@@ -248,6 +248,12 @@ class Device:
         """The true values of :meth:`sensors`, concatenated in their order, at the plant's current state."""
         return np.zeros(0)
 
+    def sensor_map(self, env) -> list[list[tuple[str, int, float]]] | None:
+        """The true values of :meth:`sensors` as linear maps of MuJoCo's arrays, one list per channel of (MjData array
+        name, index, coefficient), so that the env reads them in its compiled sensor step (``tests/test_sensors.py``
+        checks it against :meth:`sensor_values`); None: ``sensor_values`` runs every step."""
+        return None
+
     def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
         """The finger joint angles MCP, PIP, DIP [rad] this device's kinematics makes of its sensor ``readings``
         (NaN: it has no sensor to make them from); ``nominal`` is the controller's nominal Sim, for a device whose

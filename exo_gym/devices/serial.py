@@ -109,11 +109,41 @@ class SerialDevice(Device):
         self._tension_scale = [(int(a), -1.0 / t) for a, t in zip(i.act_exo, lim)]
         self._straps = [env.sim.model.tendon(n).id for n in ("k2", "k3", "k4")]
         self._force = env.sim.data.actuator_force  # a view, fetched once
+        # the sensors' and the interaction's inputs as views and plain indices, fetched once (they run every step)
+        m, d = env.sim.model, env.sim.data
+        self._qpos = d.qpos
+        self._ten = (d.ten_length, d.ten_velocity)
+        self._fin_at = [int(a) for a in i.qpos_fin]
+        self._exo_at = [int(a) for a in i.qpos_exo]
+        self._act_at = [int(a) for a in i.act_exo]
+        self._strap_prm = [
+            (
+                t,
+                float(m.tendon_lengthspring[t, 0]),
+                float(m.tendon_lengthspring[t, 1]),
+                float(m.tendon_stiffness[t]),
+                float(m.tendon_stiffnesspoly[t, 0]),
+                float(m.tendon_stiffnesspoly[t, 1]),
+                float(m.tendon_damping[t]),
+            )
+            for t in self._straps
+        ]
 
     def interaction_forces_n(self, sim) -> np.ndarray:
         """Tensions of the strap springs k2, k3, k4 [N] (what carries the device's load to the phalanges; signed:
-        a strap shorter than its rest length pushes)."""
-        return sim.tendon_tensions()[self._straps]
+        a strap shorter than its rest length pushes): MuJoCo's passive tendon force, stiffness (and its polynomial)
+        on the stretch beyond the spring's dead band plus damping x velocity, as :meth:`exo_gym.sim.Sim.tendon_tensions`
+        computes it for every tendon (``tests/test_devices.py``), here for the straps only."""
+        if sim is not getattr(self, "_sim_of_views", None):
+            self._sim_of_views = sim
+            self._ten = (sim.data.ten_length, sim.data.ten_velocity)
+        L, V = self._ten
+        out = []
+        for t, lo, hi, k, k2, k3, b in self._strap_prm:
+            x = L[t]
+            s = (x - hi if x > hi else 0.0) + (x - lo if x < lo else 0.0)
+            out.append(k * s + k2 * s * s + k3 * s * s * s + b * V[t])
+        return np.array(out)
 
     def sensors(self) -> tuple[SensorSpec, ...]:
         """An encoder at each link pivot (the base plate to link 1, link 1 to 2, link 2 to 3) and a load cell on
@@ -140,7 +170,16 @@ class SerialDevice(Device):
         )
 
     def sensor_values(self, env) -> np.ndarray:
-        return np.concatenate([self.kinematic_finger_angles(env), -self._force[env.sim.idx.act_exo]])
+        q, f = self._qpos, self._force
+        (a, b, c), (e0, e1, e2) = (q[i] for i in self._fin_at), (q[i] for i in self._exo_at)
+        t0, t1, t2 = (f[i] for i in self._act_at)
+        return np.array([a + e0, b + e1 - e0, c + e2 - e1, -t0, -t1, -t2])
+
+    def sensor_map(self, env) -> list[list[tuple[str, int, float]]]:
+        """:meth:`sensor_values` as maps: encoder i = q_i + q_exo,i - q_exo,i-1; load cell = -actuator_force."""
+        f, e, a = self._fin_at, self._exo_at, self._act_at
+        enc = [[("qpos", f[i], 1.0), ("qpos", e[i], 1.0)] + ([("qpos", e[i - 1], -1.0)] if i else []) for i in range(3)]
+        return enc + [[("actuator_force", a[i], -1.0)] for i in range(3)]
 
     def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
         """The link encoders' angles less the links' deflection on their straps: the exotendons' tensions (the load
@@ -190,10 +229,9 @@ class SerialDevice(Device):
         """The link encoders' angles: exo link i pivots coaxially with finger joint i on phalanx i (its angle
         q_exo,i relative to that phalanx), so the encoder between link i - 1 (the hand's base plate for i = 0) and
         link i reads q_i + q_exo,i - q_exo,i-1; with rigid cuffs (q_exo = 0) that is the finger angle."""
-        qpos = env.sim.data.qpos
-        q = qpos[env.sim.idx.qpos_fin]
-        e = qpos[env.sim.idx.qpos_exo]
-        return q + e - np.concatenate([[0.0], e[:-1]])
+        q = self._qpos
+        (a, b, c), (e0, e1, e2) = (q[i] for i in self._fin_at), (q[i] for i in self._exo_at)
+        return np.array([a + e0, b + e1 - e0, c + e2 - e1])
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         fa = self._force.tolist()

@@ -139,7 +139,7 @@ def bench_cmc(repeats: int = 3, timestep: float = 0.001) -> dict:
         solve = []
         for _ in range(repeats):
             for name in ("cmc", "none"):
-                c = make_controller(name)
+                c = make_controller("cmc_oracle" if name == "cmc" else name)  # seed 000's CMC, as every figure before
                 t0 = time.perf_counter()
                 rollout(env, c, seed=0)
                 wall = time.perf_counter() - t0
@@ -160,6 +160,71 @@ def bench_cmc(repeats: int = 3, timestep: float = 0.001) -> dict:
             "cmc_controller_us_per_step": (best["cmc"] - best["none"]) / (dur / env.unwrapped.control_dt) * 1e6,
         }
     return out
+
+
+def bench_tiers(rounds: int = 7) -> dict:
+    """Issue 29's costs, each as a ratio measured in alternation on the same machine in one run (the median of the
+    per-round ratios), on exo_gym/Sinusoid-v0 (400 control steps, the default 2 ms physics step):
+
+    * the env step with the device's sensors and observation (``observation="device"``, the default) against the
+      same env on the full state with its sensors off (``observation="state"``: what every env step was before);
+    * the deployable cmc's controller time per step (its observer simulating the nominal model over each period,
+      the QP on that model) against the oracle's (``cmc_oracle``: the QP on the plant itself), each the rollout's
+      time less a rollout of ``none`` on the same env; the same for the deployable pid.
+    """
+    import gymnasium as gym
+
+    import exo_gym  # noqa: F401
+    from exo_gym.controllers import make_controller
+    from exo_gym.rollout import rollout
+
+    dev = gym.make("exo_gym/Sinusoid-v0", recovery=0.5).unwrapped
+    state = gym.make("exo_gym/Sinusoid-v0", recovery=0.5, observation="state").unwrapped
+    a = np.zeros(3, dtype=np.float32)
+
+    def steps(env) -> float:
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        for _ in range(env._n_steps):
+            env.step(a)
+        return (time.perf_counter() - t0) / env._n_steps * 1e6
+
+    def per_step(env, name) -> float:
+        c = make_controller(name, env)
+        t0 = time.perf_counter()
+        ro = rollout(env, c, seed=0, interaction=False)
+        return (time.perf_counter() - t0) / ro.n * 1e6
+
+    for env in (dev, state):  # warm-up: compiled kernels loaded, the nominal model built
+        steps(env)
+        per_step(env, "none")
+    per_step(dev, "cmc"), per_step(dev, "pid"), per_step(state, "cmc_oracle")
+    rows = {k: [] for k in ("env_device", "env_state", "none_device", "none_state", "cmc", "pid", "cmc_oracle")}
+    for r in range(rounds):
+        order = [("env_device", lambda: steps(dev)), ("env_state", lambda: steps(state))]
+        order += [("none_device", lambda: per_step(dev, "none")), ("none_state", lambda: per_step(state, "none"))]
+        order += [("cmc", lambda: per_step(dev, "cmc")), ("pid", lambda: per_step(dev, "pid"))]
+        order += [("cmc_oracle", lambda: per_step(state, "cmc_oracle"))]
+        for key, f in order if r % 2 else order[::-1]:
+            rows[key].append(f())
+    R = {k: np.array(v) for k, v in rows.items()}
+    ctrl = {
+        "cmc": R["cmc"] - R["none_device"],
+        "pid": R["pid"] - R["none_device"],
+        "cmc_oracle": R["cmc_oracle"] - R["none_state"],
+    }
+    med = lambda x: float(np.median(x))  # noqa: E731
+    return {
+        "rounds": rounds,
+        "env_step_device_us": med(R["env_device"]),
+        "env_step_state_us": med(R["env_state"]),
+        "env_device_over_state": med(R["env_device"] / R["env_state"]),
+        "cmc_controller_us": med(ctrl["cmc"]),
+        "cmc_oracle_controller_us": med(ctrl["cmc_oracle"]),
+        "pid_controller_us": med(ctrl["pid"]),
+        "cmc_over_oracle_controller": med(ctrl["cmc"] / ctrl["cmc_oracle"]),
+        "cmc_over_oracle_rollout_step": med(R["cmc"] / R["cmc_oracle"]),
+    }
 
 
 def bench_training(steps: int = 8192, n_envs: int = 4) -> dict:
@@ -448,6 +513,7 @@ def run_bench(steps: int = 2000, myosuite_python: str | None = None) -> dict:
         "env_parametric_hand": bench_env(steps=steps, hand="parametric"),
         "cmc": bench_cmc(),
         "cmc_2ms": bench_cmc(timestep=0.002),
+        "tiers": bench_tiers(),
         "vector": bench_vector(),
         "training": bench_training(),
         "logging": bench_logging(),
@@ -508,6 +574,12 @@ def goals(rep: dict) -> list[dict]:
         ),
         ("PPO training, now / numpy-path baseline", ">= 2.0", rep["training"]["ppo_train_over_baseline"], None, "ge", 2.0),
     ]
+    if "tiers" in rep:  # issue 29: at the default 2 ms step
+        ti = rep["tiers"]
+        rows += [
+            ("env step with the device's sensors / without", "<= 1.20", None, ti["env_device_over_state"], "le", 1.20),
+            ("deployable cmc / cmc_oracle, controller time", "<= 1.20", None, ti["cmc_over_oracle_controller"], "le", 1.20),
+        ]
     out = []
     for name, target, v1, v2, op, lim in rows:
         vals = [v for v in (v1, v2) if v is not None]
@@ -549,6 +621,15 @@ def format_report(rep: dict) -> str:
             f"CMC ({key} control, {c['env']}): QP solve median {c['qp_solve_us_median']:.1f} us, p95 {c['qp_solve_us_p95']:.1f} us;"
             f" rollout {c['cmc_realtime_factor']:.1f}x real time vs {c['plain_realtime_factor']:.1f}x for a plain rollout"
             f" ({c['cmc_controller_us_per_step']:.0f} us of controller per 10 ms step)"
+        )
+    ti = rep.get("tiers")
+    if ti:
+        lines.append(
+            f"Tiers (Sinusoid-v0, 2 ms, medians of {ti['rounds']} alternating rounds): env step {ti['env_step_device_us']:.1f} us with the"
+            f" device's sensors and observation vs {ti['env_step_state_us']:.1f} us on the full state -> {ti['env_device_over_state']:.2f}x;"
+            f" controller per step: cmc (observer + QP on its nominal model) {ti['cmc_controller_us']:.0f} us, cmc_oracle"
+            f" {ti['cmc_oracle_controller_us']:.0f} us -> {ti['cmc_over_oracle_controller']:.2f}x ({ti['cmc_over_oracle_rollout_step']:.2f}x"
+            f" per rollout step), pid {ti['pid_controller_us']:.0f} us"
         )
     vc = rep["vector"]
     lines.append(
