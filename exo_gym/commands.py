@@ -212,7 +212,7 @@ def evaluate_defaults(env_id: str, env_kwargs: dict | None = None) -> tuple[tupl
 def cmd_evaluate(args) -> int:
     from exo_gym.controllers.factory import check_controller_spec
     from exo_gym.errors import ParameterError, check_int, check_range
-    from exo_gym.experiments.evaluate import evaluate, format_actuators, format_table
+    from exo_gym.experiments.evaluate import evaluate, format_actuators, format_headline, format_table
     from exo_gym.population import get_population
     from exo_gym.registry import check_env_id
 
@@ -294,6 +294,8 @@ def cmd_evaluate(args) -> int:
             for (c, r), ro in res.rollouts.items():
                 stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{c}_r{r:g}").strip("_")
                 n += len(export_rollout_sto(sto, stem, ro))
+    print(format_headline(res.metrics))
+    print()
     print(format_table(res.metrics))
     print(setup_line(args.env, kw))
     bad = sorted({(r["controller"], r["recovery"]) for r in res.metrics if r["unstable"]})

@@ -528,6 +528,32 @@ def by_tier(rows: list[dict]) -> tuple[list[dict], list[dict]]:
 ANALYSIS_HEADING = "analysis (oracle) reference"
 
 
+def format_headline(rows: list[dict]) -> str:
+    """The comparison in one small table: per controller (deployable ones first, then the analysis references) the
+    finger RMSE at each recovery level, the mean over MCP, PIP and DIP [deg], and over all levels the mean JRF RMS
+    and interaction RMS [N]. (The per-joint figures with their confidence intervals are :func:`format_table`'s.)"""
+    recs = sorted({float(r["recovery"]) for r in rows})
+    by: dict[tuple[str, str], dict[float, list[dict]]] = {}
+    for r in rows:
+        by.setdefault((str(r["controller"]), str(r.get("tier", ""))), {}).setdefault(float(r["recovery"]), []).append(r)
+    keys = sorted(by, key=lambda k: (k[1] == "analysis", list(by).index(k)))
+    cw = max([10] + [len(c) for c, _ in keys])
+
+    def mean(vals):
+        v = [float(x) for x in vals if np.isfinite(float(x))]
+        return float(np.mean(v)) if v else float("nan")
+
+    head = f"{'controller':<{cw}}  {'tier':>10}  " + "  ".join(f"r={x:<5.2f}" for x in recs) + "  JRF rms N  interact N"
+    lines = ["finger RMSE [deg], mean of MCP, PIP, DIP, at each recovery level r; JRF and interaction: RMS, mean over r", head]
+    for c, t in keys:
+        cells = [mean(rr["rmse_deg"] for rr in by[(c, t)].get(x, [])) for x in recs]
+        allr = [rr for x in recs for rr in by[(c, t)].get(x, [])]
+        jrf = mean(rr["jrf_rms_n"] for rr in allr)
+        fi = mean(rr.get("interaction_rms_n", float("nan")) for rr in allr)
+        lines.append(f"{c:<{cw}}  {t:>10}  " + "  ".join(f"{v:>7.2f}" for v in cells) + f"  {jrf:>9.1f}  {fi:>10.2f}")
+    return "\n".join(lines)
+
+
 def format_table(rows: list[dict]) -> str:
     """A fixed-width text table of the per-joint metrics, deployable controllers first, then the analysis (oracle)
     rows under the heading ``analysis (oracle) reference``; with several episodes (or patients) per cell, RMSE and

@@ -167,8 +167,10 @@ def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
         k = (r["variant"], r["controller"], r["recovery"])
         if k not in keys:
             keys.append(k)
+    cw = max([5] + [len(str(k[1])) for k in keys])
+    tiers = {r["controller"]: r.get("tier", "") for r in rows_m}
     head = (
-        f"{'variant':<10} {'ctrl':<5} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
+        f"{'variant':<10} {'ctrl':<{cw}} {'tier':>10} {'recov':>5}  {'RMSE deg':>8} {'exo deg':>7} {'JRF rms N':>9} {'JRF peak N':>10}"
         f"  {'muscles N':>9} {'exotend N':>9} {'reserve mNm':>11}"
     )
     lines = [
@@ -183,7 +185,7 @@ def summarize(rows_m: list[dict], rows_a: list[dict]) -> str:
         exo = sum(am[a]["force_mean_n"] for a in ("TFD", "TFP", "TE"))
         mean = lambda key: float(np.mean([r[key] for r in jm]))  # noqa: E731
         lines.append(
-            f"{k[0]:<10} {k[1]:<5} {k[2]:5.2f}  {mean('rmse_deg'):8.2f} {mean('exo_rms_deg'):7.2f} {mean('jrf_rms_n'):9.2f}"
+            f"{k[0]:<10} {k[1]:<{cw}} {tiers.get(k[1], ''):>10} {k[2]:5.2f}  {mean('rmse_deg'):8.2f} {mean('exo_rms_deg'):7.2f} {mean('jrf_rms_n'):9.2f}"
             f" {mean('jrf_peak_n'):10.2f}  {mus:9.2f} {exo:9.2f} {1e3 * max(r['reserve_rms_nm'] for r in jm):11.2f}"
         )
     return "\n".join(lines)
