@@ -5,9 +5,11 @@ device (:mod:`exo_gym.devices`) declares its actuators, observation blocks, acti
 and signals; the hand (:mod:`exo_gym.model.hands`) the finger. The env adds the task's reference, the
 patient, the reward and the instability guard, and asks the device for nothing by name.
 
-Observation (float32), blocks in this order (``env.observation_slices`` gives each block's slice,
-``env.observation_structure`` its size; the
-``Layout`` on ``env.layout`` their sizes and units):
+Observation (float32), ``observation="device"`` (the default; the deployable tier's): the device's sensor
+readings (:meth:`Device.sensors`, with noise, bias, latency, quantisation and rate: :mod:`exo_gym.sensors`; EMG
+envelopes with ``emg_muscles``), then q_ref (3), qd_ref (3) and q_ref_preview (3 x P). ``observation="state"`` (an
+analysis observation: it reads the plant), blocks in this order (``env.observation_slices`` gives each block's
+slice, ``env.observation_structure`` its size; the ``Layout`` on ``env.layout`` their sizes and units):
 
 ==================  =====  =======================================================================
 block               size   content
@@ -21,6 +23,10 @@ q_ref_preview       3 x P  reference angles at t + preview_s[i] (default P = 2: 
 (device actuators)  ...    the device's actuator blocks (serial: tension 3 / limit; linkage: 3; none)
 recovery            1      recovery level r (0..1)
 ==================  =====  =======================================================================
+
+A deployable controller gets :attr:`ExoEnv.device_view` (:class:`exo_gym.view.DeviceView`), an analysis one the
+env (:func:`exo_gym.controllers.base.controller_input`). ``nominal_subject`` is the hand of the controllers'
+nominal model (default: ``subject``).
 
 Action in [-1, 1]. Device control (``control="device"``): the device's values (serial: TFD, TFP, TE
 excitations u = (a + 1) / 2; linkage: the servo speed command); the patient model drives the finger
@@ -253,7 +259,8 @@ class ExoEnv(gym.Env):
         if self.observation_kind == "device" and (sensor_noise_deg or sensor_noise_deg_s):
             raise ParameterError(
                 f"sensor_noise_deg={sensor_noise_deg!r} / sensor_noise_deg_s={sensor_noise_deg_s!r} apply to observation='state' "
-                "(noise on the true finger state); the device observation's sensors have their own noise: sensors={name: {'noise_sd': ...}}"
+                "(noise on the true finger state); the device observation's sensors have their own noise (sensors={name: "
+                "{'noise_sd': ...}}): set both to 0 (a training config's state recipe may set them)"
             )
         self.layout = lay = replace(lay, obs=tuple(b for b in blocks if b.size))
         #: each observation block's slice in the observation vector

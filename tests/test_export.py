@@ -67,6 +67,8 @@ def test_onnx_actor_matches_sb3(tmp_path, algo, residual):
         command="test",
         residual=residual,
     )
+    # trained on the env's default observation, the device's view (over the deployable cmc): a deployable agent
+    assert make_controller(str(run)).tier == "deployable"
     obs, expected = _recorded_observations(run, "exo_gym/Sinusoid-v0", recovery=0.4)
     out = export_onnx(run, tmp_path / "actor.onnx")
     got = onnx_actions(out, obs)
