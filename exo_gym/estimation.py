@@ -1,23 +1,30 @@
-"""State estimation from the device's sensors: angles and velocities of the finger joints.
+"""State estimation from the device's sensors: the finger's angles and velocities.
 
-:class:`AlphaBetaFilter` is the steady-state Kalman filter of a constant-velocity model with white
-acceleration noise, one per channel (Kalata 1984, "The tracking index: a generalized parameter for alpha-beta
-and alpha-beta-gamma target trackers", IEEE Trans. Aerosp. Electron. Syst. 20:174). With measurement noise
-s.d. sigma_v, acceleration s.d. sigma_a and period T, the tracking index is lambda = sigma_a T^2 / sigma_v and
+Two estimators:
 
-    r     = (4 + lambda - sqrt(8 lambda + lambda^2)) / 4
-    alpha = 1 - r^2,      beta = 2 (2 - alpha) - 4 sqrt(1 - alpha)
+* :class:`ModelObserver`, the deployable ``pid``'s and ``cmc``'s: the controller's nominal model simulated over each
+  control period with the excitations that were applied, corrected by the link encoders (a Luenberger observer;
+  its docstring and :data:`OBSERVER_ALPHA` have the gains and what they were measured to do). The links' deflection
+  on their straps comes from the model, so the estimate is the finger's, not the links'.
+* :class:`AlphaBetaFilter`, per channel, where a reading is a direct measure of the angle wanted (the linkage's
+  ``pid`` on its hinge encoder): the steady-state Kalman filter of a constant-velocity model with white
+  acceleration noise (Kalata 1984, "The tracking index: a generalized parameter for alpha-beta and
+  alpha-beta-gamma target trackers", IEEE Trans. Aerosp. Electron. Syst. 20:174). With measurement noise s.d.
+  sigma_v, acceleration s.d. sigma_a and period T, the tracking index is lambda = sigma_a T^2 / sigma_v and
 
-    predict   x- = x + T v
-    correct   x  = x- + alpha (z - x-),    v = v + beta / T (z - x-)
+      r     = (4 + lambda - sqrt(8 lambda + lambda^2)) / 4
+      alpha = 1 - r^2,      beta = 2 (2 - alpha) - 4 sqrt(1 - alpha)
 
-The measurement's s.d. includes its quantisation (resolution / sqrt(12)); a reading ``latency_steps`` old is
-extrapolated to now with the estimated velocity (x + latency T v). sigma_a = 20 rad/s^2 [OWN]: the sinusoid's
-peak acceleration is ~7 rad/s^2 (40 deg at 0.5 Hz), a step response's first 50 ms reach tens of rad/s^2.
+      predict   x- = x + T v
+      correct   x  = x- + alpha (z - x-),    v = v + beta / T (z - x-)
 
-The finger angles themselves come from the device's kinematics (:meth:`exo_gym.devices.Device.finger_estimate`:
-the serial device's link encoders, the linkage's alpha_2 through its design), so the estimate carries the
-device-finger misalignment (cuff compliance) as an error no filter removes.
+  The measurement's s.d. includes its quantisation (resolution / sqrt(12)); a reading ``latency_steps`` old is
+  extrapolated to now with the estimated velocity (x + latency T v). sigma_a = 20 rad/s^2 [OWN]: the sinusoid's
+  peak acceleration is ~7 rad/s^2 (40 deg at 0.5 Hz), a step response's first 50 ms reach tens of rad/s^2.
+
+Measured while choosing (not kept): the serial device's link encoders through an alpha-beta filter, the links
+taken as rigid or deflected by a static strap compliance, gave the deployable cmc 18-35 deg RMSE per joint at
+recovery 0.85; the observer gives its QP the finger within 0.2 deg (``tests/test_sensors.py``).
 """
 
 from __future__ import annotations

@@ -116,14 +116,3 @@ class PIDController:
         if self.observer is not None:
             self.observer.command(env.control_step, u)
         return env.action_from_excitations(u)
-
-
-def pose_nominal(sim, q: np.ndarray, qd: np.ndarray, q_exo=None) -> None:
-    """Put the nominal model at finger state (q, q'), the device's links aligned (rigid cuffs) unless ``q_exo``
-    says otherwise, and compute its positions, tendons and moment arms (``mj_fwdPosition``)."""
-    d, i = sim.data, sim.idx
-    d.qpos[i.qpos_fin] = q
-    d.qvel[i.dof_fin] = qd
-    d.qpos[i.qpos_exo] = 0.0 if q_exo is None else q_exo
-    d.qvel[i.dof_exo] = 0.0
-    mujoco.mj_fwdPosition(sim.model, d)

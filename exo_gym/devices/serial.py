@@ -182,48 +182,13 @@ class SerialDevice(Device):
         return enc + [[("actuator_force", a[i], -1.0)] for i in range(3)]
 
     def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
-        """The link encoders' angles less the links' deflection on their straps: the exotendons' tensions (the load
-        cells) rotate each link against its strap springs (the cuff compliance), by q_exo = C T with the nominal
-        model's static compliance C (:meth:`deflection_map`). Without a nominal model: the encoders alone (rigid
-        cuffs)."""
-        th = np.asarray(readings["link_angle"], dtype=float)
-        if nominal is None:
-            return th
-        e = self.deflection_map(nominal) @ np.asarray(readings["tendon_tension"], dtype=float)
-        return th - e + np.concatenate([[0.0], e[:-1]])
-
-    def deflection_map(self, sim) -> np.ndarray:
-        """C (3 links x 3 exotendons) [rad/N]: the static deflection of each exo link from its phalanx per newton of
-        each exotendon, q_exo = K^-1 tau, where tau = -R' T are the tendons' moments about the exo pivots (R: MuJoCo's
-        ``actuator_moment`` on the pivots; a tension pulls, force -T) and K the pivots' stiffness from the strap
-        springs (central differences of ``qfrc_passive`` over q_exo, 1e-4 rad). Computed once per nominal model,
-        at its rest posture."""
-        cache = getattr(self, "_deflection", None)
-        if cache is not None and cache[0] is sim:
-            return cache[1]
-        import mujoco
-
-        m = sim.model
-        d = mujoco.MjData(m)
-        i = sim.idx
-        d.qpos[:] = sim.built.rest_qpos
-        mujoco.mj_forward(m, d)
-        mom = np.zeros((m.nu, m.nv))
-        mujoco.mju_sparse2dense(mom, d.actuator_moment, d.moment_rownnz, d.moment_rowadr, d.moment_colind)
-        R = mom[np.ix_(i.act_exo, i.dof_exo)]  # (tendons, pivots): generalized force per unit actuator force
-        K = np.zeros((len(i.dof_exo), len(i.dof_exo)))
-        h = 1e-4
-        for j, (qa, _) in enumerate(zip(i.qpos_exo, i.dof_exo)):
-            f = []
-            for s in (h, -h):
-                d.qpos[:] = sim.built.rest_qpos
-                d.qpos[qa] += s
-                mujoco.mj_forward(m, d)
-                f.append(d.qfrc_passive[i.dof_exo].copy())
-            K[:, j] = -(f[0] - f[1]) / (2 * h)
-        C = np.linalg.solve(K, -R.T)
-        self._deflection = (sim, C)
-        return C
+        """The link encoders' angles: the finger's, if the cuffs held the links rigidly to the phalanges. Under cable
+        load the links swing on their straps (the ``misalignment_rms_deg`` of evaluate, 1-11 deg in ``make demo``),
+        so the deployable controllers do not use this alone: their observer
+        (:class:`exo_gym.estimation.ModelObserver`) splits each encoder's angle into the finger's and the strap's
+        deflection with its nominal model."""
+        del nominal
+        return np.asarray(readings["link_angle"], dtype=float)
 
     def kinematic_finger_angles(self, env) -> np.ndarray:
         """The link encoders' angles: exo link i pivots coaxially with finger joint i on phalanx i (its angle
