@@ -139,9 +139,18 @@ def _parser() -> argparse.ArgumentParser:
         help="env keywords, values in YAML (e.g. init_noise_deg=2 'task_ranges={freq_hz: [0.3, 0.7]}')",
     )
     v.add_argument("--save", default=None, metavar="FILE.rrd", help="write the recording to a file (works headless)")
-    v.add_argument("--spawn", action="store_true", help="open the Rerun viewer")
+    v.add_argument("--spawn", action="store_true", help="open the Rerun viewer (needs a display)")
     v.add_argument("--serve", action="store_true", help="serve the web viewer (bound to localhost)")
-    v.add_argument("--open", default=None, metavar="FILE.rrd", help="open a saved recording in the viewer")
+    v.add_argument(
+        "--open",
+        default=None,
+        metavar="FILE.rrd",
+        help="open a saved recording in the viewer (needs a display; with --serve: serve it to a browser)",
+    )
+    v.add_argument("--port", type=int, default=9876, help="--serve: the gRPC port on 127.0.0.1 (default: %(default)s)")
+    v.add_argument(
+        "--web-port", type=int, default=9090, help="--serve: the web viewer's HTTP port on 127.0.0.1 (default: %(default)s)"
+    )
     v.add_argument(
         "--video",
         default=None,

@@ -331,20 +331,20 @@ def cmd_view(args) -> int:
     from exo_gym.errors import ParameterError, check_range
     from exo_gym.registry import make_env
     from exo_gym.rollout import rollout
-    from exo_gym.viz.rerun_log import Capture, record
+    from exo_gym.viz.rerun_log import Capture, check_display, record, run_viewer, viewer_exe
 
     if args.open:
-        import shutil
-        import subprocess
-
         if not Path(args.open).is_file():
             raise ParameterError(f"open={args.open!r} does not exist")
         with open(args.open, "rb") as fh:
             magic = fh.read(4)
         if magic != b"RRF2":  # the .rrd container's header
             raise ParameterError(f"open={args.open!r} is not a Rerun recording (.rrd; write one with `exo-gym view --save`)")
-        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-        return subprocess.call([exe, "--bind", "127.0.0.1", args.open])  # its server listens on this machine only
+        if args.serve:
+            print(f"serving {args.open} to the web viewer on http://127.0.0.1:{args.web_port} (Ctrl-C to stop)", flush=True)
+            return run_viewer([viewer_exe(), *_serve_args(args), args.open])
+        check_display("open", args.open)
+        return run_viewer([viewer_exe(), "--bind", "127.0.0.1", args.open])  # its server listens on this machine only
     if not (args.save or args.spawn or args.serve or args.video):
         raise ParameterError("view needs an output: --save FILE.rrd, --spawn, --serve or --video OUT.mp4 (or --open FILE.rrd)")
     stride = None
@@ -364,19 +364,16 @@ def cmd_view(args) -> int:
 
     for c in ctrls:
         check_actions(c, probe)
-    if args.save:  # after validation, before any rollout: a directory or an unmakeable folder is refused
-        from exo_gym.fileio import out_dir
-
-        if Path(args.save).is_dir():
-            raise ParameterError(
-                f"save={args.save!r} is a directory; give a file name, e.g. {str(Path(args.save) / 'view.rrd')!r}"
-            )
-        try:
-            out_dir(Path(args.save).parent or ".")
-        except ParameterError as e:
-            raise ParameterError(f"save={args.save!r} cannot be written: {str(e).split(': ', 1)[-1]}") from None
-        if not os.access(Path(args.save).parent or ".", os.W_OK):
-            raise ParameterError(f"save={args.save!r} cannot be written (its folder is not writable)")
+    save = args.save or ("runs/view/latest.rrd" if args.serve else None)
+    if save:  # after validation, before any rollout: a directory or an unmakeable folder is refused
+        _check_writable("save", save)
+    viewer, serve_args = None, None
+    if args.spawn or args.serve:  # found (or refused) before any rollout
+        viewer = viewer_exe()
+    if args.serve:
+        serve_args = _serve_args(args)
+    if args.spawn:
+        check_display("spawn", True)
     if args.video:
         dt = probe.unwrapped.control_dt
         stride = round(1.0 / (args.fps * dt)) if args.fps > 0 else 0
@@ -413,22 +410,51 @@ def cmd_view(args) -> int:
         print(f"wrote {args.video} ({len(clips)} rollouts side by side, {n} frames, {dur:.2f} s at {args.fps} fps)")
         if not (args.save or args.spawn or args.serve):
             return 0
-    save = args.save
-    if args.serve and not save:
-        save = "runs/view/latest.rrd"
-    record(runs, save=save, spawn=args.spawn)
+    record(runs, save=save, spawn=args.spawn, viewer=viewer)
     if save:
         print(f"wrote {save} ({len(runs)} rollouts: {', '.join(r[0] for r in runs)}); open it with: exo-gym view --open {save}")
     if args.serve:
         # the bundled viewer serves the recording over HTTP + gRPC, bound to the loopback interface only
-        # (the SDK's serve_grpc / serve_web_viewer listen on 0.0.0.0)
-        import shutil
-        import subprocess
-
-        exe = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
-        print("serving the web viewer on 127.0.0.1 (Ctrl-C to stop)")
-        return subprocess.call([exe, "--serve-web", "--bind", "127.0.0.1", save])
+        # (the SDK's serve_grpc / serve_web_viewer listen on 0.0.0.0); run_viewer ties it to this process
+        print(f"serving the web viewer on http://127.0.0.1:{args.web_port} (Ctrl-C to stop)", flush=True)
+        return run_viewer([viewer, *serve_args, save])
     return 0
+
+
+def _serve_args(args) -> list[str]:
+    """The viewer's arguments for ``view --serve``: web viewer + gRPC proxy on the loopback interface."""
+    from exo_gym.errors import check_range
+
+    port = int(check_range("port", args.port, 1, 65535))
+    web = int(check_range("web_port", args.web_port, 1, 65535))
+    if port == web:
+        from exo_gym.errors import ParameterError
+
+        raise ParameterError(f"port={port} and web_port={web} must differ (gRPC and HTTP each need their own port)")
+    return ["--serve-web", "--bind", "127.0.0.1", "--port", str(port), "--web-viewer-port", str(web)]
+
+
+def _check_writable(name: str, path: str) -> None:
+    """A one-line :class:`~exo_gym.errors.ParameterError` unless the file ``path`` can be written: not a folder,
+    and its folder exists (made if missing) and is a writable folder, not a file."""
+    from exo_gym.errors import ParameterError
+    from exo_gym.fileio import out_dir
+
+    p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"{name}={path!r} is a directory; give a file name, e.g. {str(p / 'view.rrd')!r}")
+    parent = p.parent
+    for a in (parent, *parent.parents):  # the nearest existing ancestor must be a folder
+        if a.exists() or a.is_symlink():
+            if not a.is_dir():
+                raise ParameterError(f"{name}={path!r} cannot be written: {str(a)!r} is a file, not a folder")
+            break
+    try:
+        out_dir(parent)
+    except ParameterError as e:
+        raise ParameterError(f"{name}={path!r} cannot be written: {str(e).split(': ', 1)[-1]}") from None
+    if not os.access(parent, os.W_OK):
+        raise ParameterError(f"{name}={path!r} cannot be written (its folder is not writable)")
 
 
 def cmd_export(args) -> int:

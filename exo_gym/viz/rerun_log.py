@@ -371,8 +371,14 @@ def blueprint(labels: list[str]):
     )
 
 
-def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | None = None, spawn: bool = False):
-    """Log ``(label, rollout, capture, sim)`` tuples to one recording; save it and/or spawn a viewer."""
+def record(
+    runs: list[tuple[str, object, Capture, object]],
+    save: str | Path | None = None,
+    spawn: bool = False,
+    viewer: str | None = None,
+):
+    """Log ``(label, rollout, capture, sim)`` tuples to one recording; save it and/or spawn a viewer (``viewer``: its
+    executable, default :func:`viewer_exe`)."""
     import rerun as rr
 
     rec = rr.RecordingStream("exo_gym")
@@ -381,7 +387,7 @@ def record(runs: list[tuple[str, object, Capture, object]], save: str | Path | N
         Path(save).parent.mkdir(parents=True, exist_ok=True)
         rec.save(str(save), default_blueprint=bp)
     if spawn:
-        rec.spawn(default_blueprint=bp)
+        rr.spawn(executable_path=viewer or viewer_exe(), default_blueprint=bp, recording=rec)
     for k, (label, ro, cap, sim) in enumerate(runs):
         log_rollout(rec, label, ro, cap, sim, offset=(0.0, OFFSET_M * k, 0.0))
     rec.flush()
@@ -413,3 +419,120 @@ def capture_row(D, Di, I, k, pos, quat, pts, adrs, nums):
     for t in range(nt):
         adrs[k, t] = Di[I[3] + t]
         nums[k, t] = Di[I[4] + t]
+
+
+# ----------------------------------------------------------------------------------------------------
+# The Rerun viewer process (``view --spawn / --serve / --open``): found, checked and bound to this process
+
+
+def viewer_exe() -> str:
+    """The Rerun viewer executable: the native binary bundled with rerun-sdk (``rerun_cli/rerun``, the SDK's own
+    version; run directly, without the ``rerun`` Python wrapper that would sit between this process and the
+    server), else ``rerun`` on PATH, else ``rerun`` beside the interpreter (a venv's ``bin``, not on PATH when the
+    venv is not activated). None of them: a :class:`~exo_gym.errors.ParameterError` saying how to get it."""
+    import os
+    import shutil
+    import sys
+
+    from exo_gym.errors import ParameterError
+
+    candidates = []
+    try:
+        import rerun_cli
+
+        candidates.append(Path(rerun_cli.__file__).with_name("rerun"))
+    except ImportError:
+        pass
+    on_path = shutil.which("rerun")
+    if on_path:
+        candidates.append(Path(on_path))
+    candidates.append(Path(sys.executable).with_name("rerun"))
+    for c in candidates:
+        if c.is_file() and os.access(c, os.X_OK):
+            return str(c)
+    raise ParameterError(
+        "viewer='rerun' was found neither bundled with rerun-sdk, on PATH nor beside the interpreter "
+        f"({Path(sys.executable).parent}): install it with `pip install rerun-sdk==0.41.*` in this environment, "
+        "or put its folder on PATH"
+    )
+
+
+def has_display() -> bool:
+    """Whether a native viewer window can open: on Linux an X11 or Wayland display must be set (elsewhere: yes)."""
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return True
+    return any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "WAYLAND_SOCKET"))
+
+
+def check_display(name: str, value) -> None:
+    """A :class:`~exo_gym.errors.ParameterError` if ``--<name>`` needs a window and there is no display."""
+    from exo_gym.errors import ParameterError
+
+    if not has_display():
+        hint = (
+            f"serve it to a browser with `exo-gym view --open {value} --serve`"
+            if name == "open"
+            else "serve it to a browser with --serve, or write it with --save FILE.rrd"
+        )
+        raise ParameterError(
+            f"{name}={value!r} needs a display for the native viewer and there is none (DISPLAY / WAYLAND_DISPLAY unset): {hint}"
+        )
+
+
+#: run in a child before it becomes the viewer: ask Linux to SIGKILL it when its parent dies (prctl
+#: PR_SET_PDEATHSIG; kept across exec), then exit if the parent already died in between, then exec the viewer.
+_PDEATHSIG_SHIM = (
+    "import ctypes, os, sys\n"
+    "ctypes.CDLL(None, use_errno=True).prctl(1, 9)\n"
+    "os.getppid() == int(sys.argv[1]) or os._exit(1)\n"
+    "os.execv(sys.argv[2], sys.argv[2:])\n"
+)
+
+
+def run_viewer(argv: list[str]) -> int:
+    """Run the viewer ``argv`` (``argv[0]`` an executable) as a child bound to this process and return its exit code.
+
+    The child never outlives this process: on Linux it is killed by the kernel when this process dies, however
+    it dies (``PR_SET_PDEATHSIG``, so even SIGKILL frees its ports); SIGTERM, SIGINT (Ctrl-C) and SIGHUP stop it
+    (SIGTERM, then SIGKILL after 3 s) and return 128 + the signal's number."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        cmd = [sys.executable, "-I", "-S", "-c", _PDEATHSIG_SHIM, str(os.getpid()), *argv]
+    else:
+        cmd = list(argv)
+
+    class _Stop(BaseException):
+        pass
+
+    def _on_signal(signum, frame):
+        raise _Stop(signum)
+
+    sigs = [s for s in (signal.SIGTERM, signal.SIGINT, getattr(signal, "SIGHUP", None)) if s is not None]
+    main = threading.current_thread() is threading.main_thread()
+    old = {s: signal.signal(s, _on_signal) for s in sigs} if main else {}
+    proc = None
+    try:
+        proc = subprocess.Popen(cmd)
+        return proc.wait()
+    except _Stop as e:
+        signum = e.args[0]
+        sys.stderr.write(f"exo-gym: stopped by {signal.Signals(signum).name}; the viewer is shut down\n")
+        return 128 + signum
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(3)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
