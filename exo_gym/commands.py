@@ -431,6 +431,21 @@ def _serve_args(args) -> list[str]:
         from exo_gym.errors import ParameterError
 
         raise ParameterError(f"port={port} and web_port={web} must differ (gRPC and HTTP each need their own port)")
+    import socket
+
+    for name, p in (("port", port), ("web_port", web)):  # a busy port: refused now, not after the rollouts
+        with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("127.0.0.1", p))
+            except OSError as e:
+                from exo_gym.errors import ParameterError
+
+                opt = "--port" if name == "port" else "--web-port"
+                raise ParameterError(
+                    f"{name}={p} cannot be used on 127.0.0.1 ({e.strerror or e}): stop the server there or pick "
+                    f"another with {opt}"
+                ) from None
     return ["--serve-web", "--bind", "127.0.0.1", "--port", str(port), "--web-viewer-port", str(web)]
 
 

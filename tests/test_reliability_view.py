@@ -153,6 +153,13 @@ def test_serve_ports_are_checked_before_the_rollouts(tmp_path, no_rollout):
     assert p.returncode == 2 and "port=70000" in p.stderr, p.stderr
     p = run_cli(["view", *SHORT, "--serve", "--port", "9090", "--web-port", "9090"], cwd=tmp_path)
     assert p.returncode == 2 and "must differ" in p.stderr, p.stderr
+    with socket.socket() as busy:  # a port another server holds
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        p = run_cli(["view", *SHORT, "--serve", "--port", str(port), "--web-port", str(_free_port())], cwd=tmp_path)
+    assert p.returncode == 2 and f"port={port} cannot be used" in p.stderr and "--port" in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
 
 
 def test_spawn_finds_the_viewer_beside_the_interpreter_when_not_on_path(tmp_path, monkeypatch):
