@@ -1,5 +1,5 @@
 """The file chores every command shares, with the project's one-line errors: read a YAML file, make an
-output folder, lock it against a second run."""
+output folder, lock it against a second run, replace a file atomically."""
 
 from __future__ import annotations
 
@@ -34,6 +34,35 @@ def out_dir(out: str | Path) -> Path:
     except OSError as e:
         raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
     return p
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path):
+    """A temporary path in ``path``'s folder to write to; when the block ends without an error it replaces
+    ``path`` in one step (``os.replace``), so a kill mid-write leaves the old file (or none), never a torn one;
+    on an error the temporary file is removed and ``path`` is untouched. The temporary name keeps no suffix of
+    its own that a writer would append to (``.tmp`` last: SB3 adds ``.zip``/``.pkl`` only to a suffix-less path)."""
+    p = Path(path)
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """``path.write_text(text)``, atomically (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def append_text_atomic(path: str | Path, text: str) -> None:
+    """Append ``text`` to ``path`` by rewriting it atomically: a kill leaves the old lines or all of them."""
+    p = Path(path)
+    old = p.read_text() if p.is_file() else ""
+    write_text_atomic(p, old + text)
 
 
 _HELD: dict[str, list] = {}  # folder -> [open lock fd, depth]: a process may re-enter its own lock

@@ -17,6 +17,7 @@ loses at most what happened since the last checkpoint if killed harder.
 
 from __future__ import annotations
 
+import os
 import shlex
 import sys
 import time
@@ -35,14 +36,16 @@ from exo_gym.experiments.train_config import (  # noqa: F401  (ALGOS, CONFIG_DIR
 )
 from exo_gym.experiments.train_runs import (  # noqa: F401  (latest_checkpoint: re-exported)
     latest_checkpoint,
+    load_evaluations,
     next_run_dir,
     restore_rng,
     resume_point,
     rng_file,
+    rollout_start,
     run_finished,
     save_rng,
 )
-from exo_gym.fileio import out_dir, output_lock
+from exo_gym.fileio import append_text_atomic, atomic_path, out_dir, output_lock, write_text_atomic
 
 INFO_KEYWORDS = ("tracking_error_deg", "jrf_mean_n", "recovery")
 
@@ -97,12 +100,20 @@ def _domain_eval_callback_cls():
             super().__init__(*a, **k)
             self._acc = None
             self.eval_seed = eval_seed
+            # SB3 writes the log in place with np.savez (a kill mid-write leaves a torn or empty file): it writes
+            # a temporary file here instead, which replaces evaluations.npz after each evaluation
+            self.final_log_path = None
+            if self.log_path is not None:
+                self.final_log_path = Path(self.log_path).with_suffix(".npz")
+                self.log_path = str(self.final_log_path.with_name(f".evaluations.{os.getpid()}.tmp"))
 
         def _on_training_start(self) -> None:
             super()._on_training_start()
             # a new run is evaluated before it learns too: for a residual policy that is its base controller
-            # (within 1 % of the scale), so the best model kept is never worse than the start on these episodes
-            if self.num_timesteps == 0 and self.eval_freq > 0:
+            # (within 1 % of the scale), so the best model kept is never worse than the start on these episodes.
+            # A resumed run whose evaluation due at its start step is not in the log runs it now
+            done = self.evaluations_timesteps and self.evaluations_timesteps[-1] >= self.num_timesteps
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0 and not done:
                 self._on_step()
 
         def _on_step(self) -> bool:
@@ -110,7 +121,11 @@ def _domain_eval_callback_cls():
             # comparison of like with like, not by which patients an evaluation happened to draw
             if self.eval_seed is not None and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                 self.eval_env.seed(self.eval_seed)
-            return super()._on_step()
+            ok = super()._on_step()
+            tmp = Path(self.log_path + ".npz") if self.log_path is not None else None
+            if tmp is not None and tmp.is_file():
+                os.replace(tmp, self.final_log_path)
+            return ok
 
         def _log_success_callback(self, locals_, globals_) -> None:
             super()._log_success_callback(locals_, globals_)
@@ -138,6 +153,36 @@ def _domain_eval_callback_cls():
                 self._acc = None
 
     return DomainEvalCallback
+
+
+def _atomic_checkpoint_callback_cls():
+    from stable_baselines3.common.callbacks import CheckpointCallback
+
+    class AtomicCheckpointCallback(CheckpointCallback):
+        """SB3's CheckpointCallback, each file written to a temporary name and moved into place (a kill leaves the
+        previous checkpoints intact and no half-written one), the envs' random streams saved with each (``rng``:
+        a callable taking the path), the model zip last (its presence means the rest is there)."""
+
+        def __init__(self, *a, rng=None, **k):
+            super().__init__(*a, **k)
+            self.rng = rng
+
+        def _on_step(self) -> bool:
+            if self.n_calls % self.save_freq != 0:
+                return True
+            if self.rng is not None:
+                self.rng(Path(self.save_path) / f"{self.name_prefix}_rng_{self.num_timesteps}_steps.json")
+            if self.save_replay_buffer and getattr(self.model, "replay_buffer", None) is not None:
+                with atomic_path(self._checkpoint_path("replay_buffer_", extension="pkl")) as tmp:
+                    self.model.save_replay_buffer(str(tmp))
+            if self.save_vecnormalize and self.model.get_vec_normalize_env() is not None:
+                with atomic_path(self._checkpoint_path("vecnormalize_", extension="pkl")) as tmp:
+                    self.model.get_vec_normalize_env().save(str(tmp))
+            with atomic_path(self._checkpoint_path(extension="zip")) as tmp:
+                self.model.save(str(tmp))
+            return True
+
+    return AtomicCheckpointCallback
 
 
 def train(
@@ -174,7 +219,7 @@ def train(
     the run's own budget and is refused (by name) if there is nothing left. A resume keeps the run's algo, env,
     env kwargs and residual: naming different ones is refused."""
     import torch
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(int(torch_threads))
@@ -311,6 +356,7 @@ def train(
     ne = cfg["n_envs"]
     if resume is not None:
         zip_path, vn_path, steps = resume_point(run, algo_cls)
+        old_evals = load_evaluations(run, steps)  # a damaged log is refused before anything is written
         if resume_add is not None:  # RL Zoo: the steps to add
             cfg["timesteps"] = steps + resume_add
         elif cfg["timesteps"] <= steps:
@@ -330,7 +376,13 @@ def train(
         if resume is not None:
             venv = VecNormalize.load(str(vn_path), venv) if cfg["normalize"] and vn_path is not None else venv
             model = algo_cls.load(str(zip_path), env=venv, device="cpu", tensorboard_log=str(run / "tb"))
-            model.num_timesteps = steps
+            # a checkpoint mid-rollout holds the weights of the rollout's start: continue from there, so the resumed
+            # run collects the same rollouts, evaluates on the same schedule and ends at the same step count
+            start = rollout_start(model, steps, ne)
+            model.num_timesteps = start
+            if old_evals is not None:
+                keep = old_evals["timesteps"] <= start
+                old_evals = {k: v[keep] for k, v in old_evals.items()}
             # loading re-seeds the envs with the run's seed (SB3's set_random_seed): drop that, continue the streams
             venv.unwrapped._reset_seeds()
             if not restore_rng(venv, rng_path):
@@ -352,56 +404,49 @@ def train(
                 venv.close()
                 eval_env.close()
                 raise ParameterError(f"hyper-parameters for {cfg['algo']}: {e}") from None
-        (run / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-        with open(run / "command.txt", "a") as f:
-            f.write((command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
-
-        def save_best_stats(*_a, **_k) -> bool:
-            if cfg["normalize"]:
-                venv.save(str(run / "best_vecnormalize.pkl"))
-            return True
+        write_text_atomic(run / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+        append_text_atomic(run / "command.txt", (command or " ".join(shlex.quote(a) for a in sys.argv)) + "\n")
 
         from stable_baselines3.common.callbacks import BaseCallback
 
-        class _OnBest(BaseCallback):
+        class _OnBest(BaseCallback):  # SB3 saves best_model.zip in place: here it is written atomically
             def _on_step(self) -> bool:
-                return save_best_stats()
+                with atomic_path(run / "best_model.zip") as tmp:
+                    model.save(str(tmp))
+                if cfg["normalize"]:
+                    with atomic_path(run / "best_vecnormalize.pkl") as tmp:
+                        venv.save(str(tmp))
+                return True
 
         ck_every = max(cfg["checkpoint_freq"] // ne, 1)
         DomainEvalCallback = _domain_eval_callback_cls()
-
-        class _SaveRng(BaseCallback):  # next to each checkpoint (same schedule as CheckpointCallback)
-            def _on_step(self) -> bool:
-                if self.n_calls % ck_every == 0:
-                    save_rng(venv, rng_file(run, self.num_timesteps))
-                return True
-
         evcb = DomainEvalCallback(
             eval_env,
             eval_seed=cfg["seed"] + 10_000,
             n_eval_episodes=cfg["eval_episodes"],
             eval_freq=max(cfg["eval_freq"] // ne, 1),
-            best_model_save_path=str(run),
+            best_model_save_path=None,
             log_path=str(run),
             deterministic=True,
             callback_on_new_best=_OnBest(),
         )
-        if resume is not None and (run / "evaluations.npz").is_file():  # keep the history and the best so far
+        if resume is not None and old_evals is not None:  # keep the history and the best so far
             import numpy as np
 
-            old = np.load(run / "evaluations.npz")
-            keep = old["timesteps"] <= model.num_timesteps
-            evcb.evaluations_timesteps = old["timesteps"][keep].tolist()
-            evcb.evaluations_results = old["results"][keep].tolist()
-            evcb.evaluations_length = old["ep_lengths"][keep].tolist()
-            if keep.any():
-                evcb.best_mean_reward = float(np.max(old["results"][keep].mean(axis=1)))
-        ckcb = CheckpointCallback(
+            evcb.evaluations_timesteps = old_evals["timesteps"].tolist()
+            evcb.evaluations_results = old_evals["results"].tolist()
+            evcb.evaluations_length = old_evals["ep_lengths"].tolist()
+            if len(old_evals["timesteps"]):
+                evcb.best_mean_reward = float(np.max(old_evals["results"].mean(axis=1)))
+        ckcb = _atomic_checkpoint_callback_cls()(
             save_freq=ck_every,
             save_path=str(run / "checkpoints"),
             save_vecnormalize=cfg["normalize"],
             save_replay_buffer=cfg["algo"] in ("sac", "td3"),
+            rng=lambda path: save_rng(venv, path),
         )
+        # the callbacks count calls from the run's start, as an uninterrupted run would
+        evcb.n_calls = ckcb.n_calls = model.num_timesteps // ne
         remaining = cfg["timesteps"] - model.num_timesteps
         if remaining <= 0:
             venv.close()
@@ -413,7 +458,7 @@ def train(
             if remaining > 0:
                 model.learn(
                     total_timesteps=remaining,
-                    callback=CallbackList([ckcb, _SaveRng(), evcb]),
+                    callback=CallbackList([evcb, ckcb]),  # a checkpoint after its step's evaluation
                     progress_bar=progress,
                     reset_num_timesteps=resume is None,
                     tb_log_name=cfg["algo"],
@@ -422,12 +467,13 @@ def train(
             sys.stderr.write(f"exo-gym: interrupted at {model.num_timesteps} steps; saving the model and statistics\n")
             interrupted = True
         finally:
-            model.save(str(run / "model.zip"))
             save_rng(venv, rng_file(run, None))
             if cfg["normalize"]:
-                venv.save(str(run / "vecnormalize.pkl"))
-            with open(run / "train_log.txt", "a") as f:
-                f.write(f"steps={model.num_timesteps} wall_s={time.perf_counter() - t0:.1f}\n")
+                with atomic_path(run / "vecnormalize.pkl") as tmp:
+                    venv.save(str(tmp))
+            with atomic_path(run / "model.zip") as tmp:
+                model.save(str(tmp))
+            append_text_atomic(run / "train_log.txt", f"steps={model.num_timesteps} wall_s={time.perf_counter() - t0:.1f}\n")
             venv.close()
             eval_env.close()
         if interrupted:  # saved: now let the caller know (the CLI exits 130, as evaluate and sweep do)

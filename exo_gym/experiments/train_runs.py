@@ -33,9 +33,9 @@ def save_rng(venv, path: Path) -> None:
     import json
 
     states = [g.bit_generator.state for g in venv.get_attr("np_random")]
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(states))
-    tmp.replace(path)
+    from exo_gym.fileio import write_text_atomic
+
+    write_text_atomic(path, json.dumps(states))
 
 
 def restore_rng(venv, path: Path) -> bool:
@@ -118,6 +118,49 @@ def resume_point(run: Path, algo_cls) -> tuple[Path, Path | None, int]:
             vn = run / "vecnormalize.pkl"
             return final, (vn if vn.is_file() else None), n
     return zip_path, vn_path, steps
+
+
+def rollout_start(model, steps: int, n_envs: int) -> int:
+    """The step count where the rollout holding ``steps`` began: what a checkpoint at ``steps`` resumes from.
+
+    SB3 trains only at the end of a rollout (PPO: ``n_steps`` x ``n_envs`` steps; SAC/TD3: ``train_freq`` steps
+    per env), so a checkpoint taken mid-rollout holds the weights of the rollout's start; resuming there
+    collects the same rollouts as an uninterrupted run and ends at the same step count."""
+    if hasattr(model, "n_steps") and not hasattr(model, "train_freq"):  # on-policy (PPO)
+        per = int(model.n_steps) * n_envs
+    else:
+        tf = getattr(model, "train_freq", None)
+        unit = getattr(getattr(tf, "unit", None), "value", None)
+        if unit != "step":  # episodes: no fixed length, resume where the checkpoint is
+            return steps
+        per = int(tf.frequency) * n_envs
+    return (steps // per) * per if per > 0 else steps
+
+
+def load_evaluations(run: Path, upto: int) -> dict | None:
+    """The EvalCallback history of ``run`` up to step ``upto`` (None without ``evaluations.npz``); a damaged
+    file is a one-line error naming it (the training writes it atomically, so only a foreign hand or an older
+    version's torn write leaves one)."""
+    import zipfile
+
+    import numpy as np
+
+    path = run / "evaluations.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as old:
+            ts, res, lens = old["timesteps"], old["results"], old["ep_lengths"]
+        if not (len(ts) == len(res) == len(lens)):
+            raise ValueError("its arrays differ in length")
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        why = "empty" if path.stat().st_size == 0 else f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'unreadable'}"
+        raise ParameterError(
+            f"resume={str(run)!r}: evaluations.npz={str(path)!r} is damaged ({why}); move it away to resume "
+            "without the evaluation history"
+        ) from None
+    keep = ts <= upto
+    return {"timesteps": ts[keep], "results": res[keep], "ep_lengths": lens[keep]}
 
 
 def run_finished(run: Path) -> bool:
