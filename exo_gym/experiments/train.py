@@ -121,10 +121,14 @@ def _domain_eval_callback_cls():
             # comparison of like with like, not by which patients an evaluation happened to draw
             if self.eval_seed is not None and self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
                 self.eval_env.seed(self.eval_seed)
-            ok = super()._on_step()
             tmp = Path(self.log_path + ".npz") if self.log_path is not None else None
-            if tmp is not None and tmp.is_file():
-                os.replace(tmp, self.final_log_path)
+            try:
+                ok = super()._on_step()
+                if tmp is not None and tmp.is_file():
+                    os.replace(tmp, self.final_log_path)
+            finally:
+                if tmp is not None:
+                    tmp.unlink(missing_ok=True)
             return ok
 
         def _log_success_callback(self, locals_, globals_) -> None:
