@@ -70,7 +70,19 @@ def export_onnx(run: str | Path, onnx_path: str | Path, opset: int = 17) -> Path
     if out.suffix != ".onnx":
         raise ParameterError(f"onnx={str(out)!r} must end in .onnx")
     if not out.parent.is_dir():
-        raise ParameterError(f"onnx={str(out)!r}: folder {str(out.parent)!r} does not exist")
+        why = "is not a folder" if out.parent.exists() else "does not exist"
+        raise ParameterError(f"onnx={str(out)!r}: folder {str(out.parent)!r} {why}")
+    try:
+        return _export(ctrl, out, opset, onnx, torch)
+    except OSError as e:  # a read-only folder, a folder standing where the file should go, a full disk
+        try:
+            out.with_name(out.name + ".tmp").unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise ParameterError(f"onnx={str(out)!r} cannot be written: {e.strerror or e}") from None
+
+
+def _export(ctrl, out: Path, opset: int, onnx, torch) -> Path:
     actor = _actor_module(ctrl.model, ctrl.vecnorm)
     n_obs = int(ctrl.model.observation_space.shape[0])
     dummy = torch.zeros(1, n_obs, dtype=torch.float32)

@@ -33,6 +33,8 @@ def out_dir(out: str | Path) -> Path:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
+    if not os.access(p, os.W_OK | os.X_OK):  # an existing read-only folder (root passes this check)
+        raise ParameterError(f"out={str(out)!r} cannot be written: Permission denied")
     return p
 
 

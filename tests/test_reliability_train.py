@@ -186,3 +186,83 @@ def test_resume_with_an_empty_evaluations_file_is_a_one_line_error(whole_run, tm
     r = run_cli(["train", "--resume", str(run), "--no-progress"])
     assert r.returncode == 2 and "evaluations.npz" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+# item 3 and 4: tracebacks and unclear errors become one line naming the parameter (exit 2)
+
+
+def _one_line_error(r, *needles):
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    for n in needles:
+        assert n in r.stderr, (n, r.stderr)
+
+
+@pytest.mark.parametrize(
+    "text, needles",
+    [
+        ("default:\n  - 1\n  - 2\n", ("'default' block", "list")),
+        ("default: {}\nexo_gym/Sinusoid-v0: [1]\n", ("'exo_gym/Sinusoid-v0' block", "list")),
+        ("default:\n  env_kwargs: [1, 2]\n", ("env_kwargs=[1, 2]", "list")),
+        ("default:\n  policy_kwargs:\n    net_arch: wide\n", ("net_arch='wide'", "positive integers")),
+        ("default:\n  policy_kwargs:\n    net_arch: [64, 0]\n", ("net_arch=[64, 0]",)),
+        ("default:\n  policy_kwargs:\n    net_arch: {pi: [64], qf: [64]}\n", ("net_arch=", "'qf'")),
+    ],
+)
+def test_bad_train_configs_are_one_line_errors(tmp_path, text, needles):
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text(text)
+    out = tmp_path / "o"
+    r = run_cli(["train", "--config", cfg, "--timesteps", "64", "--out", out, "--no-progress"])
+    _one_line_error(r, *needles)
+    assert not out.exists()  # refused before anything is written
+
+
+def test_net_arch_forms_sb3_takes_are_accepted():
+    from stable_baselines3 import PPO, SAC
+
+    from exo_gym.experiments.train_config import check_hyperparams
+
+    check_hyperparams(PPO, {"policy_kwargs": {"net_arch": [64, 64]}})
+    check_hyperparams(PPO, {"policy_kwargs": {"net_arch": {"pi": [32], "vf": [64, 64]}}})
+    check_hyperparams(SAC, {"policy_kwargs": {"net_arch": {"pi": [32], "qf": [64]}}})
+
+
+AGENT = ROOT / "agents" / "ppo_residual_linkage_close"
+
+
+def test_export_into_a_missing_or_unwritable_place_is_a_one_line_error(tmp_path):
+    pytest.importorskip("onnx")
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "taken.onnx").mkdir()  # a folder where the file should go: the final move fails (OSError)
+    for onnx, needle in (
+        (tmp_path / "missing" / "a.onnx", "does not exist"),
+        (tmp_path / "afile" / "a.onnx", "is not a folder"),
+        (tmp_path / "taken.onnx", "cannot be written"),
+    ):
+        r = run_cli(["export", AGENT, "--onnx", onnx])
+        _one_line_error(r, f"onnx={str(onnx)!r}", needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "taken.onnx"]  # no temporary file left
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a 0o500 folder; the file-as-folder cases cover root")
+def test_export_and_tune_into_a_read_only_folder_are_one_line_errors(tmp_path):
+    pytest.importorskip("onnx")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        _one_line_error(run_cli(["export", AGENT, "--onnx", ro / "a.onnx"]), "onnx=", "cannot be written")
+        _one_line_error(run_cli(["tune", "--out", ro / "t", "--trials", "1", "--timesteps", "100"]), "out=", "cannot be written")
+        _one_line_error(run_cli(["tune", "--out", ro, "--trials", "1", "--timesteps", "100"]), "out=", "cannot be written")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_tune_out_where_a_file_stands_is_a_one_line_error(tmp_path):
+    pytest.importorskip("optuna")
+    f = tmp_path / "afile"
+    f.write_text("x")
+    for out in (f, f / "study"):
+        r = run_cli(["tune", "--out", out, "--trials", "1", "--timesteps", "100", "--no-progress"])
+        _one_line_error(r, f"out={str(out)!r}", "cannot be written")

@@ -35,8 +35,19 @@ def load_hyperparams(algo: str, env_id: str, config: str | Path | None = None) -
     data = data or {}
     if not isinstance(data, dict):
         raise ParameterError(f"config={str(path)!r} must map 'default' and env ids to hyper-parameters")
+    for key in ("default", env_id):
+        block = data.get(key)
+        if block is not None and not isinstance(block, dict):
+            raise ParameterError(
+                f"config={str(path)!r}: its {key!r} block must map hyper-parameter names to values, not a {type(block).__name__}"
+            )
     hp = dict(data.get("default") or {})
     hp.update(data.get(env_id) or {})
+    ek = hp.get("env_kwargs")
+    if ek is not None and not isinstance(ek, dict):
+        raise ParameterError(
+            f"env_kwargs={ek!r} in config={str(path)!r} must map env keyword names to values, not a {type(ek).__name__}"
+        )
     return hp
 
 
@@ -89,6 +100,27 @@ def check_hyperparams(algo_cls, hp: dict) -> None:
             check_range(k, v, lo, hi)
         if k == "policy_kwargs" and not isinstance(v, dict):
             raise ParameterError(f"policy_kwargs={v!r} must be a mapping")
+        if k == "policy_kwargs" and "net_arch" in v:
+            check_net_arch(v["net_arch"], algo_cls.__name__)
+
+
+def check_net_arch(v, algo_name: str = "PPO") -> None:
+    """``net_arch``: a list of positive layer widths, or SB3's dict form of one list per network
+    (``{pi: [...], vf: [...]}`` for PPO, ``{pi: [...], qf: [...]}`` for SAC/TD3)."""
+    keys = ("pi", "vf") if algo_name == "PPO" else ("pi", "qf")
+    form = f"a list of positive integers (layer widths, e.g. [64, 64]) or {{{keys[0]}: [...], {keys[1]}: [...]}}"
+
+    def widths(x) -> bool:
+        return isinstance(x, list) and all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in x)
+
+    if isinstance(v, dict):
+        bad = sorted(set(map(str, v)) - set(keys))
+        if bad or not v or not all(widths(x) for x in v.values()):
+            raise ParameterError(
+                f"net_arch={v!r} must be {form}" + (f" ({bad[0]!r} is not a key {algo_name} takes)" if bad else "")
+            )
+    elif not widths(v):
+        raise ParameterError(f"net_arch={v!r} must be {form}")
 
 
 def whole_number(name: str, v) -> int:

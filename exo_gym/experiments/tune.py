@@ -180,7 +180,9 @@ def tune(
     base = load_hyperparams(algo, env_id)
     make_env(env_id, **(base.get("env_kwargs") or {})).close()
     folder = Path(out) if out else Path("runs") / "tune" / f"{algo}_{env_id.split('/')[-1]}"
-    folder.mkdir(parents=True, exist_ok=True)
+    from exo_gym.fileio import out_dir
+
+    out_dir(folder)  # a read-only place, or a file where the folder goes: one line naming --out
     storage = f"sqlite:///{(folder / 'study.db').resolve()}"
     name = f"{algo}_{env_id.split('/')[-1]}"
     sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=5)
