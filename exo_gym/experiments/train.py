@@ -11,8 +11,10 @@ A run directory ``runs/<algo>/<EnvName>_<n>/`` holds
 Hyper-parameters come from ``configs/train/<algo>.yaml`` (a ``default`` block and optional per-env-id
 blocks), then CLI flags on top. On this 2-core machine SB3 runs fastest with ``DummyVecEnv`` and one torch
 thread, which is the default. ``--resume RUN_DIR`` continues from the newest checkpoint with its
-normalisation statistics and step count; Ctrl-C saves the model and statistics before exiting, so a run
-loses at most what happened since the last checkpoint if killed harder.
+normalisation statistics and step count (from the checkpoint's rollout start, so the resumed run keeps the
+uninterrupted one's rollouts, evaluation steps and final step count); Ctrl-C saves the model and statistics
+before exiting, so a run loses at most what happened since the last checkpoint if killed harder. Every file is
+written to a temporary name and moved into place, so a kill never leaves a torn one.
 """
 
 from __future__ import annotations
