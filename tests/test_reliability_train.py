@@ -108,6 +108,30 @@ def test_resume_from_a_mid_rollout_checkpoint_keeps_the_schedule(whole_run, tmp_
     assert ck == sorted(p.name for p in (whole_run / "checkpoints").glob("rl_model_*_steps.zip"))
 
 
+def test_resume_after_ctrl_c_mid_rollout_keeps_the_schedule(whole_run, tmp_path, monkeypatch):
+    """Ctrl-C saves model.zip mid-rollout (at 288): the resume continues from that rollout's start (256)."""
+    run = tmp_path / "run"
+    make = train_mod._domain_eval_callback_cls
+
+    def patched():
+        class Interrupted(make()):
+            def _on_step(self):
+                if self.num_timesteps >= 288:
+                    raise KeyboardInterrupt
+                return super()._on_step()
+
+        return Interrupted
+
+    monkeypatch.setattr(train_mod, "_domain_eval_callback_cls", patched)
+    with pytest.raises(KeyboardInterrupt):
+        _train(run, _cfg(tmp_path), ck=192)
+    monkeypatch.undo()
+    assert _steps(run) == 288
+    train(resume=run, progress=False, command="resume")
+    assert _steps(run) == 512
+    assert np.load(run / "evaluations.npz")["timesteps"].tolist() == [0, 128, 256, 384, 512]
+
+
 def test_the_evaluation_due_at_the_checkpoint_runs_after_resume(tmp_path, monkeypatch):
     """Issue 30 item 2: killed after the checkpoint at 256 but before its evaluation was logged."""
     run = tmp_path / "run"
