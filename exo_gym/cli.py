@@ -387,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
         "hand-check": cmd_hand_check,
     }
     try:
+        if getattr(args, "out", None) == "":  # an empty --out would write into the current folder: say so instead
+            raise ParameterError("out='' is empty; give a folder (--out . writes into the current one)")
         return commands[args.cmd](args)
     except ParameterError as e:
         sys.stderr.write(f"exo-gym: error: {e}\n")

@@ -6,10 +6,14 @@ inside the functions, so parsing the command line loads no physics."""
 from __future__ import annotations
 
 import os
+import re
 import sys
 from pathlib import Path
 
 from exo_gym.fileio import package_dir as _package_dir
+
+
+_SCI = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
 
 
 def parse_env_kwargs(pairs) -> dict:
@@ -25,6 +29,8 @@ def parse_env_kwargs(pairs) -> dict:
             raise ParameterError(f"--env-kwargs {p!r} must be KEY=VALUE with KEY an env keyword (see `exo-gym envs`)")
         try:
             out[key] = yaml.safe_load(raw) if raw.strip() else raw
+            if isinstance(out[key], str) and _SCI.fullmatch(raw.strip()):  # YAML 1.1 reads 1e-5 as a string
+                out[key] = float(raw)
         except yaml.YAMLError as e:
             raise ParameterError(f"--env-kwargs {key}={raw!r} is not a YAML value: {str(e).splitlines()[0]}") from None
     return out
@@ -559,8 +565,9 @@ def cmd_experiment(args) -> int:
 
 def cmd_synthesize(args) -> int:
     from exo_gym.errors import check_range
-    from exo_gym.linkage.synthesis_run import run_synthesis
+    from exo_gym.linkage.synthesis_run import check_samples, run_synthesis
 
+    check_samples(args.samples)  # the flag's name, not the library's n
     c = check_range("max_error_mm", args.max_error_mm, 0.01, 100.0)
     r = None if args.pulley_radius_mm is None else check_range("pulley_radius_mm", args.pulley_radius_mm, 2.0, 50.0) * 1e-3
     _, res, rep = run_synthesis(

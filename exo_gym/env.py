@@ -63,7 +63,7 @@ from exo_gym.model_cache import built_model
 from exo_gym.patient import PATIENTS, movement_plan
 from exo_gym.reward import ENV_TERMS, check_weights, reward_terms
 from exo_gym.sensors import SensorSuite, configure, emg_spec
-from exo_gym.settings import CONTROL_MODES, common_settings
+from exo_gym.settings import CONTROL_MODES, check_control_dt, common_settings
 from exo_gym.sim import ObsBlock, Sim
 from exo_gym.tasks import ROM_DEG, Reference, make_task
 from exo_gym.variability import make_variability
@@ -153,7 +153,7 @@ class ExoEnv(gym.Env):
                 + " (or another device for this control mode)"
             )
         if timestep is None:  # the device's largest stable step that divides the control period
-            timestep = dev.default_timestep_s(control_dt)
+            timestep = dev.default_timestep_s(check_control_dt(control_dt))
         cs = common_settings(
             recovery=recovery,
             recovery_range=recovery_range,

@@ -16,6 +16,8 @@ from exo_gym.errors import ParameterError
 def read_yaml(path: str | Path, name: str, missing_hint: str = ""):
     """The parsed YAML of ``path``; errors name the parameter ``name``, the file and what is wrong."""
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"{name}={str(path)!r} is a folder, not a file (a YAML file is expected)")
     if not p.is_file():
         raise ParameterError(f"{name}={str(path)!r} does not exist{f' ({missing_hint})' if missing_hint else ''}")
     try:
@@ -28,33 +30,57 @@ def read_yaml(path: str | Path, name: str, missing_hint: str = ""):
 
 def out_dir(out: str | Path) -> Path:
     """``out`` as a created folder (an unwritable one is a one-line error naming it)."""
+    if str(out) == "":
+        raise ParameterError("out='' is empty; give a folder (out=. writes into the current one)")
     p = Path(out)
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
+    _make_dirs(p, "out", out)
     return p
 
 
 _HELD: dict[str, list] = {}  # folder -> [open lock fd, depth]: a process may re-enter its own lock
 
+#: the lock file's name inside an output folder; code that lists or cleans a folder skips it (:func:`is_lock_file`)
+LOCK_NAME = ".exo_gym.lock"
+
 
 def _lock_path(folder: Path) -> Path:
-    """The lock file of an output folder: in the temp dir, keyed by the folder's absolute path, so locking
-    neither creates the folder nor leaves anything in it."""
-    import hashlib
-    import tempfile
+    """The lock file of an output folder: inside the folder itself, so every run that writes the folder sees it,
+    whatever its temp dir (a cluster scheduler sets ``TMPDIR`` per job) or its machine, where the file system's
+    ``flock`` reaches."""
+    return folder / LOCK_NAME
 
-    d = Path(tempfile.gettempdir()) / "exo_gym_locks"
-    d.mkdir(exist_ok=True)
-    return d / (hashlib.sha256(str(folder).encode()).hexdigest()[:20] + ".lock")
+
+def is_lock_file(path: str | Path) -> bool:
+    """Whether ``path`` is an output folder's lock file (to be ignored by code that lists or cleans a folder)."""
+    return Path(path).name == LOCK_NAME
+
+
+def _make_dirs(p: Path, name: str, folder) -> list[Path]:
+    """Create ``p`` and its missing parents; the folders this created, deepest first (a one-line error naming
+    ``name`` when it cannot be: a file in the way, no permission)."""
+    made = []
+    q = p
+    while not q.exists() and q != q.parent:
+        made.append(q)
+        q = q.parent
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ParameterError(f"{name}={str(folder)!r} cannot be written: a file is in the way (a folder is expected)") from None
+    except OSError as e:
+        raise ParameterError(f"{name}={str(folder)!r} cannot be written: {e.strerror or e}") from None
+    return made
 
 
 @contextlib.contextmanager
 def output_lock(folder: str | Path, name: str = "out"):
     """Hold an exclusive lock on the output ``folder`` while the block runs: a second exo-gym run into the same
-    folder, in any process on this machine, is refused at once with a line naming the holder's pid, instead of
-    interleaving rows. The lock is the kernel's (``flock``), so it dies with its process."""
+    folder, in any process, is refused at once with a line naming the holder's pid, instead of interleaving rows.
+    The lock is the kernel's (``flock``) on ``folder/.exo_gym.lock``, so it dies with its process. The folder is
+    created as needed; the lock file is removed on release, and so are the folders the lock created if the run
+    left them empty (a refused run creates nothing)."""
+    if str(folder) == "":
+        raise ParameterError(f"{name}='' is empty; give a folder ({name}=. writes into the current one)")
     p = Path(folder).expanduser().resolve()
     key = str(p)
     if key in _HELD:  # the same process, nested (e.g. the CLI around a library call)
@@ -64,15 +90,34 @@ def output_lock(folder: str | Path, name: str = "out"):
         finally:
             _HELD[key][1] -= 1
         return
-    fd = os.open(_lock_path(p), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+    made = _make_dirs(p, name, folder)
+    lock = _lock_path(p)
+    for _ in range(100):  # a holder may unlink the file between our open and our flock: then take the new one
+        try:
+            fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        except FileNotFoundError:  # another run removed the folder it had created: create it again
+            made = made or _make_dirs(p, name, folder)
+            continue
+        except OSError as e:
+            _remove_made(made)
+            raise ParameterError(f"{name}={str(folder)!r} cannot be written: {e.strerror or e}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ParameterError(
+                f"{name}={str(folder)!r} is in use by another exo-gym run (pid {holder}); wait for it to finish or use another {name}"
+            ) from None
+        try:
+            same = os.path.samestat(os.fstat(fd), os.stat(lock))
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
         os.close(fd)
-        raise ParameterError(
-            f"{name}={str(folder)!r} is in use by another exo-gym run (pid {holder}); wait for it to finish or use another {name}"
-        ) from None
+    else:  # pragma: no cover - a hundred holders in a row
+        raise ParameterError(f"{name}={str(folder)!r} is in use by another exo-gym run; wait for it to finish or use another {name}")
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     _HELD[key] = [fd, 1]
@@ -80,8 +125,20 @@ def output_lock(folder: str | Path, name: str = "out"):
         yield p
     finally:
         del _HELD[key]
+        with contextlib.suppress(OSError):
+            os.unlink(lock)  # while still held: a run that opened it meanwhile sees it gone and retries
         fcntl.flock(fd, fcntl.LOCK_UN)
         os.close(fd)
+        _remove_made(made)
+
+
+def _remove_made(made: list[Path]) -> None:
+    """Remove the folders a lock created, deepest first, where they are empty."""
+    for d in made:
+        try:
+            d.rmdir()
+        except OSError:
+            break
 
 
 def load_object(spec: str, what: str, missing_ok: bool = False):

@@ -29,6 +29,18 @@ class CommonSettings:
     preview_s: tuple[float, ...]
 
 
+#: the smallest physics step an env takes, and so the smallest control period
+MIN_TIMESTEP_S = 1e-4
+#: the largest control period
+MAX_CONTROL_DT_S = 0.1
+
+
+def check_control_dt(control_dt) -> float:
+    """``control_dt`` checked on its own, before the default physics step is derived from it: a bad one is an
+    error naming control_dt and its valid range, not the derived timestep the user did not give."""
+    return check_range("control_dt", control_dt, MIN_TIMESTEP_S, MAX_CONTROL_DT_S)
+
+
 def common_settings(
     *,
     recovery,
@@ -49,8 +61,8 @@ def common_settings(
     """Validate the keyword arguments every environment has (one error per bad value, naming it and its
     valid range)."""
     check_choice("patient", patient, PATIENTS)
-    timestep = check_range("timestep", timestep, 1e-4, MAX_TIMESTEP_S)  # the device may allow less (ExoEnv)
-    control_dt = check_range("control_dt", control_dt, timestep, 0.1)
+    timestep = check_range("timestep", timestep, MIN_TIMESTEP_S, MAX_TIMESTEP_S)  # the device may allow less (ExoEnv)
+    control_dt = check_range("control_dt", control_dt, timestep, MAX_CONTROL_DT_S)
     n_sub = round(control_dt / timestep)
     if abs(n_sub * timestep - control_dt) > 1e-9:
         raise ParameterError(f"control_dt={control_dt!r} must be a multiple of timestep={timestep!r}")

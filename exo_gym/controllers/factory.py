@@ -23,6 +23,8 @@ def make_controller(spec, env=None, **kw) -> Controller:
         if kw:
             raise ParameterError(f"controller={spec!r} is already built; keyword arguments {sorted(kw)} do not apply")
         return as_controller(spec)
+    if not spec.strip():  # Path('') is '.', the current folder: never an agent the user named
+        raise _unknown(spec)
     factory = named_factory(spec, env)
     if factory is not None:
         return factory(**kw)
@@ -51,7 +53,9 @@ def check_controller_spec(spec) -> None:
     :func:`make_controller` and :func:`exo_gym.controllers.base.check_actions` to say.)"""
     if not isinstance(spec, str) or spec in CONTROLLERS:
         return
-    p = Path(spec) if spec else None
+    if not spec.strip():
+        raise _unknown(spec)
+    p = Path(spec)
     if ":" in spec and not (p and p.exists()) and spec.rsplit(":", 1)[1]:
         return
     if p is not None and (p.suffix == ".zip" or p.is_dir()):

@@ -237,7 +237,7 @@ class _CsvFile:
     """A results CSV that grows a cell at a time and is always whole on disk: :meth:`stage` writes all its rows
     to a temporary file, :meth:`commit` renames that over it (an interrupted or killed run leaves the cells
     finished so far, a reader never sees half a row, and an earlier run's file stays untouched until this
-    run has a cell)."""
+    run has a cell: then :func:`start_run` removes the rest of the earlier run and marks the summary partial)."""
 
     def __init__(self, path: Path, columns: tuple[str, ...]):
         self.path, self.columns = Path(path), columns
@@ -255,6 +255,44 @@ class _CsvFile:
 
     def commit(self) -> None:
         os.replace(self.tmp, self.path)
+
+
+#: what an evaluate run writes into its folder besides its CSVs: removed when a new run writes its first cell,
+#: so every file in the folder is one run's (the CSVs, population.json, summary.md, plots and sto/ files)
+RUN_FILES = ("summary.md", "tracking.png", "jrf.png", "interaction.png", "forces.png", "population.json")
+RUN_CSVS = ("metrics.csv", "actuators.csv")
+
+PARTIAL_SUMMARY = """# partial results: this run is in progress or was interrupted
+
+An `exo-gym evaluate` run (pid {pid}, started {start}) is writing this folder: {csvs} hold the cells it has
+finished so far (of {n}); the summary and the plots are written when it finishes. If no run is in progress, it was
+interrupted: the CSVs are the cells it finished, and an earlier run's summary, plots and CSVs were removed.
+"""
+
+
+def start_run(outp: Path, csvs: list[str], n_cells: int, pop_doc: dict | None) -> None:
+    """Make ``outp`` one run's before this run's first cell is committed: remove what an earlier run wrote there
+    (its summary, plots, population.json, sto/ files, and its CSVs, the device CSVs of any device included), write
+    this run's population.json and a summary.md that says the results are partial until the report replaces it."""
+    import datetime
+
+    from exo_gym.devices import DEVICES
+
+    names = set(RUN_FILES) | set(RUN_CSVS) | {c.metrics_file for c in DEVICES.values() if c.metrics_file}
+    for name in sorted(names - set(csvs)):
+        (outp / name).unlink(missing_ok=True)
+    sto = outp / "sto"
+    if sto.is_dir():
+        for f in sto.glob("*.sto"):
+            f.unlink()
+        with contextlib.suppress(OSError):
+            sto.rmdir()
+    if pop_doc is not None:
+        (outp / "population.json").write_text(json.dumps(pop_doc, indent=2) + "\n")
+    start = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+    text = PARTIAL_SUMMARY.format(pid=os.getpid(), start=start, csvs=", ".join(csvs), n=n_cells)
+    (outp / "summary.md.tmp").write_text(text)
+    os.replace(outp / "summary.md.tmp", outp / "summary.md")
 
 
 #: the env keywords a patient sets (exo_gym.population.Patient.env_kwargs) and those that would redraw them
@@ -403,15 +441,15 @@ def evaluate(
             writers = (_CsvFile(outp / "metrics.csv", METRIC_COLUMNS), _CsvFile(outp / "actuators.csv", ACTUATOR_COLUMNS))
             if dev_file:
                 writers += (_CsvFile(outp / dev_file, device_columns(dev.metric_columns)),)
+            pop_doc = None
             if patients:
-                doc = {
+                pop_doc = {
                     "population": pop.describe(),
                     "patient_split": split,
                     "patients": patients,
                     "nominal_subject": nominal_subject,
                     "patient": [u[2] for u in units],
                 }
-                (outp / "population.json").write_text(json.dumps(doc, indent=2) + "\n")
         except OSError as e:
             lock.close()
             raise ParameterError(f"out={str(out)!r} cannot be written: {e.strerror or e}") from None
@@ -431,6 +469,7 @@ def evaluate(
         patients=[u[2] for u in units if u[2] is not None],
         population=pop.describe() if patients else None,
     )
+    started = False
     try:
         for ctrl, r in cells:
             t = tiers[ctrl.name]
@@ -501,8 +540,13 @@ def evaluate(
             if writers:  # every file staged first, then the renames: the set on disk stays one run's
                 for w, new in zip(writers, (rows, arows, drows)):
                     w.stage(new)
+                if not started:  # this run's first cell: the earlier run's artefacts go, a partial summary says so
+                    start_run(outp, [w.path.name for w in writers], len(cells), pop_doc)
+                    started = True
                 for w in writers:
                     w.commit()
+        if started:  # all cells written: the summary is the report's to write (evaluate_report), not "partial"
+            (outp / "summary.md").unlink(missing_ok=True)
         if res.device:
             res.device_text = dev.format_metrics(res.device)
     finally:

@@ -250,10 +250,9 @@ def optimize_design(
                 f"out={str(folder)!r} holds a study of another config (hash {old}, this config {h}); "
                 "use another --out, or the same config to resume it"
             )
-    from exo_gym.fileio import out_dir, output_lock
+    from exo_gym.fileio import output_lock
 
-    folder = out_dir(folder)
-    with output_lock(folder):
+    with output_lock(folder):  # creates the folder; a run refused before it writes leaves none behind
         return _run(cfg, h, folder, backend, workers, address, progress)
 
 
@@ -272,8 +271,6 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
         baselines = stored or _score_baselines(cfg, runner)
     except BaseException:
         runner.close()
-        if fresh and folder.is_dir() and not any(folder.iterdir()):
-            folder.rmdir()
         raise
     (folder / "config.yaml.tmp").write_text(yaml.safe_dump({**cfg, "config_hash": h}, sort_keys=False))
     os.replace(folder / "config.yaml.tmp", folder / "config.yaml")

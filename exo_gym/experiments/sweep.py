@@ -37,7 +37,7 @@ import yaml
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
 from exo_gym.experiments.runner import Runner
-from exo_gym.fileio import out_dir, output_lock
+from exo_gym.fileio import output_lock
 from exo_gym.model.paths import relative_to_config
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs", "fingerprint"}
@@ -255,8 +255,8 @@ def run_sweep(
             make_env(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
     except ParameterError as e:
         raise ParameterError(f"config={str(config)!r}: {e}") from None
-    outp = out_dir(out or Path("runs") / "sweeps" / cfg["name"])
-    with output_lock(outp):
+    outp = Path(out or Path("runs") / "sweeps" / cfg["name"])
+    with output_lock(outp):  # creates the folder
         return _run_locked(cfg, outp, backend, workers, address, progress, max_cells)
 
 

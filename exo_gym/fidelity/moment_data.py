@@ -253,10 +253,17 @@ def save_fits(fits: dict[str, Fit], path: str | Path, model_length_mm: float, da
 def load_fits(path: str | Path, model_length_mm: float | None = None) -> dict[str, Fit]:
     """Read fits.json; with ``model_length_mm``, refuse fits normalised to another finger length."""
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"fits={str(path)!r} is a folder, not a file (a fits.json of `exo-gym fit-moment-arms` is expected)")
     if not p.is_file():
         raise ParameterError(f"fits={str(path)!r} does not exist (write one with `exo-gym fit-moment-arms`)")
     try:
         doc = json.loads(p.read_text())
+        if not isinstance(doc, dict):
+            raise ParameterError(
+                f"fits={str(path)!r} holds a JSON {type(doc).__name__}, not a mapping: a moment-arm fit file "
+                "(format exo_gym/moment-arm-fits-v1, from `exo-gym fit-moment-arms`) is expected"
+            )
         if doc.get("format") != "exo_gym/moment-arm-fits-v1":
             raise ValueError("format")
         fits = {
@@ -272,7 +279,7 @@ def load_fits(path: str | Path, model_length_mm: float | None = None) -> dict[st
             for k, f in doc["fits"].items()
         }
         L = float(doc["model_finger_length_mm"])
-    except (ValueError, KeyError, TypeError):
+    except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
         raise ParameterError(f"fits={str(path)!r} is not a moment-arm fit file (format exo_gym/moment-arm-fits-v1)") from None
     if model_length_mm is not None and abs(L - model_length_mm) > 0.05:
         raise ParameterError(

@@ -27,6 +27,18 @@ from exo_gym.linkage.synthesis import (
 )
 
 
+def check_samples(n, name: str = "samples") -> int:
+    """The number of gesture samples, a whole number in [5, 2000]; an error names ``name`` (the CLI's
+    ``samples``, the library's ``n``)."""
+    try:
+        ok = not isinstance(n, (bool, str, bytes)) and int(n) == n and 5 <= n <= 2000
+    except (TypeError, ValueError, OverflowError):
+        ok = False
+    if not ok:
+        raise ParameterError(f"{name}={n!r} must be an integer in [5, 2000]")
+    return int(n)
+
+
 def run_synthesis(
     subject: str = "TH1",
     finger: str = "index",
@@ -42,8 +54,7 @@ def run_synthesis(
     """``exo-gym synthesize``: table design -> full synthesis (all 16 R entries + alpha_2 range) on the
     subject's (virtual) opening gesture. Writes ``linkage_<S>_<F>.json``, ``synthesis_<S>_<F>.md`` and
     ``synthesis_<S>_<F>.png`` to ``out`` if given. Returns the design, the result and the report dict."""
-    if int(n) != n or not 5 <= n <= 2000:
-        raise ParameterError(f"n={n!r} must be an integer in [5, 2000]")
+    check_samples(n, "n")
     start = table_linkage(subject, finger)
     des = desired_from_gesture(subject, finger, mount_m=start.mount_m, n=int(n))
     enc = enc or Encumbrance()
