@@ -279,6 +279,8 @@ def load_fits(path: str | Path, model_length_mm: float | None = None) -> dict[st
             for k, f in doc["fits"].items()
         }
         L = float(doc["model_finger_length_mm"])
+    except ParameterError:
+        raise
     except (ValueError, KeyError, TypeError, AttributeError, UnicodeDecodeError):
         raise ParameterError(f"fits={str(path)!r} is not a moment-arm fit file (format exo_gym/moment-arm-fits-v1)") from None
     if model_length_mm is not None and abs(L - model_length_mm) > 0.05:
