@@ -12,7 +12,6 @@ from pathlib import Path
 
 from exo_gym.fileio import package_dir as _package_dir
 
-
 _SCI = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)[eE][+-]?\d+")
 
 

@@ -117,7 +117,9 @@ def output_lock(folder: str | Path, name: str = "out"):
             break
         os.close(fd)
     else:  # pragma: no cover - a hundred holders in a row
-        raise ParameterError(f"{name}={str(folder)!r} is in use by another exo-gym run; wait for it to finish or use another {name}")
+        raise ParameterError(
+            f"{name}={str(folder)!r} is in use by another exo-gym run; wait for it to finish or use another {name}"
+        )
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
     _HELD[key] = [fd, 1]
