@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import random
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -135,3 +136,83 @@ def test_cli_flag_fuzz_exits_0_or_2_in_one_line(tmp_path, capsys):
         if rc == 2:
             lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("usage:")]
             assert len(lines) <= 2 and "Traceback" not in err, (argv, err)
+
+
+# ------------------------------------------------------------------ CLI file cases (issue 30)
+
+#: the case ids that fail on a path another engineer is fixing (train/tune/export/view)
+OTHER_BRANCH = "issue 30: fixed on branch rel-train/rel-view"
+
+
+def _file_cases(tmp, create: bool = True):
+    """(id, argv) pairs: every file argument of the evaluate/experiment/sweep/design/moment-arm/synthesis/train
+    commands given a missing path, a folder where a file is expected, a file where a folder is expected, a
+    folder under a regular file (unwritable even for root), an empty or non-UTF-8 file and YAML/JSON lists
+    where mappings are expected."""
+    a_file, a_dir, lst_yaml = tmp / "a_file.txt", tmp / "a_dir", tmp / "list.yaml"
+    scalar_yaml, empty, binary, lst_json = tmp / "scalar.yaml", tmp / "empty.yaml", tmp / "binary.yaml", tmp / "list.json"
+    if create:
+        a_file.write_text("x\n")
+        a_dir.mkdir(exist_ok=True)
+        lst_yaml.write_text("- 1\n- 2\n")
+        scalar_yaml.write_text("just text\n")
+        empty.write_text("")
+        binary.write_bytes(b"\xff\xfe\x00bad")
+        lst_json.write_text("[1, 2]")
+    missing = tmp / "missing" / "nothing.yaml"
+    under_file = a_file / "sub"  # a folder below a regular file: no one, root included, can create it
+    inputs = {
+        "missing": missing,
+        "folder": a_dir,
+        "list": lst_yaml,
+        "scalar": scalar_yaml,
+        "empty": empty,
+        "binary": binary,
+        "under-file": under_file / "x.yaml",
+    }
+    outs = {"file": a_file, "under-file": under_file}
+    cfg_cmds = {
+        "sweep": (["sweep"], ["--no-progress"], "configs/sweep_design.yaml"),
+        "experiment": (["experiment"], [], "configs/recovery_whatif.yaml"),
+        "optimize-design": (["optimize-design"], ["--no-progress"], "configs/design_opt_small.yaml"),
+    }
+    cases = []
+    for cmd, (head, tail, good) in cfg_cmds.items():
+        for k, v in inputs.items():
+            cases.append((f"{cmd}-config-{k}", [*head, v, "--out", tmp / f"o_{cmd}_{k}", *tail]))
+        for k, v in outs.items():
+            cases.append((f"{cmd}-out-{k}", [*head, good, "--out", v, *tail]))
+    short = ["--controller", "none", "--recovery", "0.5", "--episodes", "1", "--no-progress"]
+    short += ["--env-kwargs", "task_kwargs={duration_s: 0.05}"]
+    for k, v in {**inputs, "json-list": lst_json}.items():
+        cases.append((f"evaluate-muscle-paths-{k}", ["evaluate", *short, "--muscle-paths", v, "--out", tmp / "o_ev"]))
+        cases.append((f"optimize-moment-arms-fits-{k}", ["optimize-moment-arms", "--fits", v, "--out", tmp / "o_oma"]))
+        cases.append((f"fit-moment-arms-data-{k}", ["fit-moment-arms", v, "--out", tmp / "o_fma"]))
+        cases.append((f"train-config-{k}", ["train", "--config", v, "--timesteps", "64", "--out", tmp / "o_tr", "--no-progress"]))
+    for k, v in outs.items():
+        cases.append((f"evaluate-out-{k}", ["evaluate", *short, "--out", v]))
+        cases.append((f"synthesize-out-{k}", ["synthesize", "--samples", "5", "--maxiter", "1", "--out", v]))
+        cases.append((f"fit-moment-arms-out-{k}", ["fit-moment-arms", "exo_gym/data/moment_arms.csv", "--out", v]))
+    return cases
+
+
+#: the train cases that still end in a traceback on this branch (fixed on the train branch)
+TRAIN_XFAIL: set[str] = set()
+
+
+@pytest.mark.parametrize("case", [c for c, _ in _file_cases(Path("ids"), create=False)])
+def test_cli_file_fuzz_exits_0_or_2_in_one_line(case, tmp_path, capsys):
+    if case in TRAIN_XFAIL:
+        pytest.xfail(OTHER_BRANCH)
+    argv = [str(a) for a in dict(_file_cases(tmp_path))[case]]
+    try:
+        rc = main(argv)
+    except SystemExit as e:
+        rc = e.code
+    except Exception as e:  # noqa: BLE001
+        pytest.fail(f"{argv!r} raised {type(e).__name__}: {e}")
+    err = capsys.readouterr().err
+    assert rc in (0, 2), (argv, rc, err)
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("usage:")]
+    if rc == 2:
+        assert len(lines) == 1 and "Traceback" not in err, (argv, err)

@@ -107,9 +107,30 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
             raise ParameterError(f"config={str(path)!r}, variant {vname!r}: {e}") from None
         except gym.error.Error as e:
             raise ParameterError(f"config={str(path)!r}: env={cfg['env']!r}: {e}") from None
+    from exo_gym.fileio import output_lock
+
     outp = Path(out or Path("runs") / cfg["name"])
+    with output_lock(outp):  # a second run into the folder is refused, not interleaved (creates the folder)
+        return _run_locked(cfg, path, outp, progress)
+
+
+#: an experiment's summary until the run has finished: its CSVs are the variants finished so far
+PARTIAL_SUMMARY = """# partial results: this run is in progress or was interrupted
+
+An `exo-gym experiment` run (pid {pid}) of config {config} is writing this folder: metrics.csv and actuators.csv
+hold the variants it has finished so far; the summary and the figures are written when it finishes. An earlier
+run's summary and figures were removed when this run started.
+"""
+
+
+def _run_locked(cfg: dict, path, outp: Path, progress: bool) -> dict:
+    import os
+
     try:
-        outp.mkdir(parents=True, exist_ok=True)
+        for old in ("summary.md", "variants.png", "force_distribution.png"):  # an earlier run's: not this one's
+            (outp / old).unlink(missing_ok=True)
+        (outp / "summary.md.tmp").write_text(PARTIAL_SUMMARY.format(pid=os.getpid(), config=str(path)))
+        os.replace(outp / "summary.md.tmp", outp / "summary.md")
         (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         fm = open(outp / "metrics.csv", "w", newline="")
         fa = open(outp / "actuators.csv", "w", newline="")

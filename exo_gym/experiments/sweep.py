@@ -300,6 +300,15 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
         )
     if max_cells is not None:
         todo = todo[:max_cells]
+    if todo:  # the summary and plots describe the cells of an earlier run: partial until this one's report
+        for p in [outp / "summary.md", *outp.glob("sweep_*.png")]:
+            p.unlink(missing_ok=True)
+        (outp / "summary.md.tmp").write_text(
+            "# partial results: this sweep is in progress or was interrupted\n\n"
+            f"An `exo-gym sweep` run (pid {os.getpid()}) is adding cells to results.csv ({len(done)} of "
+            f"{len(done) + len(todo)} before it started); the summary and the plots are written when it finishes.\n"
+        )
+        os.replace(outp / "summary.md.tmp", outp / "summary.md")
     new_file = not res_path.is_file()
     f = open(res_path, "a", newline="")
     w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")

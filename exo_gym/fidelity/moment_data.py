@@ -57,6 +57,8 @@ class Measurement:
 def read_moment_arm_csv(path: str | Path) -> list[Measurement]:
     """Read and validate a moment-arm CSV; every error names the file, the line and the valid values."""
     p = Path(path)
+    if p.is_dir():
+        raise ParameterError(f"moment-arm data {str(path)!r} is a folder, not a file (a CSV is expected)")
     if not p.is_file():
         raise ParameterError(f"moment-arm data {str(path)!r} does not exist")
     try:
