@@ -1,10 +1,11 @@
 """A bounded, seeded fuzz campaign (issue 16): env kwargs, actions and CLI flags drawn from valid and invalid
-values. Every outcome must be a success or a ``ParameterError`` (the CLI: exit 0 or 2 with one line), never
+values, and the CLI's file arguments given missing, wrong-kind and list-shaped files. Every outcome must be a success or a ``ParameterError`` (the CLI: exit 0 or 2 with one line), never
 another exception. ~40 s on one core."""
 
 from __future__ import annotations
 
 import math
+import os
 import random
 from pathlib import Path
 
@@ -140,9 +141,6 @@ def test_cli_flag_fuzz_exits_0_or_2_in_one_line(tmp_path, capsys):
 
 # ------------------------------------------------------------------ CLI file cases (issue 30)
 
-#: the case ids that fail on a path another engineer is fixing (train/tune/export/view)
-OTHER_BRANCH = "issue 30: fixed on branch rel-train/rel-view"
-
 
 def _file_cases(tmp, create: bool = True):
     """(id, argv) pairs: every file argument of the evaluate/experiment/sweep/design/moment-arm/synthesis/train
@@ -196,14 +194,8 @@ def _file_cases(tmp, create: bool = True):
     return cases
 
 
-#: the train cases that still end in a traceback on this branch (fixed on the train branch)
-TRAIN_XFAIL: set[str] = set()
-
-
 @pytest.mark.parametrize("case", [c for c, _ in _file_cases(Path("ids"), create=False)])
 def test_cli_file_fuzz_exits_0_or_2_in_one_line(case, tmp_path, capsys):
-    if case in TRAIN_XFAIL:
-        pytest.xfail(OTHER_BRANCH)
     argv = [str(a) for a in dict(_file_cases(tmp_path))[case]]
     try:
         rc = main(argv)
@@ -216,3 +208,24 @@ def test_cli_file_fuzz_exits_0_or_2_in_one_line(case, tmp_path, capsys):
     lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("usage:")]
     if rc == 2:
         assert len(lines) == 1 and "Traceback" not in err, (argv, err)
+    if case.endswith("-folder"):  # a folder where a file is expected is said to be one
+        assert rc == 2 and "is a folder, not a file" in err, (argv, err)
+    if case.endswith("-out-file") or case.endswith("-out-under-file"):
+        assert rc == 2 and "cannot be written" in err, (argv, err)
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root ignores a folder's permissions")
+def test_cli_read_only_out_folder_is_one_line(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        for argv in (
+            ["evaluate", "--controller", "none", "--recovery", "0.5", "--episodes", "1", "--no-progress"],
+            ["synthesize", "--samples", "5", "--maxiter", "1"],
+        ):
+            rc = main([*argv, "--out", str(ro / "sub")])
+            err = capsys.readouterr().err
+            assert rc == 2 and "cannot be written" in err and len(err.strip().splitlines()) == 1, err
+    finally:
+        ro.chmod(0o755)
