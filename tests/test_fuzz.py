@@ -1,6 +1,7 @@
 """A bounded, seeded fuzz campaign (issue 16): env kwargs, actions and CLI flags drawn from valid and invalid
-values, and the CLI's file arguments given missing, wrong-kind and list-shaped files. Every outcome must be a success or a ``ParameterError`` (the CLI: exit 0 or 2 with one line), never
-another exception. ~40 s on one core."""
+values, and (issue 30) the CLI's file arguments given missing, wrong-kind and list-shaped files. Every outcome
+must be a success or a ``ParameterError`` (the CLI: exit 0 or 2 with one line), never another exception. ~50 s
+on one core."""
 
 from __future__ import annotations
 

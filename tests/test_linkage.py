@@ -301,7 +301,7 @@ def test_synthesize_cli_writes_design_report_and_plot(tmp_path, capsys):
         (["synthesize", "--subject", "TH9"], "subject='TH9'"),
         (["synthesize", "--finger", "little", "--subject", "TH1"], "prints only 3"),
         (["synthesize", "--max-error-mm", "0"], "max_error_mm=0"),
-        (["synthesize", "--samples", "2"], "n=2"),
+        (["synthesize", "--samples", "2"], "samples=2 must be an integer in [5, 2000]"),
     ],
 )
 def test_synthesize_bad_input_is_one_line_exit_2(argv, needle, tmp_path):

@@ -56,6 +56,8 @@ def test_a_run_with_another_tmpdir_is_refused_by_the_lock(tmp_path, monkeypatch)
                 pass
         r = run_cli(["evaluate", "--controller", "none", "--out", out, *SHORT], cwd=ROOT)
         _one_line_error(r, f"is in use by another exo-gym run (pid {holder.pid})")
+        r = run_cli(["experiment", "configs/recovery_whatif.yaml", "--out", out], cwd=ROOT)  # experiment locks too
+        _one_line_error(r, f"is in use by another exo-gym run (pid {holder.pid})")
         assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # the refused run wrote nothing
     finally:
         holder.kill()
