@@ -220,3 +220,51 @@ def test_fits_that_are_not_a_mapping_are_one_line_naming_the_file(doc, tmp_path)
     assert "moment-arm fit file" in r.stderr
     r = run_cli(["optimize-moment-arms", "--fits", tmp_path, "--out", tmp_path / "o"])
     _one_line_error(r, f"fits={str(tmp_path)!r} is a folder, not a file")
+
+
+def test_a_sweep_that_adds_cells_marks_the_earlier_summary_partial(tmp_path):
+    from exo_gym.experiments.sweep import run_sweep
+
+    cfg = tmp_path / "s.yaml"
+    cfg.write_text(
+        "name: s\nenv: exo_gym/Sinusoid-v0\ncontrollers: [none]\nrecoveries: [0.5, 0.85]\n"
+        "env_kwargs: {task_kwargs: {duration_s: 0.3}}\n"
+    )
+    out = tmp_path / "sw"
+    run_sweep(cfg, out=out, progress=False, workers=1, max_cells=1)
+    (out / "summary.md").write_text("# the report of one cell\n")  # as the CLI's report of the first run
+    (out / "sweep_recovery.png").write_bytes(b"png")
+    run_sweep(cfg, out=out, progress=False, workers=1, max_cells=1)  # stands for a run cut after its next cell
+    assert (out / "summary.md").read_text().startswith("# partial results")
+    assert not (out / "sweep_recovery.png").exists()
+    r = run_cli(["sweep", cfg, "--out", out, "--no-progress", "--workers", "1"], cwd=ROOT)  # nothing left to run
+    assert r.returncode == 0, r.stderr
+    assert not (out / "summary.md").read_text().startswith("# partial")
+
+
+def test_an_interrupted_experiment_leaves_no_unmarked_summary_of_an_earlier_run(tmp_path, monkeypatch):
+    from exo_gym.experiments import experiment as X
+
+    cfg = tmp_path / "x.yaml"
+    cfg.write_text(
+        "name: x\nenv: exo_gym/Sinusoid-v0\ncontrollers: [none]\nrecoveries: [0.5]\nepisodes: 1\n"
+        "env_kwargs: {task_kwargs: {duration_s: 0.3}}\nvariants: {a: {}, b: {weakness: 0.2}}\n"
+    )
+    out = tmp_path / "xp"
+    out.mkdir()
+    (out / "summary.md").write_text("# an earlier run\n")
+    (out / "variants.png").write_bytes(b"png")
+    real, calls = X.evaluate, {"n": 0}
+
+    def evaluate_then_die(**kw):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(**kw)
+
+    monkeypatch.setattr(X, "evaluate", evaluate_then_die)
+    r = run_cli(["experiment", cfg, "--out", out], cwd=ROOT)
+    assert r.returncode == 130, r.stderr
+    assert (out / "summary.md").read_text().startswith("# partial results")
+    assert not (out / "variants.png").exists()
+    assert "\na," in (out / "metrics.csv").read_text() and "\nb," not in (out / "metrics.csv").read_text()
