@@ -62,6 +62,7 @@ def test_a_run_with_another_tmpdir_is_refused_by_the_lock(tmp_path, monkeypatch)
     finally:
         holder.kill()
         holder.wait()
+        holder.stdout.close()
     with output_lock(out):  # released with its process
         pass
     assert not (out / LOCK_NAME).exists()  # the lock file goes with the lock
