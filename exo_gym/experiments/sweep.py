@@ -37,7 +37,7 @@ import yaml
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
 from exo_gym.experiments.runner import Runner
-from exo_gym.fileio import out_dir, output_lock
+from exo_gym.fileio import output_lock
 from exo_gym.model.paths import relative_to_config
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs", "fingerprint"}
@@ -255,8 +255,8 @@ def run_sweep(
             make_env(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
     except ParameterError as e:
         raise ParameterError(f"config={str(config)!r}: {e}") from None
-    outp = out_dir(out or Path("runs") / "sweeps" / cfg["name"])
-    with output_lock(outp):
+    outp = Path(out or Path("runs") / "sweeps" / cfg["name"])
+    with output_lock(outp):  # creates the folder
         return _run_locked(cfg, outp, backend, workers, address, progress, max_cells)
 
 
@@ -300,6 +300,15 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
         )
     if max_cells is not None:
         todo = todo[:max_cells]
+    if todo:  # the summary and plots describe the cells of an earlier run: partial until this one's report
+        for p in [outp / "summary.md", *outp.glob("sweep_*.png")]:
+            p.unlink(missing_ok=True)
+        (outp / "summary.md.tmp").write_text(
+            "# partial results: this sweep is in progress or was interrupted\n\n"
+            f"An `exo-gym sweep` run (pid {os.getpid()}) is adding cells to results.csv ({len(done)} of "
+            f"{len(done) + len(todo)} before it started); the summary and the plots are written when it finishes.\n"
+        )
+        os.replace(outp / "summary.md.tmp", outp / "summary.md")
     new_file = not res_path.is_file()
     f = open(res_path, "a", newline="")
     w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
