@@ -250,7 +250,7 @@ def cmd_evaluate(args) -> int:
     from exo_gym.experiments.report import evaluate_report, setup_line
     from exo_gym.fileio import output_lock
 
-    with output_lock(args.out):  # CSVs, summary and plots of one run: a second run into it is refused (nothing is created)
+    with output_lock(args.out):  # CSVs, summary and plots of one run: a second run into it is refused (the lock takes the folder)
         res = evaluate(
             env_id=args.env,
             controllers=controllers,

@@ -57,7 +57,7 @@ from exo_gym import kernels
 from exo_gym.devices import Device, make_device, mean_square
 from exo_gym.errors import ParameterError, check_choice, report_mujoco_warnings
 from exo_gym.kernels import finite, jit
-from exo_gym.model.params import SUBJECTS
+from exo_gym.model.params import MIN_TIMESTEP_S, SUBJECTS
 from exo_gym.model.paths import PathOffsets
 from exo_gym.model_cache import built_model
 from exo_gym.patient import PATIENTS, movement_plan
@@ -174,7 +174,7 @@ class ExoEnv(gym.Env):
         if timestep > dev.max_timestep_s() + 1e-12:
             raise ParameterError(
                 f"timestep={timestep!r} is too large for device={dev.name!r} with these options; valid range "
-                f"is [0.0001, {dev.max_timestep_s():g}] s (Device.max_timestep_s)"
+                f"is [{MIN_TIMESTEP_S:g}, {dev.max_timestep_s():g}] s (Device.max_timestep_s)"
             )
         self.impairment, self.recovery_range, self.preview_s = cs.impairment, cs.recovery_range, cs.preview_s
         if motion is not None or motion_columns is not None:  # the trajectory task's file, as an env keyword
@@ -239,7 +239,7 @@ class ExoEnv(gym.Env):
         self.nominal_subject = subject if nominal_subject is None else check_choice("nominal_subject", nominal_subject, SUBJECTS)
         self._build_args = (finger, timestep, muscle_paths, hand, muscles)
         self.sensor_suite = SensorSuite(self._sensor_specs(sensors, emg_muscles, lay), control_dt)
-        self._sensing = self.observation_kind == "device"
+        self._sensing = self._device_obs = self.observation_kind == "device"  # (the device obs senses every step)
         self._device_view = None
         self._sensed_at = -1  # the control step the sensors last read
         #: the blocks of each observation: "device" (the device's view: its sensors' readings and the reference) and
@@ -650,7 +650,7 @@ class ExoEnv(gym.Env):
     def _reward_and_info(self, obs, e0, e1, e2_, e2, jrf_mean, used):
         """The sensor noise on the observation, the reward and its info dict from the state's terms (the finger's
         errors, their mean square, the mean joint reaction force) and the effort term's input."""
-        if self._sensing and self.observation_kind == "device":
+        if self._device_obs:
             obs = np.empty(self._obs_shape, dtype=np.float32)
             n = self.sensor_suite.n
             obs[:n] = self.sensor_suite.readings
@@ -789,11 +789,16 @@ class ExoEnv(gym.Env):
         ref = self._ref_rows[self._steps]
         return np.array(st + dev_state + ref + dev_act + [self.impairment.recovery], dtype=np.float32)
 
-    def sensor_readings(self) -> dict[str, np.ndarray]:
-        """The sensors' latest readings by name (sensing starts now if it was off: a controller asked for them)."""
+    def start_sensing(self) -> None:
+        """Turn the sensors on (a controller asked for them; they read nothing while no one does): their first
+        sample is the state now."""
         if not self._sensing:
             self._sensing = True
             self._sense()
+
+    def sensor_readings(self) -> dict[str, np.ndarray]:
+        """The sensors' latest readings by name (sensing starts now if it was off)."""
+        self.start_sensing()
         return self.sensor_suite.as_dict()
 
     @property
@@ -804,9 +809,7 @@ class ExoEnv(gym.Env):
             from exo_gym.view import DeviceView
 
             self._device_view = DeviceView(self)
-        if not self._sensing:
-            self._sensing = True
-            self._sense()
+        self.start_sensing()
         return self._device_view
 
     def nominal_sim(self) -> Sim:

@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from exo_gym.errors import check_range
+from exo_gym.sensors import MapReader, channel_slice
 
 #: the process noise: white acceleration of the finger joints, s.d. [rad/s^2] [OWN] (see the module docstring)
 ACCEL_SD_RAD_S2 = 20.0
@@ -167,18 +168,22 @@ class ModelObserver:
         self.n_sub = max(int(round(dt / m.opt.timestep)), 1)
         self.dt = dt
         i = sim.idx
-        self._qf, self._df, self._qe = i.qpos_fin, i.dof_fin, i.qpos_exo
-        self._act_mus, self._act_dev = i.act_muscle, i.act_exo
+        self._qf, self._df = i.qpos_fin, i.dof_fin
         # MjData's arrays as views and the indices as plain ints, fetched once (this runs every control step)
         d = sim.data
         self._v = (d.qpos, d.qvel, d.act, d.ctrl)
         self._fin_at = [int(x) for x in i.qpos_fin]
         self._dof_at = [int(x) for x in i.dof_fin]
-        self._exo_at = [int(x) for x in i.qpos_exo]
         self._mus_ctrl = [int(x) for x in i.act_muscle]
         self._dev_ctrl = [int(x) for x in i.act_exo]
-        self._chain = len(self._exo_at) == 3  # the serial device's encoder chain (else: the finger angles themselves)
         self._link = view.sensor_slice("link_angle")
+        # what the encoders would read of the model's state: the device's own sensor map, on the model's MjData
+        rows = view.device.sensor_map(view)
+        if rows is None:
+            raise ParameterError(
+                f"device={view.device.name!r} declares no sensor_map: the observer cannot predict its link_angle readings"
+            )
+        self._encoders = MapReader(rows[channel_slice(view.device.sensors(), "link_angle")], d)
         emg = next((s for s in view.sensors if s.name == "emg"), None)
         muscles = sim.layout.muscles
         self._emg = (
@@ -187,15 +192,6 @@ class ModelObserver:
             else None
         )
         self.innovation = np.zeros(3)
-
-    def _encoders(self) -> list[float]:
-        """The link encoders' angles of the model's state (the serial device's chain: q_i + q_exo,i - q_exo,i-1)."""
-        q = self._v[0]
-        a, b, c = (q[i] for i in self._fin_at)
-        if not self._chain:
-            return [a, b, c]
-        e0, e1, e2 = (q[i] for i in self._exo_at)
-        return [a + e0, b + e1 - e0, c + e2 - e1]
 
     def reset(self) -> None:
         """The model at rest at the finger angles the encoders read (the links aligned), the muscles relaxed."""
@@ -208,10 +204,9 @@ class ModelObserver:
         """A control step later: predict over the period, correct with the encoders (and EMG)."""
         mujoco.mj_step(self.sim.model, self.sim.data, nstep=self.n_sub)
         y = self.view.readings_now()[self._link]
-        h = self._encoders()
+        nu = (y - self._encoders()).tolist()
         qpos, qvel, act, _ = self._v
         ka, kb = self.alpha, self.beta / self.dt
-        nu = [float(y[j]) - h[j] for j in range(3)]
         for j, (i, v) in enumerate(zip(self._fin_at, self._dof_at)):
             qpos[i] += ka * nu[j]
             qvel[v] += kb * nu[j]

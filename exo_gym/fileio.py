@@ -68,9 +68,21 @@ def append_text_atomic(path: str | Path, text: str) -> None:
     write_text_atomic(p, old + text)
 
 
+def mark_partial(folder: str | Path, stale, text: str) -> None:
+    """Make ``folder`` one run's while a run writes it: remove an earlier run's artefacts ``stale`` (file names or
+    glob patterns in ``folder``), then write ``summary.md`` saying the results are partial (``text``), atomically;
+    the run's own report replaces it when it finishes. (evaluate, experiment and sweep start this way.)"""
+    p = Path(folder)
+    for pattern in stale:
+        for f in p.glob(pattern):
+            if f.is_file():
+                f.unlink(missing_ok=True)
+    write_text_atomic(p / "summary.md", text)
+
+
 _HELD: dict[str, list] = {}  # folder -> [open lock fd, depth]: a process may re-enter its own lock
 
-#: the lock file's name inside an output folder; code that lists or cleans a folder skips it (:func:`is_lock_file`)
+#: the lock file's name inside an output folder (it goes with the lock: a finished run leaves none)
 LOCK_NAME = ".exo_gym.lock"
 
 
@@ -79,11 +91,6 @@ def _lock_path(folder: Path) -> Path:
     whatever its temp dir (a cluster scheduler sets ``TMPDIR`` per job) or its machine, where the file system's
     ``flock`` reaches."""
     return folder / LOCK_NAME
-
-
-def is_lock_file(path: str | Path) -> bool:
-    """Whether ``path`` is an output folder's lock file (to be ignored by code that lists or cleans a folder)."""
-    return Path(path).name == LOCK_NAME
 
 
 def _make_dirs(p: Path, name: str, folder) -> list[Path]:

@@ -129,6 +129,36 @@ def configure(specs: tuple[SensorSpec, ...], overrides) -> tuple[SensorSpec, ...
     return tuple(out[s.name] for s in specs if s.name in out)
 
 
+class MapReader:
+    """A device's linear sensor map (:meth:`exo_gym.devices.Device.sensor_map`: per channel, (MjData array, index,
+    coefficient) terms) read from one MjData in Python: the map's one evaluation outside the env's compiled sensor
+    step (the device's ``sensor_values``, the observer's prediction of its encoders on its own model)."""
+
+    def __init__(self, rows, data):
+        self.data = data
+        views: dict[str, np.ndarray] = {}
+        self._rows = [[(views.setdefault(f, getattr(data, f)), int(i), float(k)) for f, i, k in row] for row in rows]
+
+    def __call__(self) -> np.ndarray:
+        out = []
+        for row in self._rows:
+            x = 0.0
+            for v, i, k in row:  # left to right from 0, as the compiled step sums (sum() compensates from Python 3.12)
+                x += k * v[i]
+            out.append(x)
+        return np.array(out)
+
+
+def channel_slice(specs, name: str) -> slice:
+    """Where sensor ``name``'s channels sit among ``specs``' (their declared order)."""
+    at = 0
+    for s in specs:
+        if s.name == name:
+            return slice(at, at + s.size)
+        at += s.size
+    raise ParameterError(f"sensor {name!r} is not declared; the sensors: {', '.join(s.name for s in specs) or 'none'}")
+
+
 def check_spec(s: SensorSpec) -> SensorSpec:
     """A device's own declaration checked: positive size, every field in its range."""
     if not isinstance(s, SensorSpec):

@@ -10,7 +10,7 @@ import numpy as np
 
 from exo_gym.errors import ParameterError, check_choice, check_range, check_vector
 from exo_gym.impairment import Impairment
-from exo_gym.model.params import MAX_TIMESTEP_S
+from exo_gym.model.params import MAX_TIMESTEP_S, MIN_TIMESTEP_S
 from exo_gym.patient import PATIENTS
 
 #: the control modes: the device's actuators (the patient drives the muscles), or every actuator (seed 000)
@@ -29,8 +29,6 @@ class CommonSettings:
     preview_s: tuple[float, ...]
 
 
-#: the smallest physics step an env takes, and so the smallest control period
-MIN_TIMESTEP_S = 1e-4
 #: the largest control period
 MAX_CONTROL_DT_S = 0.1
 

@@ -42,12 +42,30 @@ PLANT = frozenset(
         "activations",
         "joint_angles",
         "joint_velocities",
-        "current_reference_state",
         "variability",
     }
 )
 #: what a device proxy refuses: the device's binding to the plant
-DEVICE_PLANT = frozenset({"state", "attach", "apply", "advance", "observe", "reset", "restart", "extra", "bind", "sensor_values"})
+DEVICE_PLANT = frozenset(
+    {
+        "state",
+        "attach",
+        "apply",
+        "advance",
+        "observe",
+        "observe_spec",
+        "reset",
+        "restart",
+        "extra",
+        "bind",
+        "sensor_values",
+        "kinematic_finger_angles",
+        "interaction_forces_n",
+        "effort",
+        "design_measures",
+        "episode_metrics",
+    }
+)
 
 
 class TierError(ParameterError, AttributeError):
@@ -69,7 +87,7 @@ class DeviceProxy:
         object.__setattr__(self, "_device", device)
 
     def __getattr__(self, name: str):
-        if name in DEVICE_PLANT:
+        if name in DEVICE_PLANT or name.startswith("_"):  # its plant binding, and its private state (views of MjData)
             raise _refuse(f"device.{name}")
         return getattr(self._device, name)
 
@@ -127,7 +145,7 @@ class DeviceView:
             raise _refuse(name)
         raise AttributeError(
             f"DeviceView has no attribute {name!r}; it offers readings, reading(name), finger_estimate(), sensors, "
-            "reference, reference_at(k), ref_q/ref_qd/ref_qdd, control_step, time, control_dt, n_steps, task, device, "
+            "reference (current_reference()), reference_at(k), ref_q/ref_qd/ref_qdd, control_step, time, control_dt, n_steps, task, device, "
             "nominal, control, action_space, action_from_excitations(u), passive_action()"
         )
 
@@ -174,6 +192,10 @@ class DeviceView:
     def reference(self) -> Reference:
         return self._env.current_reference()
 
+    def current_reference(self) -> Reference:
+        """:attr:`reference` (the env's name for it: code that runs on either reads this one)."""
+        return self._env.current_reference()
+
     def reference_at(self, k: int) -> Reference:
         e = self._env
         k = min(max(int(k), 0), len(e.ref_q) - 1)
@@ -203,12 +225,8 @@ class DeviceView:
         return self._env.sensor_readings()
 
     def reading(self, name: str) -> np.ndarray:
-        suite = self._env.sensor_suite
-        if name not in suite.slices:
-            raise ParameterError(f"sensor {name!r} is not on this device; its sensors: {', '.join(suite.slices) or 'none'}")
-        if not self._env._sensing:
-            self._env.sensor_readings()  # sensing on, readings current
-        return suite.readings[suite.slices[name]].copy()
+        """Sensor ``name``'s latest reading (a copy)."""
+        return self.readings_now()[self.sensor_slice(name)].copy()
 
     def sensor_slice(self, name: str) -> slice:
         """Where sensor ``name`` sits in :meth:`readings_now`."""
@@ -219,8 +237,7 @@ class DeviceView:
 
     def readings_now(self) -> np.ndarray:
         """Every reading in one array (read-only: the sensors write it next step; :attr:`sensors` gives the order)."""
-        if not self._env._sensing:
-            self._env.sensor_readings()
+        self._env.start_sensing()
         r = self._env.sensor_suite.readings.view()
         r.flags.writeable = False
         return r
@@ -228,7 +245,7 @@ class DeviceView:
     def finger_estimate(self) -> np.ndarray:
         """The finger angles MCP, PIP, DIP [rad] the device's kinematics makes of the readings (noise, latency and
         the cuffs' misalignment included; NaN on a device without link sensors)."""
-        return np.asarray(self._env.device.finger_estimate(self.readings, self.nominal.sim), dtype=float)
+        return np.asarray(self._env.device.finger_estimate(self.readings), dtype=float)
 
     # ---------------------------------------------------------------- the device and the nominal model
     @property

@@ -162,6 +162,22 @@ def test_serve_ports_are_checked_before_the_rollouts(tmp_path, no_rollout):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize(
+    "flags, words",
+    [
+        (["--port", "0"], "port=0"),
+        (["--port", "-5"], "port=-5"),
+        (["--web-port", "0"], "web_port=0"),
+        (["--web-port", "65536"], "web_port=65536"),
+        (["--web-port", "abc"], "invalid int value"),
+    ],
+    ids=str,
+)
+def test_bad_ports_are_one_line_errors_before_the_rollouts(tmp_path, no_rollout, flags, words):
+    p = run_cli(["view", *SHORT, "--serve", *flags], cwd=tmp_path)
+    assert p.returncode == 2 and words in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+
+
 def test_spawn_finds_the_viewer_beside_the_interpreter_when_not_on_path(tmp_path, monkeypatch):
     import rerun
 

@@ -4,12 +4,15 @@ device's view refusing the plant, the estimators, and the deployable controllers
 from __future__ import annotations
 
 import math
+import re
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import exo_gym  # noqa: F401
+from exo_gym.controllers.cmc_deployable import DeployableCMC
+from exo_gym.controllers.pid import PIDController
 from exo_gym.errors import ParameterError
 from exo_gym.estimation import AlphaBetaFilter, alpha_beta_gains
 from exo_gym.sensors import SensorSpec, SensorSuite, configure
@@ -304,3 +307,37 @@ def test_the_compiled_sensor_step_equals_the_devices_sensor_values(kw):
         a_obs, *_ = fast.step(a)
         b_obs, *_ = slow.step(a)
         np.testing.assert_array_equal(a_obs, b_obs)
+
+
+@pytest.mark.parametrize(
+    "make, words",
+    [
+        (
+            lambda: DeployableCMC(recovery_estimate=1.5),
+            "recovery_estimate=1.5",
+        ),
+        (
+            lambda: DeployableCMC(observer_beta=-1.0),
+            "observer_beta=-1.0",
+        ),
+        (
+            lambda: DeployableCMC(patient="robot"),
+            "patient='robot'",
+        ),
+        (
+            lambda: DeployableCMC(r_max_fin=1.0),
+            "no reserve torques",
+        ),
+        (lambda: PIDController(observer_alpha=0.0), "observer_alpha=0.0"),
+        (
+            lambda: PIDController(recovery_estimate=float("nan")),
+            "recovery_estimate",
+        ),
+        (lambda: gym.make("exo_gym/Sinusoid-v0", nominal_subject="TH9"), "nominal_subject='TH9'"),
+        (lambda: gym.make("exo_gym/Sinusoid-v0", nominal_subject=3), "nominal_subject=3"),
+    ],
+    ids=["recovery_estimate", "observer_beta", "patient", "reserves", "observer_alpha", "nan", "subject", "subject_type"],
+)
+def test_the_deployable_tiers_settings_are_refused_by_name(make, words):
+    with pytest.raises(ParameterError, match=re.escape(words)):
+        make()

@@ -42,6 +42,7 @@ class _InternalModel:
         self.control_dt = view.control_dt
         self.layout = observer.sim.layout
         self.device = view.device
+        self._no_reflex = np.zeros(self.layout.n_muscles)
 
     @property
     def u_max(self) -> float:
@@ -73,7 +74,7 @@ class _InternalModel:
         """No reserves: a device has none (r_max = 0, so the QP's are 0)."""
 
     def stretch_reflex(self) -> np.ndarray:
-        return np.zeros(self.layout.n_muscles)
+        return self._no_reflex  # the nominal patient has no spasticity
 
     def action_from_excitations(self, u) -> np.ndarray:
         return self.view.action_from_excitations(u)
@@ -114,7 +115,7 @@ class DeployableCMC(CMCController):
         if env.control != "device":
             raise ParameterError("controller='cmc' runs in control='device' only; in joint control use 'cmc_oracle' (analysis)")
         self.view = env
-        if getattr(self, "observer", None) is not None and self.observer.view._env is env._env:
+        if getattr(self, "observer", None) is not None and self.observer.view is env:
             self.observer.rebind(env)  # the same env's next episode: its model is kept
         else:
             self.observer = ModelObserver(env, **self._observer_args)

@@ -67,7 +67,7 @@ class PIDController:
         self._dt = env.control_dt
         self._lsq.reset()
         if isinstance(env, DeviceView):  # the device's view: its own model, a state estimate from its sensors
-            if self.observer is not None and self.observer.view._env is env._env:
+            if self.observer is not None and self.observer.view is env:
                 self.observer.rebind(env)  # the same env's next episode: its model is kept
             else:
                 self.observer = ModelObserver(env, **self._observer_args)
@@ -92,7 +92,7 @@ class PIDController:
         return self.observer.finger_state
 
     def torque_demand(self, env) -> np.ndarray:
-        ref = env.reference if self.observer is not None else env.current_reference()
+        ref = env.current_reference()
         q, qd = self.finger_state(env)
         e = ref.q - q
         self._integral = np.clip(

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from exo_gym.errors import ParameterError, check_range
-from exo_gym.model.params import MAX_TIMESTEP_S
+from exo_gym.model.params import MAX_TIMESTEP_S, MIN_TIMESTEP_S
 
 _ALGOS = ("ppo", "sac", "td3")
 
@@ -123,7 +123,9 @@ class PolicyController:
         self.trained_timestep_s = None
         if cfg.get("physics_timestep_s") is not None:
             try:
-                self.trained_timestep_s = check_range("physics_timestep_s", cfg["physics_timestep_s"], 1e-4, MAX_TIMESTEP_S)
+                self.trained_timestep_s = check_range(
+                    "physics_timestep_s", cfg["physics_timestep_s"], MIN_TIMESTEP_S, MAX_TIMESTEP_S
+                )
             except ParameterError as e:
                 raise ParameterError(f"controller={str(path)!r}: its config.yaml has {e}") from None
         self._warned: set[float] = set()

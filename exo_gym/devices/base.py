@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 
 from exo_gym.errors import ParameterError
-from exo_gym.sensors import SensorSpec
+from exo_gym.sensors import MapReader, SensorSpec
 from exo_gym.sim import DeviceState, ObsBlock
 
 #: A link encoder: a 14-bit magnetic rotary encoder (ams AS5048A datasheet: 14-bit, 2 pi / 16384 rad = 0.022 deg
@@ -245,19 +245,26 @@ class Device:
         return ()
 
     def sensor_values(self, env) -> np.ndarray:
-        """The true values of :meth:`sensors`, concatenated in their order, at the plant's current state."""
-        return np.zeros(0)
+        """The true values of :meth:`sensors`, concatenated in their order, at the plant's current state: the
+        :meth:`sensor_map` read in Python (a device whose sensors are no linear map overrides this)."""
+        reader = self.__dict__.get("_sensor_reader")
+        if reader is None or reader.data is not env.sim.data:
+            rows = self.sensor_map(env)
+            if rows is None:
+                return np.zeros(0)
+            reader = self._sensor_reader = MapReader(rows, env.sim.data)
+        return reader()
 
     def sensor_map(self, env) -> list[list[tuple[str, int, float]]] | None:
         """The true values of :meth:`sensors` as linear maps of MuJoCo's arrays, one list per channel of (MjData array
-        name, index, coefficient), so that the env reads them in its compiled sensor step (``tests/test_sensors.py``
-        checks it against :meth:`sensor_values`); None: ``sensor_values`` runs every step."""
+        name, index, coefficient): the one statement of what they measure, which the env reads in its compiled
+        sensor step, :meth:`sensor_values` in Python and a controller's observer on its own model
+        (:class:`exo_gym.estimation.ModelObserver`). None: not linear (the device overrides ``sensor_values``)."""
         return None
 
-    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+    def finger_estimate(self, readings: dict[str, np.ndarray]) -> np.ndarray:
         """The finger joint angles MCP, PIP, DIP [rad] this device's kinematics makes of its sensor ``readings``
-        (NaN: it has no sensor to make them from); ``nominal`` is the controller's nominal Sim, for a device whose
-        estimate needs a model (the serial device's cuff compliance)."""
+        (NaN: it has no sensor to make them from)."""
         return np.full(3, np.nan)
 
     def kinematic_finger_angles(self, env) -> np.ndarray:

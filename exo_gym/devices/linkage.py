@@ -325,7 +325,7 @@ class Linkage(Device):
             [st.spool_position() / self.servo.pulley_radius_m, st.cable_tension()] + [float(q[i]) for i in self._obs_idx[:3]]
         )
 
-    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+    def finger_estimate(self, readings: dict[str, np.ndarray]) -> np.ndarray:
         return self.finger_from_alpha2(float(readings["link_angle"][0]))
 
     def finger_from_alpha2(self, alpha2: float) -> np.ndarray:

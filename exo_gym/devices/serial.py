@@ -111,7 +111,6 @@ class SerialDevice(Device):
         self._force = env.sim.data.actuator_force  # a view, fetched once
         # the sensors' and the interaction's inputs as views and plain indices, fetched once (they run every step)
         m, d = env.sim.model, env.sim.data
-        self._qpos = d.qpos
         self._ten = (d.ten_length, d.ten_velocity)
         self._fin_at = [int(a) for a in i.qpos_fin]
         self._exo_at = [int(a) for a in i.qpos_exo]
@@ -169,34 +168,25 @@ class SerialDevice(Device):
             ),
         )
 
-    def sensor_values(self, env) -> np.ndarray:
-        q, f = self._qpos, self._force
-        (a, b, c), (e0, e1, e2) = (q[i] for i in self._fin_at), (q[i] for i in self._exo_at)
-        t0, t1, t2 = (f[i] for i in self._act_at)
-        return np.array([a + e0, b + e1 - e0, c + e2 - e1, -t0, -t1, -t2])
-
     def sensor_map(self, env) -> list[list[tuple[str, int, float]]]:
-        """:meth:`sensor_values` as maps: encoder i = q_i + q_exo,i - q_exo,i-1; load cell = -actuator_force."""
+        """Encoder i = q_i + q_exo,i - q_exo,i-1 (exo link i pivots coaxially with finger joint i on phalanx i, its
+        angle q_exo,i relative to that phalanx; the encoder sits between link i - 1, the hand's base plate for
+        i = 0, and link i); load cell = -actuator_force (a pulling tendon's force is negative)."""
         f, e, a = self._fin_at, self._exo_at, self._act_at
         enc = [[("qpos", f[i], 1.0), ("qpos", e[i], 1.0)] + ([("qpos", e[i - 1], -1.0)] if i else []) for i in range(3)]
         return enc + [[("actuator_force", a[i], -1.0)] for i in range(3)]
 
-    def finger_estimate(self, readings: dict[str, np.ndarray], nominal=None) -> np.ndarray:
+    def finger_estimate(self, readings: dict[str, np.ndarray]) -> np.ndarray:
         """The link encoders' angles: the finger's, if the cuffs held the links rigidly to the phalanges. Under cable
         load the links swing on their straps (the ``misalignment_rms_deg`` of evaluate, 1-11 deg in ``make demo``),
         so the deployable controllers do not use this alone: their observer
         (:class:`exo_gym.estimation.ModelObserver`) splits each encoder's angle into the finger's and the strap's
         deflection with its nominal model."""
-        del nominal
         return np.asarray(readings["link_angle"], dtype=float)
 
     def kinematic_finger_angles(self, env) -> np.ndarray:
-        """The link encoders' angles: exo link i pivots coaxially with finger joint i on phalanx i (its angle
-        q_exo,i relative to that phalanx), so the encoder between link i - 1 (the hand's base plate for i = 0) and
-        link i reads q_i + q_exo,i - q_exo,i-1; with rigid cuffs (q_exo = 0) that is the finger angle."""
-        q = self._qpos
-        (a, b, c), (e0, e1, e2) = (q[i] for i in self._fin_at), (q[i] for i in self._exo_at)
-        return np.array([a + e0, b + e1 - e0, c + e2 - e1])
+        """The link encoders' noise-free angles (:meth:`sensor_map`): with rigid cuffs (q_exo = 0), the finger's."""
+        return self.sensor_values(env)[:3]
 
     def observe(self, env, s: list[float]) -> tuple[list[float], list[float]]:
         fa = self._force.tolist()

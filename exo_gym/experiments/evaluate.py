@@ -32,7 +32,7 @@ from exo_gym import metrics as M
 from exo_gym.controllers import make_controller
 from exo_gym.controllers.base import TIERS, ZeroController, check_actions, tier_of
 from exo_gym.errors import ParameterError, check_int, check_range
-from exo_gym.fileio import output_lock
+from exo_gym.fileio import mark_partial, output_lock, write_text_atomic
 from exo_gym.model.params import JOINTS
 from exo_gym.registry import check_env_id, make_env
 from exo_gym.rollout import Rollout, rollout
@@ -279,20 +279,13 @@ def start_run(outp: Path, csvs: list[str], n_cells: int, pop_doc: dict | None) -
     from exo_gym.devices import DEVICES
 
     names = set(RUN_FILES) | set(RUN_CSVS) | {c.metrics_file for c in DEVICES.values() if c.metrics_file}
-    for name in sorted(names - set(csvs)):
-        (outp / name).unlink(missing_ok=True)
-    sto = outp / "sto"
-    if sto.is_dir():
-        for f in sto.glob("*.sto"):
-            f.unlink()
-        with contextlib.suppress(OSError):
-            sto.rmdir()
-    if pop_doc is not None:
-        (outp / "population.json").write_text(json.dumps(pop_doc, indent=2) + "\n")
     start = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
     text = PARTIAL_SUMMARY.format(pid=os.getpid(), start=start, csvs=", ".join(csvs), n=n_cells)
-    (outp / "summary.md.tmp").write_text(text)
-    os.replace(outp / "summary.md.tmp", outp / "summary.md")
+    mark_partial(outp, sorted(names - set(csvs)) + ["sto/*.sto"], text)
+    with contextlib.suppress(OSError):
+        (outp / "sto").rmdir()  # (only if it is now empty)
+    if pop_doc is not None:
+        write_text_atomic(outp / "population.json", json.dumps(pop_doc, indent=2) + "\n")
 
 
 #: the env keywords a patient sets (exo_gym.population.Patient.env_kwargs) and those that would redraw them
@@ -413,18 +406,17 @@ def evaluate(
         check_actions(c, probe)  # a controller that cannot drive this env (or returns the wrong shape) says so now
     dev = probe.unwrapped.device
     muscles = probe.unwrapped.layout.muscles
+    # the hand of the controllers' nominal model: the user's nominal_subject, else the subject, else the env's default
+    nominal_subject = probe.unwrapped.nominal_subject
     probe.close()
     dev_file = dev.metrics_file
     # the patients: each a set of env kwargs over the user's; the configured subject stays the nominal one
     split = "eval" if patients else ""
     plist = pop.patients("eval", patients) if patients else []
-    nominal_subject = kw.get("subject", "TH1")
     units = []  # (env kwargs over kw, rollout seeds, patient record or None)
     if patients:
         for i, pt in enumerate(plist):
-            pkw = pt.env_kwargs()
-            if pt.subject != nominal_subject:  # the device's controllers keep the nominal hand's model
-                pkw["nominal_subject"] = nominal_subject
+            pkw = {**pt.env_kwargs(), "nominal_subject": nominal_subject}  # the controllers keep the nominal hand
             seeds = [seed + i * episodes + e for e in range(episodes)]
             units.append((pkw, seeds, {**pt.as_dict(), "episode_seeds": seeds}))
     else:
@@ -437,7 +429,6 @@ def evaluate(
         outp = Path(out)
         lock.enter_context(output_lock(outp))  # re-entered if the CLI holds it already
         try:
-            outp.mkdir(parents=True, exist_ok=True)
             writers = (_CsvFile(outp / "metrics.csv", METRIC_COLUMNS), _CsvFile(outp / "actuators.csv", ACTUATOR_COLUMNS))
             if dev_file:
                 writers += (_CsvFile(outp / dev_file, device_columns(dev.metric_columns)),)
@@ -582,18 +573,14 @@ def format_headline(rows: list[dict]) -> str:
         by.setdefault((str(r["controller"]), str(r.get("tier", ""))), {}).setdefault(float(r["recovery"]), []).append(r)
     keys = sorted(by, key=lambda k: (k[1] == "analysis", list(by).index(k)))
     cw = max([10] + [len(c) for c, _ in keys])
-
-    def mean(vals):
-        v = [float(x) for x in vals if np.isfinite(float(x))]
-        return float(np.mean(v)) if v else float("nan")
-
     head = f"{'controller':<{cw}}  {'tier':>10}  " + "  ".join(f"r={x:<5.2f}" for x in recs) + "  JRF rms N  interact N"
     lines = ["finger RMSE [deg], mean of MCP, PIP, DIP, at each recovery level r; JRF and interaction: RMS, mean over r", head]
     for c, t in keys:
-        cells = [mean(rr["rmse_deg"] for rr in by[(c, t)].get(x, [])) for x in recs]
-        allr = [rr for x in recs for rr in by[(c, t)].get(x, [])]
-        jrf = mean(rr["jrf_rms_n"] for rr in allr)
-        fi = mean(rr.get("interaction_rms_n", float("nan")) for rr in allr)
+        cell = by[(c, t)]
+        cells = [_mean([float(rr["rmse_deg"]) for rr in cell.get(x, [])]) for x in recs]
+        allr = [rr for x in recs for rr in cell.get(x, [])]
+        jrf = _mean([float(rr["jrf_rms_n"]) for rr in allr])
+        fi = _mean([float(rr.get("interaction_rms_n", float("nan"))) for rr in allr])
         lines.append(f"{c:<{cw}}  {t:>10}  " + "  ".join(f"{v:>7.2f}" for v in cells) + f"  {jrf:>9.1f}  {fi:>10.2f}")
     return "\n".join(lines)
 

@@ -28,7 +28,7 @@ import yaml
 
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import ACTUATOR_COLUMNS, METRIC_COLUMNS, csv_row, evaluate
-from exo_gym.fileio import read_yaml
+from exo_gym.fileio import mark_partial, read_yaml
 from exo_gym.model.paths import relative_to_config
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "episodes", "seed", "env_kwargs", "variants"}
@@ -109,7 +109,7 @@ def run_experiment(path: str | Path, out: str | Path | None = None, progress: bo
             raise ParameterError(f"config={str(path)!r}: env={cfg['env']!r}: {e}") from None
     from exo_gym.fileio import output_lock
 
-    outp = Path(out or Path("runs") / cfg["name"])
+    outp = Path(Path("runs") / cfg["name"] if out is None else out)
     with output_lock(outp):  # a second run into the folder is refused, not interleaved (creates the folder)
         return _run_locked(cfg, path, outp, progress)
 
@@ -127,10 +127,8 @@ def _run_locked(cfg: dict, path, outp: Path, progress: bool) -> dict:
     import os
 
     try:
-        for old in ("summary.md", "variants.png", "force_distribution.png"):  # an earlier run's: not this one's
-            (outp / old).unlink(missing_ok=True)
-        (outp / "summary.md.tmp").write_text(PARTIAL_SUMMARY.format(pid=os.getpid(), config=str(path)))
-        os.replace(outp / "summary.md.tmp", outp / "summary.md")
+        # an earlier run's summary and figures: not this one's
+        mark_partial(outp, ("variants.png", "force_distribution.png"), PARTIAL_SUMMARY.format(pid=os.getpid(), config=str(path)))
         (outp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         fm = open(outp / "metrics.csv", "w", newline="")
         fa = open(outp / "actuators.csv", "w", newline="")

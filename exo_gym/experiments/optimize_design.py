@@ -104,6 +104,7 @@ from exo_gym.experiments.design_report import (  # noqa: F401
 )
 from exo_gym.experiments.design_scoring import constraints_of, device_kw, objective_values, score_design, weighted_levels  # noqa: F401
 from exo_gym.experiments.runner import Runner
+from exo_gym.fileio import write_text_atomic
 
 # ---------------------------------------------------------------------------------------------- config
 
@@ -272,8 +273,7 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
     except BaseException:
         runner.close()
         raise
-    (folder / "config.yaml.tmp").write_text(yaml.safe_dump({**cfg, "config_hash": h}, sort_keys=False))
-    os.replace(folder / "config.yaml.tmp", folder / "config.yaml")
+    write_text_atomic(folder / "config.yaml", yaml.safe_dump({**cfg, "config_hash": h}, sort_keys=False))
     study = _open_study(cfg, folder, h, create=True)
     if study.user_attrs.get("config_hash") != h:
         runner.close()
@@ -312,9 +312,7 @@ def _run(cfg, h, folder: Path, backend, workers, address, progress) -> Path:
         log[-1].update(
             new_trials=n_new, wall_s=round(time.time() - t_start, 2), ended=time.strftime("%Y-%m-%dT%H:%M:%S") if ended else None
         )
-        tmp = folder / "runs.json.tmp"
-        tmp.write_text(json.dumps(log, indent=1) + "\n")
-        os.replace(tmp, folder / "runs.json")
+        write_text_atomic(folder / "runs.json", json.dumps(log, indent=1) + "\n")
 
     save_log()
     # a point already scored (the sampler may propose it again) is told its stored result, not simulated again

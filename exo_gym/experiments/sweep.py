@@ -37,7 +37,7 @@ import yaml
 from exo_gym.errors import ParameterError
 from exo_gym.experiments.evaluate import METRIC_COLUMNS, csv_row
 from exo_gym.experiments.runner import Runner
-from exo_gym.fileio import output_lock
+from exo_gym.fileio import atomic_path, mark_partial, output_lock, write_text_atomic
 from exo_gym.model.paths import relative_to_config
 
 KEYS = {"name", "description", "env", "controllers", "recoveries", "seeds", "grid", "env_kwargs", "fingerprint"}
@@ -184,12 +184,10 @@ def done_cells(path: Path, n_joints: int = 3) -> set[str]:
     done = {c for c, n in count.items() if n == n_joints}
     keep = [r for r in rows if r["cell"] in done]
     if len(keep) != text.count("\n") - 1 or not text.endswith("\n"):
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", newline="") as f:
+        with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
             w.writerows(keep)
-        os.replace(tmp, path)
     return done
 
 
@@ -255,7 +253,7 @@ def run_sweep(
             make_env(cfg["env"], recovery=float(cfg["recoveries"][0]), **kw).close()
     except ParameterError as e:
         raise ParameterError(f"config={str(config)!r}: {e}") from None
-    outp = Path(out or Path("runs") / "sweeps" / cfg["name"])
+    outp = Path(Path("runs") / "sweeps" / cfg["name"] if out is None else out)
     with output_lock(outp):  # creates the folder
         return _run_locked(cfg, outp, backend, workers, address, progress, max_cells)
 
@@ -285,11 +283,10 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
                 f"config {fp}); use another --out, or the same config to resume it"
             )
     done = done_cells(res_path)
-    tmp = outp / "config.yaml.tmp"
-    tmp.write_text(
-        yaml.safe_dump({**{k: v for k, v in cfg.items() if not k.startswith("_")}, "fingerprint": fp}, sort_keys=False)
+    write_text_atomic(
+        outp / "config.yaml",
+        yaml.safe_dump({**{k: v for k, v in cfg.items() if not k.startswith("_")}, "fingerprint": fp}, sort_keys=False),
     )
-    os.replace(tmp, outp / "config.yaml")
     todo = [c for c in cells(cfg) if c["cell"] not in done]
     if not todo:
         import sys
@@ -301,14 +298,13 @@ def _run_locked(cfg, outp: Path, backend, workers, address, progress, max_cells)
     if max_cells is not None:
         todo = todo[:max_cells]
     if todo:  # the summary and plots describe the cells of an earlier run: partial until this one's report
-        for p in [outp / "summary.md", *outp.glob("sweep_*.png")]:
-            p.unlink(missing_ok=True)
-        (outp / "summary.md.tmp").write_text(
+        mark_partial(
+            outp,
+            ("sweep_*.png",),
             "# partial results: this sweep is in progress or was interrupted\n\n"
             f"An `exo-gym sweep` run (pid {os.getpid()}) is adding cells to results.csv ({len(done)} of "
-            f"{len(done) + len(todo)} before it started); the summary and the plots are written when it finishes.\n"
+            f"{len(done) + len(todo)} before it started); the summary and the plots are written when it finishes.\n",
         )
-        os.replace(outp / "summary.md.tmp", outp / "summary.md")
     new_file = not res_path.is_file()
     f = open(res_path, "a", newline="")
     w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")

@@ -22,6 +22,7 @@ import yaml
 
 from exo_gym.errors import ParameterError, check_range
 from exo_gym.experiments.train import ALGOS, algo_class, check_hyperparams, load_hyperparams, make_vec
+from exo_gym.fileio import write_text_atomic
 
 
 def sample_params(trial, algo: str) -> dict:
@@ -136,9 +137,7 @@ def _write_best(study, algo: str, env_id: str, base: dict, path: Path) -> None:
         f"# exo-gym tune: best of {len(done)} finished trials (trial {best.number}, mean eval return "
         f"{best.value:.2f}); study {study.study_name} in {path.parent / 'study.db'}\n"
     )
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(text + yaml.safe_dump({"default": block, env_id: {}}, sort_keys=False))
-    tmp.replace(path)
+    write_text_atomic(path, text + yaml.safe_dump({"default": block, env_id: {}}, sort_keys=False))
 
 
 def tune(
@@ -179,7 +178,7 @@ def tune(
     check_env_id(env_id)
     base = load_hyperparams(algo, env_id)
     make_env(env_id, **(base.get("env_kwargs") or {})).close()
-    folder = Path(out) if out else Path("runs") / "tune" / f"{algo}_{env_id.split('/')[-1]}"
+    folder = Path(out) if out is not None else Path("runs") / "tune" / f"{algo}_{env_id.split('/')[-1]}"
     from exo_gym.fileio import out_dir
 
     out_dir(folder)  # a read-only place, or a file where the folder goes: one line naming --out

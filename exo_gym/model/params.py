@@ -73,6 +73,8 @@ MAX_SPRING_N_M = 2e4
 
 #: The largest physics step [s] any model accepts (the device may allow less: ``Device.max_timestep_s``).
 MAX_TIMESTEP_S = 0.002
+#: the smallest physics step an env takes, and so the smallest control period [OWN: an input bound, 0.1 ms]
+MIN_TIMESTEP_S = 1e-4
 
 SPRING_SETS: dict[str, tuple[float, float, float, float]] = {
     "high": (800.0, 900.0, 1000.0, 1100.0),
